@@ -1,0 +1,38 @@
+"""The `rctad` command: one typer app; each command lives in its own module of this package.
+
+Commands parse their options, call the library and print. A `UserError` from the library becomes
+one line on stderr and exit status 2 (no traceback).
+"""
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from rctad.errors import UserError
+
+app = typer.Typer(
+    name="rctad",
+    help="RCT-AD toolkit: synthesize nuScenes-format data, train, evaluate under corruptions, ablate, report.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _register() -> None:
+    # Each module adds its commands to `app`; heavy imports happen inside the commands.
+    from rctad.cli import commands  # noqa: F401
+
+
+def main() -> None:
+    _register()
+    try:
+        app()
+    except UserError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

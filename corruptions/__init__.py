@@ -1,0 +1,1 @@
+"""Seeded OpenCV corruptions for six-camera streams."""

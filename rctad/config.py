@@ -1,0 +1,304 @@
+"""One dataclass config for the whole toolkit: presets, TOML files and `--set key=value` overrides.
+
+Presets (DESIGN.md): `tiny` (CPU demo and tests), `t` (RCT-AD-T, ResNet-50, 256x704) and
+`l` (RCT-AD-L, ResNet-101, 512x1408). Paper settings (Section IV-B): T_plan = 6, T_mot = 12,
+motion history 6, planning history 3, RCA queue K = 6, tau = 0.85,
+alphas (0.25, 0.30, 0.15, 0.20, 0.10), AdamW lr 1e-4, wd 1e-3, cosine, two stages.
+
+Keys are dotted section paths (`rca.tau`, `train.lr`); an unknown key raises `ConfigError`
+naming the key and the valid ones, so a typo never silently does nothing.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from rctad.errors import UserError
+
+CAMERAS = (
+    "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT",
+    "CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT",
+)
+DETECTION_CLASSES = (
+    "car", "truck", "construction_vehicle", "bus", "trailer",
+    "barrier", "motorcycle", "bicycle", "pedestrian", "traffic_cone",
+)
+TRACKING_CLASSES = ("bicycle", "bus", "car", "motorcycle", "pedestrian", "trailer", "truck")
+SEG_CLASSES = ("drivable_area", "ped_crossing", "walkway", "divider", "vehicle", "pedestrian")
+MAP_CLASSES = ("ped_crossing", "divider", "boundary")
+COMMANDS = ("turn_right", "turn_left", "go_straight")  # index order as in VAD / SparseDrive
+
+
+class ConfigError(UserError, ValueError):
+    """A config key or value that the user must fix (reported as one line, exit 2)."""
+
+
+@dataclass
+class DataConfig:
+    dataroot: str = ""              # empty: the embedded synthetic set (written if absent)
+    version: str = "v1.0-mini"
+    train_split: str = "mini_train"
+    val_split: str = "mini_val"
+    image_hw: tuple[int, int] = (128, 352)  # network input (H, W): resize to width W, keep the bottom H rows
+    bev_range: float = 51.2         # metres, square grid over [-range, +range] in the ego frame
+    bev_hw: tuple[int, int] = (50, 50)
+    map_range_xy: tuple[float, float] = (30.0, 15.0)  # vector map: |x| longitudinal, |y| lateral
+    map_points: int = 20
+    motion_steps: int = 12          # T_mot: agent futures at 2 Hz (6 s)
+    plan_steps: int = 6             # T_plan: ego futures at 2 Hz (3 s)
+    plan_history: int = 3           # T_p2p: past ego frames fed to the planner
+    motion_history: int = 6         # T_m2m: past instance frames fed to motion prediction
+    num_workers: int = 0
+    cache_dir: str = ""             # empty: <dataroot>/.rctad_cache
+
+
+@dataclass
+class ModelConfig:
+    backbone_depth: int = 18
+    pretrained: str = ""            # path to a torchvision-format ResNet state_dict (local file)
+    embed: int = 128                # C: BEV and query embedding width
+    fpn_levels: int = 1             # how many FPN outputs the BEV encoder samples
+    bev_heights: tuple[float, ...] = (-1.0, 0.5, 2.0)  # pillar reference heights (m, ego z)
+    encoder_layers: int = 1
+    encoder_points: int = 4         # deformable sampling offsets per reference point
+    num_queries: int = 100          # detection queries (seeded from the heatmap top-k)
+    decoder_layers: int = 2
+    num_map_queries: int = 30
+    max_instances: int = 64         # instance memory capacity per stream (tracking)
+    track_score_decay: float = 0.6
+    track_new_threshold: float = 0.3
+    motion_modes: int = 6
+    plan_modes: int = 6
+    heads: int = 8
+
+
+@dataclass
+class RCAConfig:
+    enabled: bool = True            # Table VI/VII: RCA on/off
+    filo: bool = True               # Table VII: FILO short-term buffer on/off
+    tau: float = 0.85               # reliability threshold (Table VIII)
+    alphas: tuple[float, float, float, float, float] = (0.25, 0.30, 0.15, 0.20, 0.10)
+    max_iters: int = 3              # K_r, bounded meta-update iterations
+    capacity: int = 6               # K, short-term buffer size
+    bank_size: int = 6              # long-term bank entries (frames)
+    decay_beta: float = 0.5         # w = exp(-beta * age)
+    topk_conf: int = 10             # Conf_t: mean of the top-k detection scores
+
+
+@dataclass
+class PlannerConfig:
+    enabled: bool = True            # Table VI: Temporal Trajectory Planner on/off
+    temporal_lstm: bool = True      # Eq. 9 LSTM on/off (off: a linear projection)
+    gnn_layers: int = 1
+    num_motion_states: int = 3      # Psi_stat classes: stopped, cruising, accelerating
+
+
+@dataclass
+class LossConfig:
+    det: float = 1.0
+    det_heatmap: float = 1.0
+    seg: float = 1.0
+    map: float = 0.5
+    motion: float = 0.5
+    plan: float = 1.0
+    mem: float = 0.1
+    plan_cls: float = 0.5           # lambda_cls of Eq. 12
+    plan_reg: float = 1.0           # lambda_reg
+    plan_stat: float = 0.2          # lambda_stat
+
+
+@dataclass
+class TrainConfig:
+    stage: int = 0                  # 0: both stages in turn; 1: perception only; 2: end to end
+    lr: float = 1e-4
+    weight_decay: float = 1e-3
+    backbone_lr_mult: float = 0.1
+    warmup_steps: int = 50
+    grad_clip: float = 35.0
+    accumulate: int = 1
+    batch_size: int = 2             # parallel scene streams per rank
+    stage1_steps: int = 300
+    stage2_steps: int = 300
+    time_budget_s: float = 0.0      # 0: no budget
+    amp: bool = True                # on CUDA only (bf16 where supported)
+    ckpt_every: int = 100
+    log_every: int = 10
+    seed: int = 0
+
+
+@dataclass
+class Config:
+    preset: str = "tiny"
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    rca: RCAConfig = field(default_factory=RCAConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+_PRESETS: dict[str, dict[str, Any]] = {
+    "tiny": {},
+    "t": {
+        "data.image_hw": (256, 704), "data.bev_hw": (100, 100),
+        "model.backbone_depth": 50, "model.embed": 256, "model.fpn_levels": 2,
+        "model.encoder_layers": 3, "model.encoder_points": 8, "model.num_queries": 900,
+        "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
+        "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
+        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
+    },
+    "l": {
+        "data.image_hw": (512, 1408), "data.bev_hw": (200, 200),
+        "model.backbone_depth": 101, "model.embed": 256, "model.fpn_levels": 3,
+        "model.encoder_layers": 6, "model.encoder_points": 8, "model.num_queries": 900,
+        "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
+        "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
+        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
+    },
+}
+PRESETS = tuple(_PRESETS)
+
+
+def _section_and_field(cfg: Config, key: str) -> tuple[Any, dataclasses.Field]:
+    parts = key.split(".")
+    if len(parts) != 2:
+        raise ConfigError(f"config key '{key}' must look like section.name (e.g. rca.tau)")
+    section_name, name = parts
+    sections = {f.name for f in fields(cfg) if dataclasses.is_dataclass(getattr(cfg, f.name))}
+    if section_name not in sections:
+        raise ConfigError(f"unknown config section '{section_name}' in '{key}'; valid: {', '.join(sorted(sections))}")
+    section = getattr(cfg, section_name)
+    by_name = {f.name: f for f in fields(section)}
+    if name not in by_name:
+        raise ConfigError(f"unknown config key '{key}'; valid in [{section_name}]: {', '.join(by_name)}")
+    return section, by_name[name]
+
+
+def _coerce(value: Any, current: Any, key: str) -> Any:
+    """Turn a TOML value or a `--set` string into the type of the current value."""
+    try:
+        if isinstance(current, bool):
+            if isinstance(value, str):
+                if value.lower() in ("1", "true", "yes", "on"):
+                    return True
+                if value.lower() in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(value)
+            return bool(value)
+        if isinstance(current, tuple):
+            items = value.split(",") if isinstance(value, str) else list(value)
+            kind = type(current[0]) if current else float
+            return tuple(kind(x) for x in items)
+        if isinstance(current, (int, float, str)) and not isinstance(value, type(current)):
+            return type(current)(value)
+        return value
+    except (TypeError, ValueError):
+        raise ConfigError(f"config key '{key}' needs a value like {current!r}, got {value!r}") from None
+
+
+def set_value(cfg: Config, key: str, value: Any) -> None:
+    section, f = _section_and_field(cfg, key)
+    setattr(section, f.name, _coerce(value, getattr(section, f.name), key))
+
+
+def build_config(preset: str = "tiny", toml_path: str | Path | None = None,
+                 overrides: list[str] | dict[str, Any] | None = None) -> Config:
+    """Preset, then a TOML file, then `key=value` overrides, in that order."""
+    if preset not in _PRESETS:
+        raise ConfigError(f"unknown preset '{preset}'; valid: {', '.join(PRESETS)}")
+    cfg = Config(preset=preset)
+    for key, value in _PRESETS[preset].items():
+        set_value(cfg, key, value)
+    if toml_path:
+        apply_dict(cfg, load_toml(toml_path))
+    for key, value in _parse_overrides(overrides):
+        set_value(cfg, key, value)
+    validate(cfg)
+    return cfg
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file '{path}' does not exist")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config file '{path}' is not valid TOML: {err}") from None
+
+
+def apply_dict(cfg: Config, data: dict[str, Any]) -> None:
+    """Apply a nested mapping as written by `to_toml` (sections of keys)."""
+    for section_name, values in data.items():
+        if section_name == "preset":
+            if values != cfg.preset:
+                raise ConfigError(f"config file is for preset '{values}', not '{cfg.preset}'; pass --preset {values}")
+            continue
+        if not isinstance(values, dict):
+            raise ConfigError(f"config entry '{section_name}' must be a [section] table")
+        for name, value in values.items():
+            set_value(cfg, f"{section_name}.{name}", value)
+
+
+def _parse_overrides(overrides: list[str] | dict[str, Any] | None) -> list[tuple[str, Any]]:
+    if not overrides:
+        return []
+    if isinstance(overrides, dict):
+        return list(overrides.items())
+    pairs = []
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override '{item}' must look like key=value (e.g. rca.tau=0.75)")
+        key, value = item.split("=", 1)
+        pairs.append((key.strip(), value.strip()))
+    return pairs
+
+
+def validate(cfg: Config) -> None:
+    """Values that would fail later, reported now with the fix."""
+    total = sum(cfg.rca.alphas)
+    if len(cfg.rca.alphas) != 5 or abs(total - 1.0) > 1e-6:
+        raise ConfigError(f"rca.alphas must be five weights summing to 1 (got {cfg.rca.alphas}, sum {total:.4f})")
+    if not 0.0 <= cfg.rca.tau <= 1.0:
+        raise ConfigError(f"rca.tau must lie in [0, 1], got {cfg.rca.tau}")
+    if cfg.model.backbone_depth not in (18, 34, 50, 101):
+        raise ConfigError(f"model.backbone_depth must be 18, 34, 50 or 101, got {cfg.model.backbone_depth}")
+    if cfg.train.stage not in (0, 1, 2):
+        raise ConfigError(f"train.stage must be 0 (both), 1 or 2, got {cfg.train.stage}")
+
+
+def to_toml(cfg: Config) -> str:
+    """Serialise to TOML (sections of scalars and arrays); `load_toml` + `apply_dict` reverse it."""
+    lines = [f'preset = "{cfg.preset}"']
+    for f in fields(cfg):
+        section = getattr(cfg, f.name)
+        if not dataclasses.is_dataclass(section):
+            continue
+        lines.append(f"\n[{f.name}]")
+        for sf in fields(section):
+            lines.append(f"{sf.name} = {_toml_value(getattr(section, sf.name))}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    """Rebuild a Config from `Config.to_dict()` output (as stored in checkpoints)."""
+    cfg = Config(preset=data.get("preset", "tiny"))
+    apply_dict(cfg, {k: v for k, v in data.items() if k != "preset"})
+    validate(cfg)
+    return cfg

@@ -1,0 +1,1 @@
+"""Run directories -> tables mirroring the paper's Tables I-X, markdown and figures."""
