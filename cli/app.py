@@ -20,6 +20,11 @@ app = typer.Typer(
 )
 
 
+@app.callback()
+def _root() -> None:
+    """RCT-AD toolkit: synthesize nuScenes-format data, train, evaluate under corruptions, ablate, report."""
+
+
 def _register() -> None:
     # Each module adds its commands to `app`; heavy imports happen inside the commands.
     from rctad.cli import commands  # noqa: F401

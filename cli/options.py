@@ -1,0 +1,26 @@
+"""Options shared by several commands, and the one place that turns them into a Config."""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from rctad.config import Config, build_config
+
+PRESET = typer.Option("tiny", "--preset", "-p", help="Model preset: tiny (CPU), t (RCT-AD-T), l (RCT-AD-L).")
+CONFIG = typer.Option(None, "--config", help="TOML file of overrides ([section] key = value).")
+SET = typer.Option(None, "--set", help="Override one key, e.g. --set rca.tau=0.75 (repeatable).")
+DATAROOT = typer.Option(None, "--dataroot", help="nuScenes dataroot; default: the embedded synthetic set (written if absent).")
+VERSION = typer.Option(None, "--version", help="nuScenes version folder, e.g. v1.0-mini or v1.0-trainval.")
+
+
+def make_config(preset: str, config: Optional[str], overrides: Optional[list[str]],
+                dataroot: Optional[str] = None, version: Optional[str] = None, **extra: object) -> Config:
+    """Preset -> TOML -> --set, then the explicit command-line flags (which win)."""
+    sets = list(overrides or [])
+    if dataroot:
+        sets.append(f"data.dataroot={dataroot}")
+    if version:
+        sets.append(f"data.version={version}")
+    sets += [f"{k}={v}" for k, v in extra.items() if v is not None]
+    return build_config(preset, config, sets)

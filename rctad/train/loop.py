@@ -1,0 +1,269 @@
+"""The training loop of RCT-AD, top to bottom (Section IV-B: two stages, AdamW, cosine).
+
+Stage 1 trains perception only (backbone, BEV encoder, RCA, Detection and Segmentation Head, map
+head); stage 2 trains end to end (adds motion, planning and L_mem) from the stage-1 weights. Frames
+arrive in scene order as B parallel streams per rank; the model's temporal state (RCA memory,
+tracker, planner LSTM) is carried between steps, detached, and reset at scene starts.
+
+Files in the run directory (rank 0 only): `config.toml`, `metrics.jsonl` (one line per logged
+step), `last.pt` (the resume point), `stage1.pt`, `final.pt`, `summary.json`.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch.nn.parallel import DistributedDataParallel
+
+from rctad.config import Config, to_toml
+from rctad.errors import UserError
+from rctad.train import checkpoint as ckpt_io
+from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown
+from rctad.train.optim import build_optimizer, build_scheduler
+from rctad.train.progress import TrainProgress
+from rctad.utils.io import atomic_write_text
+
+
+class NonFiniteLoss(UserError):
+    """The loss became NaN/inf; the run stops and the last good checkpoint stays in place."""
+
+
+@dataclass
+class StageStatus:
+    stage: int
+    step: int = 0          # optimiser steps done in this stage
+    total: int = 0         # planned optimiser steps
+    stopped_by: str = ""   # "", "max_steps", "time_budget"
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    stages: list[StageStatus] = field(default_factory=list)
+    final_checkpoint: Path | None = None
+    wall_s: float = 0.0
+    last_losses: dict[str, float] = field(default_factory=dict)
+
+
+def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: int | None = None,
+          time_budget_s: float | None = None, device: str = "auto", show_progress: bool = True,
+          fail_at_step: int | None = None) -> TrainResult:
+    """Run both stages (or `cfg.train.stage`) and return where the weights are.
+
+    `max_steps` caps the optimiser steps of each stage; `time_budget_s` caps the wall time of the
+    whole call (split over the stages in proportion to their planned steps). `fail_at_step` injects a
+    NaN loss at that global step (for the test of the non-finite guard).
+    """
+    from rctad.data.streams import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
+    from rctad.model import build_model
+
+    run_dir = Path(run_dir)
+    info = init_distributed(device)
+    try:
+        torch.manual_seed(cfg.train.seed)
+        dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
+        stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
+        model = build_model(cfg).to(info.device)
+        _load_pretrained(model, cfg)
+        result = TrainResult(run_dir=run_dir)
+        start = _resume_point(run_dir, cfg, resume)
+        if info.is_main:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(run_dir / "config.toml", to_toml(cfg))
+        budget = time_budget_s if time_budget_s is not None else (cfg.train.time_budget_s or None)
+        t0 = time.monotonic()
+        stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
+        planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}
+        for s in stages:
+            if start and s < start["stage"]:
+                result.stages.append(StageStatus(stage=s, step=planned[s], total=planned[s]))
+                continue
+            remaining = None if budget is None else budget - (time.monotonic() - t0)
+            share = None if remaining is None else remaining * planned[s] / max(1, sum(planned[x] for x in stages if x >= s))
+            status = _run_stage(model, stream, cfg, s, planned[s], run_dir, info, result,
+                                start if start and start["stage"] == s else None,
+                                share, show_progress, fail_at_step)
+            result.stages.append(status)
+            start = None
+            if info.is_main and s == 1 and len(stages) > 1:
+                _save(run_dir / "stage1.pt", model, None, None, None, stream, cfg, status)
+        if info.is_main:
+            result.final_checkpoint = _save(run_dir / "final.pt", model, None, None, None, stream, cfg, result.stages[-1])
+        result.wall_s = time.monotonic() - t0
+        if info.is_main:
+            _write_summary(result)
+        barrier(info)
+        return result
+    finally:
+        shutdown(info)
+
+
+def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path, info: DistInfo,
+               result: TrainResult, start: dict | None, budget_s: float | None, show_progress: bool,
+               fail_at_step: int | None) -> StageStatus:
+    """One stage: optimiser, schedule, the step loop, periodic checkpoints."""
+    model.set_stage(stage)
+    ddp = _wrap(model, info)
+    optimizer = build_optimizer(model, cfg.train)
+    scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps)
+    use_amp, amp_dtype = _amp_settings(cfg, info.device)
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
+    status = StageStatus(stage=stage, total=total)
+    state = model.init_state(cfg.train.batch_size)
+    if start is not None:
+        _restore(start, model, optimizer, scheduler, scaler, stream)
+        status.step = start["step"]
+        state = model.load_state(start["stream_state"]) if start.get("stream_state") is not None else state
+    progress = TrainProgress(stage, total, enabled=show_progress and info.is_main, log_path=run_dir / "metrics.jsonl" if info.is_main else None)
+    t0 = time.monotonic()
+    model.train()
+    with progress:
+        progress.advance_to(status.step)
+        while status.step < total:
+            if budget_s is not None and time.monotonic() - t0 > budget_s:
+                status.stopped_by = "time_budget"
+                break
+            losses, state = _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler,
+                                            cfg, info, use_amp, amp_dtype, status, fail_at_step, run_dir)
+            status.step += 1
+            result.last_losses = losses
+            progress.update(status.step, losses, scheduler.get_last_lr()[0])
+            if info.is_main and (status.step % cfg.train.ckpt_every == 0 or status.step == total):
+                _save(run_dir / "last.pt", model, optimizer, scheduler, scaler, stream, cfg, status, state)
+    if status.stopped_by and info.is_main:
+        _save(run_dir / "last.pt", model, optimizer, scheduler, scaler, stream, cfg, status, state)
+    return status
+
+
+def _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler, cfg: Config, info: DistInfo,
+                    use_amp: bool, amp_dtype, status: StageStatus, fail_at_step: int | None, run_dir: Path):
+    """`accumulate` consecutive frames, one optimiser update. Returns mean losses and the new state."""
+    optimizer.zero_grad(set_to_none=True)
+    sums: dict[str, float] = {}
+    for micro in range(cfg.train.accumulate):
+        batch = _to_device(next(stream), info.device)
+        sync = micro == cfg.train.accumulate - 1
+        ctx = ddp.no_sync() if (not sync and isinstance(ddp, DistributedDataParallel)) else contextlib.nullcontext()
+        with ctx:
+            with torch.autocast(info.device.type, dtype=amp_dtype, enabled=use_amp):
+                out, state = ddp(batch, state)
+                losses = model.loss(out, batch)
+            total = losses["total"] / cfg.train.accumulate
+            global_step = status.step + 1
+            if fail_at_step is not None and global_step >= fail_at_step:
+                total = total * float("nan")
+            _check_finite(total, losses, status, info, run_dir)
+            scaler.scale(total).backward()
+        for k, v in losses.items():
+            sums[k] = sums.get(k, 0.0) + float(v.detach()) / cfg.train.accumulate
+    scaler.unscale_(optimizer)
+    if cfg.train.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
+    scaler.step(optimizer)
+    scaler.update()
+    scheduler.step()
+    return sums, state
+
+
+def _check_finite(total: torch.Tensor, losses: dict, status: StageStatus, info: DistInfo, run_dir: Path) -> None:
+    ok = torch.isfinite(total.detach()).float().reshape(1).cpu()
+    ok = all_reduce_mean(ok, info)
+    if float(ok) < 1.0:
+        bad = [k for k, v in losses.items() if not math.isfinite(float(v.detach()))] or ["total"]
+        kept = run_dir / "last.pt"
+        where = f"last good checkpoint kept: {kept}" if kept.exists() else "no checkpoint was written yet"
+        raise NonFiniteLoss(f"loss became non-finite at stage {status.stage} step {status.step + 1} "
+                            f"(terms: {', '.join(bad)}); {where}; lower train.lr or check the data")
+
+
+def _wrap(model, info: DistInfo):
+    if info.world == 1:
+        return model
+    ids = [info.device.index] if info.device.type == "cuda" else None
+    return DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
+
+
+def _amp_settings(cfg: Config, device: torch.device):
+    if not (cfg.train.amp and device.type == "cuda"):
+        return False, torch.float32
+    return True, (torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16)
+
+
+def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
+    steps = cfg.train.stage1_steps if stage == 1 else cfg.train.stage2_steps
+    if max_steps is not None:
+        steps = min(steps, max_steps) if steps > 0 else max_steps
+    if steps <= 0:
+        raise UserError(f"stage {stage} has no steps: set train.stage{stage}_steps or pass --max-steps")
+    return steps
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    def move(x):
+        if torch.is_tensor(x):
+            return x.to(device, non_blocking=True)
+        if isinstance(x, dict):
+            return {k: move(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [move(v) for v in x]
+        return x
+    return move(batch) if device.type != "cpu" else batch
+
+
+def _load_pretrained(model, cfg: Config) -> None:
+    if cfg.model.pretrained:
+        from rctad.model.backbone import load_torchvision_weights
+        load_torchvision_weights(model.backbone, cfg.model.pretrained)
+
+
+def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus, state=None) -> Path:
+    payload = {
+        "format_version": ckpt_io.FORMAT_VERSION,
+        "config": cfg.to_dict(),
+        "model": model.state_dict(),
+        "stage": status.stage,
+        "step": status.step,
+        "total": status.total,
+        "sampler": stream.state_dict(),
+        "rng": ckpt_io.rng_state(),
+    }
+    if optimizer is not None:
+        payload.update(optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), scaler=scaler.state_dict())
+    if state is not None:
+        payload["stream_state"] = model.dump_state(state)
+    return ckpt_io.atomic_save(payload, path)
+
+
+def _resume_point(run_dir: Path, cfg: Config, resume: bool) -> dict | None:
+    if not resume:
+        return None
+    path = run_dir / "last.pt"
+    if not path.exists():
+        raise UserError(f"--resume: no checkpoint at {path}; start without --resume or name the right --out")
+    start = ckpt_io.load_checkpoint(path, preset=cfg.preset)
+    return start
+
+
+def _restore(start: dict, model, optimizer, scheduler, scaler, stream) -> None:
+    model.load_state_dict(start["model"])
+    if "optimizer" in start:
+        optimizer.load_state_dict(start["optimizer"])
+        scheduler.load_state_dict(start["scheduler"])
+        scaler.load_state_dict(start["scaler"])
+    stream.load_state_dict(start["sampler"])
+    ckpt_io.set_rng_state(start["rng"])
+
+
+def _write_summary(result: TrainResult) -> None:
+    summary = {
+        "wall_s": round(result.wall_s, 2),
+        "final_checkpoint": str(result.final_checkpoint) if result.final_checkpoint else None,
+        "stages": [s.__dict__ for s in result.stages],
+        "last_losses": result.last_losses,
+    }
+    atomic_write_text(result.run_dir / "summary.json", json.dumps(summary, indent=2))
