@@ -59,7 +59,7 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
     whole call (split over the stages in proportion to their planned steps). `fail_at_step` injects a
     NaN loss at that global step (for the test of the non-finite guard).
     """
-    from rctad.data.streams import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
+    from rctad.pipeline import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
     from rctad.model import build_model
 
     run_dir = Path(run_dir)

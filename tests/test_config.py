@@ -1,0 +1,52 @@
+"""Config: presets, TOML round trip, overrides, clear errors for unknown keys and presets."""
+import pytest
+
+from rctad.config import ConfigError, build_config, config_from_dict, load_toml, apply_dict, to_toml, Config
+
+
+def test_presets_follow_design_table():
+    tiny, t, l = (build_config(p) for p in ("tiny", "t", "l"))
+    assert (tiny.model.backbone_depth, tiny.data.image_hw, tiny.data.bev_hw, tiny.model.embed) == (18, (128, 352), (50, 50), 128)
+    assert (t.model.backbone_depth, t.data.image_hw, t.data.bev_hw, t.model.embed) == (50, (256, 704), (100, 100), 256)
+    assert (l.model.backbone_depth, l.data.image_hw, l.data.bev_hw) == (101, (512, 1408), (200, 200))
+    assert tiny.rca.tau == 0.85 and tiny.rca.alphas == (0.25, 0.30, 0.15, 0.20, 0.10) and tiny.rca.capacity == 6
+
+
+def test_overrides_are_typed():
+    cfg = build_config("tiny", overrides=["rca.tau=0.75", "rca.filo=false", "data.image_hw=64,176", "rca.alphas=0.2,0.3,0.2,0.2,0.1"])
+    assert cfg.rca.tau == 0.75 and cfg.rca.filo is False and cfg.data.image_hw == (64, 176)
+    assert abs(sum(cfg.rca.alphas) - 1) < 1e-9
+
+
+@pytest.mark.parametrize("bad, needle", [
+    (["rca.taux=1"], "unknown config key 'rca.taux'"),
+    (["nosuch.key=1"], "unknown config section 'nosuch'"),
+    (["rca.tau"], "must look like key=value"),
+    (["rca.tau=abc"], "needs a value like"),
+    (["rca.alphas=0.5,0.5,0.5,0.5,0.5"], "summing to 1"),
+])
+def test_bad_overrides_name_the_problem(bad, needle):
+    with pytest.raises(ConfigError, match=needle):
+        build_config("tiny", overrides=bad)
+
+
+def test_unknown_preset():
+    with pytest.raises(ConfigError, match="valid: tiny, t, l"):
+        build_config("base")
+
+
+def test_toml_round_trip(tmp_path):
+    cfg = build_config("t", overrides=["rca.tau=0.65", "model.pretrained=/x/y.pth"])
+    path = tmp_path / "c.toml"
+    path.write_text(to_toml(cfg))
+    again = Config(preset="t")
+    apply_dict(again, load_toml(path))
+    assert again == cfg
+    assert config_from_dict(cfg.to_dict()) == cfg
+
+
+def test_toml_of_another_preset_is_refused(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(to_toml(build_config("t")))
+    with pytest.raises(ConfigError, match="pass --preset t"):
+        build_config("tiny", toml_path=path)
