@@ -1,0 +1,199 @@
+"""Multi-view BEV encoder, Eq. 1: F_BEV = Proj_BEV(Neck(Backbone({I_i}))).
+
+Backbone = ResNet (backbone.py), Neck = FPN (neck.py), Proj_BEV = a stack of layers in which learned
+BEV queries (one per cell of the grid of rctad/geometry.py) sample the camera feature maps by deformable
+spatial cross-attention (the BEVFormer construction, in pure PyTorch with `F.grid_sample`): each cell
+raises a pillar of reference points at `cfg.model.bev_heights`, projects them through every camera's
+intrinsics and cam_to_ego, adds learned offsets around each projection, weights the samples with learned
+attention weights, masks points behind or outside a camera, and averages over the cameras that see it.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from rctad.geometry import BevGrid
+from rctad.model.backbone import ResNet, load_torchvision_weights
+from rctad.model.neck import FPN
+
+NEAR_PLANE = 0.1  # metres: camera-frame depth below which a reference point counts as behind the camera
+
+
+def reference_points_to_pixels(points_ego: torch.Tensor, intrinsics: torch.Tensor, cam_to_ego: torch.Tensor,
+                               image_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Project ego-frame points into every camera (the geometry of Eq. 1's Proj_BEV).
+
+    points_ego (P, 3) or (B, P, 3); intrinsics (B, N, 3, 3); cam_to_ego (B, N, 4, 4) rigid.
+    Returns uv (B, N, P, 2) in grid_sample's normalised coordinates (align_corners=False: pixel centre
+    u maps to (2u + 1) / W - 1, so integer u is the centre of pixel column u) and valid (B, N, P) bool:
+    depth > NEAR_PLANE and inside the image.
+    """
+    b = intrinsics.shape[0]
+    if points_ego.dim() == 2:
+        points_ego = points_ego.unsqueeze(0).expand(b, -1, -1)
+    rot, trans = cam_to_ego[..., :3, :3], cam_to_ego[..., :3, 3]             # (B, N, 3, 3), (B, N, 3)
+    rel = points_ego[:, None, :, :] - trans[:, :, None, :]                   # (B, N, P, 3)
+    cam = rel @ rot                                                          # R^T p, row form: (B, N, P, 3)
+    pix = cam @ intrinsics.transpose(-1, -2)                                 # (B, N, P, 3)
+    depth = pix[..., 2]
+    uv = pix[..., :2] / depth.clamp(min=1e-5).unsqueeze(-1)
+    h, w = image_hw
+    scale = uv.new_tensor([2.0 / w, 2.0 / h])
+    uv_norm = (uv + 0.5) * scale - 1.0
+    valid = (depth > NEAR_PLANE) & (uv_norm.abs() <= 1.0).all(-1)
+    return uv_norm, valid
+
+
+def sinusoidal_embedding_2d(xy: torch.Tensor, dim: int, temperature: float = 10000.0) -> torch.Tensor:
+    """xy (..., 2) in [0, 1] -> (..., dim) sine/cosine features (dim/2 per axis, as in DETR)."""
+    half = dim // 2
+    freqs = temperature ** (torch.arange(half // 2, device=xy.device, dtype=xy.dtype) * 2 / half)
+    parts = []
+    for k in range(2):
+        t = xy[..., k:k + 1] * 2 * math.pi / freqs                           # (..., half/2)
+        parts += [t.sin(), t.cos()]
+    return torch.cat(parts, dim=-1)
+
+
+def deformable_sample(values: list[torch.Tensor], locs: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Multi-level deformable attention core (Deformable DETR), pure grid_sample.
+
+    values: per level (M, h, c, H_l, W_l); locs (M, Q, h, L, P, 2) in [-1, 1]; weights (M, Q, h, L, P).
+    Returns (M, Q, h * c): sum over levels and points of weight * bilinear sample (zeros outside).
+    """
+    m, q, h, n_lvl, p, _ = locs.shape
+    out = 0
+    for lvl, value in enumerate(values):
+        c = value.shape[2]
+        v = value.flatten(0, 1)                                              # (M*h, c, H, W)
+        grid = locs[:, :, :, lvl].permute(0, 2, 1, 3, 4).reshape(m * h, q, p, 2)
+        s = F.grid_sample(v, grid, mode="bilinear", padding_mode="zeros", align_corners=False)  # (M*h, c, Q, P)
+        w = weights[:, :, :, lvl].permute(0, 2, 1, 3).reshape(m * h, 1, q, p)
+        out = out + (s * w).sum(-1).view(m, h, c, q)                        # (M, h, c, Q)
+    return out.permute(0, 3, 1, 2).reshape(m, q, -1)
+
+
+class SpatialCrossAttention(nn.Module):
+    """Deformable spatial cross-attention from BEV queries to multi-camera, multi-level features."""
+
+    def __init__(self, dim: int, heads: int, levels: int, heights: int, points: int):
+        super().__init__()
+        self.heads, self.levels, self.heights, self.points = heads, levels, heights, points
+        n = heads * levels * heights * points
+        self.offsets = nn.Linear(dim, n * 2)
+        self.attn = nn.Linear(dim, n)
+        self.value_proj = nn.Linear(dim, dim)
+        self.out_proj = nn.Linear(dim, dim)
+        _init_offsets(self.offsets, heads, levels * heights, points)
+        nn.init.zeros_(self.attn.weight)
+        nn.init.zeros_(self.attn.bias)
+
+    def forward(self, query: torch.Tensor, feats: list[torch.Tensor], ref_uv: torch.Tensor,
+                valid: torch.Tensor) -> torch.Tensor:
+        """query (B, Q, C) with position added; feats per level (B, N, C, H_l, W_l);
+        ref_uv (B, N, Q, Z, 2); valid (B, N, Q, Z) bool -> (B, Q, C)."""
+        b, q, c = query.shape
+        n_cam = feats[0].shape[1]
+        h, lv, z, p = self.heads, self.levels, self.heights, self.points
+        off = self.offsets(query).view(b, 1, q, h, lv, z, p, 2)
+        aw = self.attn(query).view(b, q, h, lv * z * p).softmax(-1).view(b, 1, q, h, lv, z, p)
+        aw = aw * valid[:, :, :, None, None, :, None].to(aw.dtype)          # (B, N, Q, h, L, Z, P)
+        sizes = [f.shape[-2:] for f in feats]
+        norm = torch.stack([query.new_tensor([2.0 / w_, 2.0 / h_]) for h_, w_ in sizes])  # (L, 2)
+        locs = ref_uv[:, :, :, None, None, :, None, :] + off * norm[None, None, None, None, :, None, None, :]
+        values = [self.value_proj(f.flatten(3).transpose(-1, -2))            # (B, N, HW, C)
+                  .transpose(-1, -2).reshape(b * n_cam, h, c // h, *f.shape[-2:]) for f in feats]
+        locs = locs.reshape(b * n_cam, q, h, lv, z * p, 2)
+        aw = aw.expand(b, n_cam, q, h, lv, z, p).reshape(b * n_cam, q, h, lv, z * p)
+        sampled = deformable_sample(values, locs, aw).view(b, n_cam, q, c)
+        hits = valid.any(-1).to(query.dtype)                                 # (B, N, Q)
+        out = sampled.sum(1) / hits.sum(1).clamp(min=1.0).unsqueeze(-1)      # mean over seeing cameras
+        return self.out_proj(out)
+
+
+def _init_offsets(linear: nn.Linear, heads: int, groups: int, points: int) -> None:
+    """Zero weights; bias spreads each head's points along its own direction (Deformable DETR init)."""
+    nn.init.zeros_(linear.weight)
+    angles = torch.arange(heads, dtype=torch.float32) * (2 * math.pi / heads)
+    dirs = torch.stack([angles.cos(), angles.sin()], -1)
+    dirs = dirs / dirs.abs().max(-1, keepdim=True).values                    # (h, 2)
+    bias = dirs[:, None, None, :].repeat(1, groups, points, 1)
+    bias = bias * torch.arange(1, points + 1, dtype=torch.float32)[None, None, :, None]
+    with torch.no_grad():
+        linear.bias.copy_(bias.flatten())
+
+
+class BevEncoderLayer(nn.Module):
+    """Spatial cross-attention, local BEV mixing (a depthwise 3x3 conv standing in for BEVFormer's
+    BEV self-attention), FFN; post-norm residuals."""
+
+    def __init__(self, dim: int, heads: int, levels: int, heights: int, points: int, hw: tuple[int, int]):
+        super().__init__()
+        self.hw = hw
+        self.sca = SpatialCrossAttention(dim, heads, levels, heights, points)
+        self.mix = nn.Sequential(nn.Conv2d(dim, dim, 3, padding=1, groups=dim), nn.Conv2d(dim, dim, 1))
+        self.ffn = nn.Sequential(nn.Linear(dim, dim * 2), nn.ReLU(inplace=True), nn.Linear(dim * 2, dim))
+        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(dim), nn.LayerNorm(dim), nn.LayerNorm(dim)
+
+    def forward(self, query, pos, feats, ref_uv, valid):
+        query = self.norm1(query + self.sca(query + pos, feats, ref_uv, valid))  # (B, Q, C)
+        b, q, c = query.shape
+        grid = query.transpose(1, 2).reshape(b, c, *self.hw)
+        query = self.norm2(query + self.mix(grid).flatten(2).transpose(1, 2))
+        return self.norm3(query + self.ffn(query))
+
+
+class BevEncoder(nn.Module):
+    """Images of six cameras -> BEV feature map (Eq. 1).
+
+    forward(images (B, N, 3, H, W), intrinsics (B, N, 3, 3), cam_to_ego (B, N, 4, 4)) -> (B, C, Hb, Wb),
+    row i = +x ascending, column j = +y ascending (rctad/geometry.py).
+    """
+
+    def __init__(self, cfg, num_cams: int = 6):
+        super().__init__()
+        m = cfg.model
+        self.dim, self.hw = m.embed, tuple(cfg.data.bev_hw)
+        self.backbone = ResNet(m.backbone_depth, out_indices=(1, 2, 3), frozen_bn=bool(m.pretrained))
+        if m.pretrained:
+            load_torchvision_weights(self.backbone, m.pretrained)
+        self.neck = FPN(self.backbone.out_channels, m.embed, num_outs=m.fpn_levels)
+        n_cells = self.hw[0] * self.hw[1]
+        self.bev_queries = nn.Parameter(torch.randn(n_cells, m.embed) * 0.02)   # (Hb*Wb, C)
+        self.cam_embed = nn.Parameter(torch.zeros(num_cams, m.embed))
+        self.level_embed = nn.Parameter(torch.zeros(m.fpn_levels, m.embed))
+        self.layers = nn.ModuleList(
+            BevEncoderLayer(m.embed, m.heads, m.fpn_levels, len(m.bev_heights), m.encoder_points, self.hw)
+            for _ in range(m.encoder_layers))
+        grid = BevGrid(cfg.data.bev_range, self.hw)
+        centers = torch.as_tensor(grid.cell_centers(), dtype=torch.float32).view(n_cells, 2)
+        heights = torch.as_tensor(m.bev_heights, dtype=torch.float32)
+        ref = torch.cat([centers[:, None, :].expand(-1, len(heights), -1),
+                         heights[None, :, None].expand(n_cells, -1, 1)], dim=-1)   # (Hb*Wb, Z, 3)
+        self.register_buffer("ref_points", ref, persistent=False)
+        unit = (centers + cfg.data.bev_range) / (2 * cfg.data.bev_range)
+        self.register_buffer("bev_pos", sinusoidal_embedding_2d(unit, m.embed), persistent=False)
+
+    def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """(B, N, 3, H, W) -> per FPN level (B, N, C, H_l, W_l) with camera and level embeddings."""
+        b, n = images.shape[:2]
+        levels = self.neck(self.backbone(images.flatten(0, 1)))
+        return [f.view(b, n, *f.shape[1:]) + self.cam_embed[None, :n, :, None, None]
+                + self.level_embed[k][None, None, :, None, None] for k, f in enumerate(levels)]
+
+    def forward(self, images: torch.Tensor, intrinsics: torch.Tensor, cam_to_ego: torch.Tensor) -> torch.Tensor:
+        b, n, _, h, w = images.shape
+        feats = self.image_features(images)
+        z = self.ref_points.shape[1]
+        uv, valid = reference_points_to_pixels(self.ref_points.flatten(0, 1), intrinsics.float(),
+                                               cam_to_ego.float(), (h, w))
+        uv = uv.view(b, n, -1, z, 2)                                          # (B, N, Q, Z, 2)
+        valid = valid.view(b, n, -1, z)                                       # (B, N, Q, Z)
+        query = self.bev_queries.unsqueeze(0).expand(b, -1, -1)              # (B, Q, C)
+        pos = self.bev_pos.unsqueeze(0)
+        for layer in self.layers:
+            query = layer(query, pos, feats, uv, valid)
+        return query.transpose(1, 2).reshape(b, self.dim, *self.hw)

@@ -1,0 +1,36 @@
+"""The perception half on its own: BEV encoder (Eq. 1) -> Detection and Segmentation Head (Eq. 13-14)
++ vector map head. The full RCTAD model composes the same three modules with RCA between the encoder and
+the heads and the planner after them; this module serves perception-only tests and cost measurements."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from rctad.model.bev_encoder import BevEncoder
+from rctad.model.det_head import DetSegHead
+from rctad.model.map_head import MapHead
+from rctad.model.perception_loss import perception_loss
+
+
+class Perception(nn.Module):
+    def __init__(self, cfg):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = BevEncoder(cfg)
+        self.det_seg = DetSegHead(cfg)
+        self.map_head = MapHead(cfg)
+
+    def forward(self, batch: dict, track_queries=None, track_mask=None, track_boxes=None) -> dict:
+        """batch in the docs/interfaces.md format (images, intrinsics, cam_to_ego used) -> dict with
+        bev (B, C, Hb, Wb) and the outputs of DetSegHead and MapHead."""
+        bev = self.encoder(batch["images"], batch["intrinsics"], batch["cam_to_ego"])  # (B, C, Hb, Wb)
+        out = {"bev": bev}
+        out.update(self.det_seg(bev, track_queries, track_mask, track_boxes))
+        out.update(self.map_head(bev))
+        return out
+
+    def loss(self, out: dict, batch: dict) -> dict:
+        valid = batch.get("valid")
+        if valid is None:
+            valid = torch.ones(len(batch["targets"]), dtype=torch.bool)
+        return perception_loss(out, batch["targets"], batch["seg"], self.cfg, valid=valid)

@@ -1,0 +1,189 @@
+"""Perception losses: the L_det, L_seg and L_map terms of Eq. 15, each weighted from cfg.loss.
+
+- det: per decoder layer (deep supervision, averaged over layers) Hungarian matching (matcher.py), then a
+  sigmoid focal class loss over all valid queries and a weighted L1 on the matched box codes (velocity
+  only where `vel_valid`), normalised by the number of GT boxes.
+- det_heatmap: CenterNet penalty-reduced focal loss on Gaussian class heatmaps around GT centres, plus
+  L1 on the dense box code at each GT centre cell (the auxiliary dense branch that seeds the queries).
+- seg: per-class BCE + soft dice on the Eq. 14 output.
+- map: Hungarian matching with permutation-invariant polyline L1 (normalised coordinates), focal class loss.
+Padded batch slots (`valid` False) contribute nothing.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from rctad.model.det_head import NUM_CLASSES, encode_boxes
+from rctad.model.matcher import (BOX_COST, CLS_COST, CODE_WEIGHTS, PTS_COST, match_detections, match_polylines,
+                                 polyline_orders)
+
+HEAT_MIN_RADIUS = 1  # cells
+
+
+def sigmoid_focal(logits: torch.Tensor, target: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0):
+    """Elementwise sigmoid focal loss (RetinaNet), summed."""
+    p = logits.sigmoid()
+    ce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    p_t = p * target + (1 - p) * (1 - target)
+    a_t = alpha * target + (1 - alpha) * (1 - target)
+    return (a_t * (1 - p_t) ** gamma * ce).sum()
+
+
+def _cell_size(cfg, device) -> torch.Tensor:
+    hb, wb = cfg.data.bev_hw
+    return torch.tensor([2 * cfg.data.bev_range / hb, 2 * cfg.data.bev_range / wb], device=device)
+
+
+def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
+    cell = _cell_size(cfg, out["det_logits"].device)
+    w = out["det_logits"].new_tensor(CODE_WEIGHTS)
+    n_gt = max(1, sum(int(t["labels"].numel()) for t, v in zip(targets, valid) if v))
+    layers = out["det_logits_layers"].shape[0]
+    cls_total, box_total = 0.0, 0.0
+    for lvl in range(layers):
+        logits, boxes = out["det_logits_layers"][lvl], out["det_boxes_layers"][lvl]
+        codes, refs = out["det_codes_layers"][lvl], out["det_refs_layers"][lvl]
+        for b, t in enumerate(targets):
+            if not valid[b]:
+                continue
+            gt_boxes, gt_labels = t["boxes"].to(boxes), t["labels"].to(boxes.device).long()
+            q, g = match_detections(logits[b], boxes[b], out["query_valid"][b], gt_boxes, gt_labels, cell)
+            q, g = q.to(boxes.device), g.to(boxes.device)
+            target = torch.zeros_like(logits[b])
+            target[q, gt_labels[g]] = 1.0
+            vq = out["query_valid"][b]
+            cls_total = cls_total + sigmoid_focal(logits[b][vq], target[vq])
+            if q.numel():
+                gt_code = encode_boxes(gt_boxes[g], refs[b][q], cell)
+                mask = torch.ones_like(gt_code)
+                vel = t.get("vel_valid")
+                if vel is not None:
+                    mask[:, 8:10] = vel.to(boxes.device)[g].to(mask.dtype).unsqueeze(-1)
+                box_total = box_total + ((codes[b][q] - gt_code).abs() * w * mask).sum()
+    cls_loss = CLS_COST * cls_total / (n_gt * layers)
+    box_loss = BOX_COST * box_total / (n_gt * layers)
+    zero = out["det_logits"].sum() * 0.0
+    return {"det_cls": cls_loss + zero, "det_box": box_loss + zero}
+
+
+def heatmap_targets(targets: list[dict], cfg, device) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
+    """Gaussian class heatmaps (B, 10, Hb, Wb) and per sample (flat cell idx, box index) of each centre.
+
+    Radius in cells: max(HEAT_MIN_RADIUS, round(half the box diagonal / cell size)), sigma = (2r + 1) / 6.
+    """
+    hb, wb = cfg.data.bev_hw
+    rng = cfg.data.bev_range
+    cell = _cell_size(cfg, device)
+    heat = torch.zeros(len(targets), NUM_CLASSES, hb, wb, device=device)
+    rows = torch.arange(hb, device=device, dtype=torch.float32)[:, None]
+    cols = torch.arange(wb, device=device, dtype=torch.float32)[None, :]
+    centres = []
+    for b, t in enumerate(targets):
+        boxes = t["boxes"].to(device).float()
+        rc = (boxes[:, :2] + rng) / cell                                     # fractional (row, col)
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < hb) & (rc[:, 1] >= 0) & (rc[:, 1] < wb)
+        idx = torch.nonzero(inside).flatten()
+        cell_rc = rc[idx].floor().long()
+        for k, (i, j) in zip(idx.tolist(), cell_rc.tolist()):
+            diag = 0.5 * math.hypot(float(boxes[k, 3]), float(boxes[k, 4])) / float(cell.min())
+            sigma = (2 * max(HEAT_MIN_RADIUS, round(diag)) + 1) / 6.0
+            g = torch.exp(-((rows - i) ** 2 + (cols - j) ** 2) / (2 * sigma ** 2))
+            lab = int(t["labels"][k])
+            heat[b, lab] = torch.maximum(heat[b, lab], g)
+        centres.append((cell_rc[:, 0] * wb + cell_rc[:, 1], idx))
+    return heat, centres
+
+
+def heatmap_focal(logits: torch.Tensor, gt: torch.Tensor, alpha: float = 2.0, beta: float = 4.0) -> torch.Tensor:
+    """CenterNet penalty-reduced focal loss, normalised by the number of peaks (cells with gt == 1)."""
+    p = logits.sigmoid().clamp(1e-4, 1 - 1e-4)
+    pos = gt.eq(1).to(p.dtype)
+    pos_loss = -(p.log() * (1 - p) ** alpha * pos).sum()
+    neg_loss = -((1 - p).log() * p ** alpha * (1 - gt) ** beta * (1 - pos)).sum()
+    return (pos_loss + neg_loss) / pos.sum().clamp(min=1.0)
+
+
+def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, cfg) -> torch.Tensor:
+    """L1 between the dense box code (B, 10, Hb, Wb) at each GT centre cell and the GT code."""
+    b_, _, hb, wb = dense.shape
+    cell = _cell_size(cfg, dense.device)
+    w = dense.new_tensor(CODE_WEIGHTS)
+    flat = dense.flatten(2).transpose(1, 2)                                  # (B, HbWb, 10)
+    total, count = dense.sum() * 0.0, 0
+    for b, (t, (cells, idx)) in enumerate(zip(targets, centres)):
+        if not valid[b] or idx.numel() == 0:
+            continue
+        boxes = t["boxes"].to(dense)[idx]
+        rows, cols = cells // wb, cells % wb
+        ref = (torch.stack([rows, cols], -1).to(dense.dtype) + 0.5) * cell - cfg.data.bev_range
+        gt = encode_boxes(boxes, ref, cell)
+        mask = torch.ones_like(gt)
+        if t.get("vel_valid") is not None:
+            mask[:, 8:10] = t["vel_valid"].to(dense.device)[idx].to(mask.dtype).unsqueeze(-1)
+        total = total + ((flat[b, cells] - gt).abs() * w * mask).sum()
+        count += idx.numel()
+    return total / max(1, count)
+
+
+def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Per-class BCE + soft dice over (B, 6, Hb, Wb), valid slots only."""
+    logits, gt = logits[valid], gt[valid].to(logits.dtype)
+    if logits.shape[0] == 0:
+        return logits.sum() * 0.0
+    bce = F.binary_cross_entropy_with_logits(logits, gt)
+    p = logits.sigmoid()
+    inter = (p * gt).sum(dim=(0, 2, 3))
+    dice = 1 - (2 * inter + 1) / (p.sum(dim=(0, 2, 3)) + gt.sum(dim=(0, 2, 3)) + 1)
+    return bce + dice.mean()
+
+
+def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
+    logits, pts = out["map_logits"], out["map_points_norm"]
+    extent = pts.new_tensor(cfg.data.map_range_xy)
+    cls_total, pts_total, n_gt = logits.sum() * 0.0, pts.sum() * 0.0, 0
+    for b, t in enumerate(targets):
+        if not valid[b]:
+            continue
+        labels = t["map_labels"].to(logits.device).long()
+        gt_norm = ((t["map_points"].to(pts) / extent + 1) / 2).clamp(0.0, 1.0)  # (N, P, 2)
+        orders = polyline_orders(gt_norm)                                    # (N, S, P, 2)
+        q, g, o = match_polylines(logits[b], pts[b], labels, orders)
+        q, g, o = q.to(pts.device), g.to(pts.device), o.to(pts.device)
+        target = torch.zeros_like(logits[b])
+        target[q, labels[g]] = 1.0
+        cls_total = cls_total + sigmoid_focal(logits[b], target)
+        if q.numel():
+            pts_total = pts_total + (pts[b][q] - orders[g, o]).abs().mean(dim=(-1, -2)).sum()
+        n_gt += labels.numel()
+    n_gt = max(1, n_gt)
+    return {"map_cls": CLS_COST * cls_total / n_gt, "map_pts": PTS_COST * pts_total / n_gt}
+
+
+def perception_loss(out: dict, targets: list[dict], seg_gt: torch.Tensor, cfg,
+                    valid: torch.Tensor | None = None) -> dict:
+    """All perception terms. Returns unweighted parts (det_cls, det_box, heatmap, dense_box, seg_bce_dice,
+    map_cls, map_pts) and the weighted Eq. 15 terms det, det_heatmap, seg, map and their sum `total`."""
+    dev = out["det_logits"].device
+    if valid is None:
+        valid = torch.ones(len(targets), dtype=torch.bool)
+    valid = valid.to(dev).bool()
+    parts = detection_loss(out, targets, valid, cfg)
+    heat_gt, centres = heatmap_targets(targets, cfg, dev)
+    parts["heatmap"] = heatmap_focal(out["heatmap"][valid], heat_gt[valid])
+    parts["dense_box"] = dense_box_loss(out["dense_boxes"], targets, centres, valid, cfg)
+    parts["seg_bce_dice"] = segmentation_loss(out["seg_logits"], seg_gt.to(dev), valid)
+    if "map_logits" in out:
+        parts.update(map_loss(out, targets, valid, cfg))
+    lw = cfg.loss
+    weighted = {
+        "det": lw.det * (parts["det_cls"] + parts["det_box"]),
+        "det_heatmap": lw.det_heatmap * (parts["heatmap"] + parts["dense_box"]),
+        "seg": lw.seg * parts["seg_bce_dice"],
+    }
+    if "map_cls" in parts:
+        weighted["map"] = lw.map * (parts["map_cls"] + parts["map_pts"])
+    weighted["total"] = sum(weighted.values())
+    return {**parts, **weighted}
