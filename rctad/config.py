@@ -302,3 +302,14 @@ def config_from_dict(data: dict[str, Any]) -> Config:
     apply_dict(cfg, {k: v for k, v in data.items() if k != "preset"})
     validate(cfg)
     return cfg
+
+
+def as_overrides(cfg: Config) -> list[str]:
+    """Every key of `cfg` as `section.key=value` strings (rebuild with `build_config(preset, overrides=...)`)."""
+    pairs = []
+    for section, values in cfg.to_dict().items():
+        if isinstance(values, dict):
+            for key, value in values.items():
+                value = ",".join(str(x) for x in value) if isinstance(value, (list, tuple)) else value
+                pairs.append(f"{section}.{key}={value}")
+    return pairs

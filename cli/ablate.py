@@ -1,0 +1,51 @@
+"""`rctad ablate`: the paper's ablations (Tables VI-IX) on one checkpoint, or retrained."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from rctad.cli import options
+
+
+def register(app: typer.Typer) -> None:
+    app.command("ablate")(ablate)
+
+
+def ablate(
+    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    no_filo: bool = typer.Option(False, "--no-filo", help="Table VII: FILO short-term buffer off."),
+    no_rca: bool = typer.Option(False, "--no-rca", help="Table VII: RCA off."),
+    tau: Optional[str] = typer.Option(None, "--tau", help="Table VIII: thresholds, e.g. 0.65,0.75,0.85."),
+    alpha_sweep: bool = typer.Option(False, "--alpha-sweep", help="Table IX: alpha_1, alpha_2 moved by +-0.10, the rest rescaled."),
+    components: bool = typer.Option(False, "--components", help="Table VI: RCA / planner / Det&Seg head rows."),
+    retrain: bool = typer.Option(False, "--retrain", help="Train each learned variant (Table VI) instead of switching at inference."),
+    dataroot: Optional[str] = options.DATAROOT,
+    version: Optional[str] = options.VERSION,
+    split: Optional[str] = typer.Option(None, "--split"),
+    corrupt: Optional[str] = typer.Option(None, "--corrupt", help="Evaluate every variant under this corruption type."),
+    severity: int = typer.Option(3, "--severity"),
+    frames: str = typer.Option("all", "--frames"),
+    cameras: str = typer.Option("all", "--cameras"),
+    overrides: Optional[list[str]] = options.SET,
+    seed: int = typer.Option(0, "--seed"),
+    out: str = typer.Option("runs/ablate", "--out"),
+    device: str = typer.Option("auto", "--device"),
+) -> None:
+    """Each variant becomes a run directory under --out; ablation.json summarises them."""
+    from rctad.evaluation.ablate import run_ablation
+    from rctad.evaluation.ablation_request import build_variants, corruption_for, train_variant
+    from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg
+
+    variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
+    schedule, info = corruption_for(corrupt, severity, frames, cameras)
+    base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
+                       split=split, overrides=list(overrides or []), seed=seed, device=device,
+                       corruption=schedule, corruption_info=info)
+    summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(checkpoint, device),
+                           on_variant=lambda v: typer.echo(f"variant {v.name}: {v.description}"))
+    for row in summary["variants"]:
+        nds = "-" if row["NDS"] is None else f"{row['NDS']:.3f}"
+        typer.echo(f"  {row['variant']:<16} NDS {nds}  ({row['how']})")
+    typer.echo(f"ablation directory: {out}")

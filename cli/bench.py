@@ -1,0 +1,30 @@
+"""`rctad bench`: Table X runtime of a checkpoint."""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from rctad.cli import options
+
+
+def register(app: typer.Typer) -> None:
+    app.command("bench")(bench)
+
+
+def bench(
+    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    iters: int = typer.Option(20, "--iters", help="Timed frames (after --warmup)."),
+    warmup: int = typer.Option(3, "--warmup"),
+    overrides: Optional[list[str]] = options.SET,
+    out: str = typer.Option("runs/bench", "--out"),
+    device: str = typer.Option("auto", "--device"),
+) -> None:
+    """Parameters, GFLOPs, latency, FPS and peak memory at batch 1 (Table X), into <out>/metrics.json."""
+    from rctad.evaluation.bench import run_bench
+    from rctad.evaluation.runner import check_checkpoint_arg
+
+    m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=overrides)["runtime"]
+    gflops = "-" if m.get("GFLOPs") is None else f"{m['GFLOPs']:.1f}"
+    typer.echo(f"{m['device']}: {m['params_M']:.2f} M params, {gflops} GFLOPs, {m['latency_ms']:.1f} ms, "
+               f"{m['fps']:.2f} FPS, peak memory {m['peak_memory_GB']:.2f} GB ({m['memory_kind']})")

@@ -1,0 +1,59 @@
+"""`rctad eval` (one condition or a corruption grid) and `rctad score` (saved predictions only)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from rctad.cli import options
+
+
+def register(app: typer.Typer) -> None:
+    app.command("eval")(eval_command)
+    app.command("score")(score_command)
+
+
+def eval_command(
+    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    dataroot: Optional[str] = options.DATAROOT,
+    version: Optional[str] = options.VERSION,
+    split: Optional[str] = typer.Option(None, "--split", help="Split to evaluate (default: the config's val split)."),
+    corrupt: Optional[str] = typer.Option(None, "--corrupt", help="Corruption type, family or 'all' (see `rctad corrupt --list`)."),
+    severity: str = typer.Option("3", "--severity", help="1..5, a list like 1,3,5, or 'all'."),
+    cameras: str = typer.Option("all", "--cameras", help="all | CAM_FRONT,CAM_BACK | k:N (N cameras at random)."),
+    frames: str = typer.Option("all", "--frames", help="all | a fraction like 0.3 | bursts:L:M (L frames every M)."),
+    baseline: Optional[str] = typer.Option(None, "--baseline", help="Grid directory of a baseline model, for CE / mCE."),
+    overrides: Optional[list[str]] = options.SET,
+    seed: int = typer.Option(0, "--seed", help="Seed of the corruption schedule."),
+    out: str = typer.Option("runs/eval", "--out", help="Run directory to write."),
+    device: str = typer.Option("auto", "--device"),
+) -> None:
+    """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
+    from rctad.evaluation.grid import GridSpec, evaluate_grid
+    from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg, evaluate
+    from rctad.evaluation.summary import format_metrics, format_robustness, parse_severities
+
+    req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
+                      split=split, overrides=list(overrides or []), seed=seed, device=device)
+    if corrupt is None:
+        typer.echo(format_metrics(evaluate(req)))
+        typer.echo(f"run directory: {out}")
+        return
+    spec = GridSpec(corrupt=corrupt, severities=parse_severities(severity), frames=frames, cameras=cameras, baseline=baseline)
+    robustness = evaluate_grid(req, spec, on_condition=lambda tag: typer.echo(f"evaluating {tag} ..."))
+    typer.echo(format_robustness(robustness))
+    typer.echo(f"grid directory: {out}")
+
+
+def score_command(
+    predictions: str = typer.Argument(..., help="A run's predictions/ folder (or the run directory)."),
+    dataroot: Optional[str] = options.DATAROOT,
+    version: str = typer.Option("v1.0-mini", "--version"),
+    split: str = typer.Option("mini_val", "--split"),
+    out: Optional[str] = typer.Option(None, "--out", help="Write metrics.json here (default: print only)."),
+) -> None:
+    """Recompute every metric from saved predictions, without the model (both planning protocols)."""
+    from rctad.evaluation.summary import format_metrics, score_saved
+
+    typer.echo(format_metrics(score_saved(predictions, dataroot, version, split, out)))

@@ -1,0 +1,46 @@
+"""`rctad ablate`: each variant of `rctad.ablation` evaluated (and, for learned switches with
+`retrain`, trained) into its own run directory under one parent, summarised in ablation.json."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from rctad.ablation import Variant
+from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.utils.io import atomic_write_json
+
+
+def _overrides(variant: Variant) -> list[str]:
+    out = []
+    for key, value in variant.overrides.items():
+        value = ",".join(str(v) for v in value) if isinstance(value, (tuple, list)) else value
+        out.append(f"{key}={value}")
+    return out
+
+
+def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = False, train_fn=None,
+                 on_variant=None) -> dict:
+    """Evaluate every variant into `base.out/<variant>`; learned variants are retrained first when
+    `retrain` (with `train_fn(overrides, run_dir) -> checkpoint`), else evaluated on the shared
+    checkpoint and marked "inference-time removal"."""
+    out = Path(base.out)
+    rows = []
+    for v in variants:
+        if on_variant is not None:
+            on_variant(v)
+        checkpoint, how = base.checkpoint, "inference-time switch"
+        if v.learned:
+            if retrain and train_fn is not None:
+                checkpoint, how = train_fn(_overrides(v), out / v.name / "train"), "retrained"
+            else:
+                how = "inference-time removal (not retrained)"
+        req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{out.name}/{v.name}",
+                                  overrides=list(base.overrides) + _overrides(v))
+        metrics = evaluate(req)
+        rows.append({"variant": v.name, "table": v.table, "description": v.description, "how": how,
+                     "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
+                     "dir": v.name,
+                     "NDS": (metrics.get("detection") or {}).get("NDS"), "mAP": (metrics.get("detection") or {}).get("mAP")})
+    summary = {"checkpoint": str(base.checkpoint), "variants": rows}
+    atomic_write_json(out / "ablation.json", summary)
+    return summary

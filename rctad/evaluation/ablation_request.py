@@ -1,0 +1,48 @@
+"""From `rctad ablate` flags to variants, a corruption schedule and a retraining function."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from rctad import ablation
+from rctad.errors import UserError
+
+
+def build_variants(*, no_filo: bool, no_rca: bool, tau: str | None, alpha_sweep: bool, components: bool) -> list:
+    variants = []
+    if no_filo:
+        variants.append(ablation.no_filo())
+    if no_rca:
+        variants.append(ablation.no_rca())
+    if tau:
+        variants += ablation.tau_sweep(ablation.parse_floats(tau, "--tau"))
+    if alpha_sweep:
+        variants += ablation.alpha_sweep()
+    if components:
+        variants += ablation.component_variants()
+    if not variants:
+        raise UserError("choose at least one ablation: --no-filo, --no-rca, --tau 0.65,0.75,0.85, --alpha-sweep or --components")
+    if not any(v.name in ("rca_filo", "alpha_default", "full") for v in variants) and not tau:
+        variants.append(ablation.Variant("default", "VII", {}, description="the checkpoint as trained (reference row)"))
+    return variants
+
+
+def corruption_for(corrupt: str | None, severity: int, frames: str, cameras: str):
+    if corrupt is None:
+        return None, None
+    from rctad.corruptions.schedule import Schedule
+    schedule = Schedule.parse(type=corrupt, severity=str(severity), frames=frames, cameras=cameras)
+    return schedule, {"type": corrupt, "severity": severity, "frames": frames, "cameras": cameras}
+
+
+def train_variant(checkpoint: str | None, device: str):
+    """Retrain a learned variant with the checkpoint's config plus the variant's overrides."""
+    def run(overrides: list[str], run_dir: Path) -> Path:
+        from rctad.config import as_overrides, build_config, config_from_dict
+        from rctad.train.checkpoint import load_checkpoint
+        from rctad.train.loop import train
+
+        base = config_from_dict(load_checkpoint(checkpoint)["config"])
+        cfg = build_config(base.preset, overrides=as_overrides(base) + overrides)
+        return train(cfg, run_dir, device=device, show_progress=False).final_checkpoint
+    return run
+

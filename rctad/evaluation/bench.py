@@ -1,0 +1,52 @@
+"""`rctad bench`: Table X for a checkpoint (parameters, GFLOPs, latency, FPS, peak memory, device).
+
+Protocol (metrics.md, Table X): batch size 1, warm-up iterations first, the mean over many frames,
+the device synchronised before the clock is read; all six images count as one frame. The frames
+are real ones: the first frames of the val split, played in order with the temporal state carried,
+so RCA, the tracker and the planner do their per-frame work.
+"""
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import torch
+
+from rctad.config import to_toml
+from rctad.utils.io import atomic_write_json, atomic_write_text
+
+
+def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmup: int = 3,
+              device: str = "auto", overrides: list[str] | None = None, flops: bool = True) -> dict:
+    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.evaluation.runtime import profile
+    from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
+    from rctad.train.distributed import init_distributed
+
+    info = init_distributed(device)
+    model, cfg = load_model_for_eval(Path(checkpoint), list(overrides or []), info.device)
+    dataroot = ensure_dataroot(cfg.data, announce=True)
+    records = split_records(cfg, dataroot, cfg.data.val_split)
+    stream = build_eval_stream(cfg, dataroot, records, batch_size=1, corruption=None, seed=0, rank=0, world=1)
+    frames = [_to(b, info.device) for b in itertools.islice(stream, max(1, warmup + iters))]
+    state = {"s": model.init_state(1), "i": 0}
+
+    @torch.no_grad()
+    def step():
+        batch = frames[state["i"] % len(frames)]
+        state["i"] += 1
+        _, state["s"] = model(batch, state["s"])
+
+    result = profile(step, model, info.device, warmup=warmup, iters=iters, flops=flops)
+    metrics = {"run": {"name": Path(out).name, "checkpoint": str(checkpoint), "preset": cfg.preset,
+                       "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
+                       "device": result.device, "batch_size": 1},
+               "runtime": result.to_dict()}
+    out = Path(out)
+    atomic_write_text(out / "config.toml", to_toml(cfg))
+    atomic_write_json(out / "metrics.json", metrics)
+    return metrics
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}

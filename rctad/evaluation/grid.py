@@ -1,0 +1,104 @@
+"""A corruption grid: the clean run plus one run per (corruption type, severity), then robustness.
+
+Layout (docs/interfaces.md §4): `<out>/clean/`, `<out>/<type>-s<severity>/`, `grid.json` (the
+conditions and their run directories) and `robustness.json` (RR, mRR, CE, mCE per metric and the
+AUROC of 1 - R_t per corruption). A family or `all` expands to its member types (one condition each).
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.utils.io import atomic_write_json
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSpec:
+    corrupt: str                 # type, family, "all", or a comma-separated list of those
+    severities: tuple[int, ...]  # 1..5
+    frames: str = "all"          # all | fraction (e.g. 0.3) | bursts:L:M
+    cameras: str = "all"         # all | CAM_A,CAM_B | k:N
+    baseline: str | None = None  # a grid directory of the named baseline model, for CE / mCE
+
+
+def conditions(spec: GridSpec) -> list[tuple[str, int]]:
+    from rctad.corruptions import resolve
+    names: list[str] = []
+    for part in spec.corrupt.split(","):
+        names += [n for n in resolve(part.strip()) if n not in names]
+    return [(name, s) for name in names for s in spec.severities]
+
+
+def schedule_for(spec: GridSpec, name: str, severity: int):
+    from rctad.corruptions.schedule import Schedule
+    return Schedule.parse(type=name, severity=str(severity), frames=spec.frames, cameras=spec.cameras)
+
+
+def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
+    """Run every condition of the grid into `base.out` and write grid.json and robustness.json."""
+    out = Path(base.out)
+    runs: dict[str, dict] = {}
+    todo = ([("clean", None, None)] if include_clean else []) + [(f"{n}-s{s}", n, s) for n, s in conditions(spec)]
+    for tag, name, severity in todo:
+        if on_condition is not None:
+            on_condition(tag)
+        info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras}
+        req = dataclasses.replace(base, out=out / tag, name=f"{base.name or out.name}/{tag}",
+                                  corruption=None if name is None else schedule_for(spec, name, severity),
+                                  corruption_info=info)
+        runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
+    grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
+    atomic_write_json(out / "grid.json", grid)
+    robustness = summarise(runs, spec.baseline)
+    atomic_write_json(out / "robustness.json", robustness)
+    return robustness
+
+
+GRID_METRICS = {"NDS": ("detection", "NDS"), "mAP": ("detection", "mAP"),
+                "L2": ("planning", "L2", "avg"), "collision": ("planning", "collision", "avg")}
+
+
+def _value(metrics: dict, path: tuple[str, ...]):
+    for key in path:
+        if not isinstance(metrics, dict) or metrics.get(key) is None:
+            return None
+        metrics = metrics[key]
+    return float(metrics)
+
+
+def _by_corruption(runs: dict[str, dict], path: tuple[str, ...]) -> dict[str, dict[int, float | None]]:
+    grid: dict[str, dict[int, float | None]] = {}
+    for r in runs.values():
+        c = r.get("corruption")
+        if c is not None:
+            grid.setdefault(c["type"], {})[c["severity"]] = _value(r["metrics"], path)
+    return grid
+
+
+def summarise(runs: dict[str, dict], baseline_dir: str | None) -> dict:
+    """RR / CE per corruption and their means (metrics.md, nuScenes-C) for NDS, mAP, L2, collision,
+    plus the AUROC of 1 - R_t per corruption (mean over its severities)."""
+    from rctad.evaluation.robustness import robustness_summary
+    baseline = _load_baseline(baseline_dir) if baseline_dir else None
+    clean = runs.get("clean", {}).get("metrics", {})
+    table = {}
+    for name, path in GRID_METRICS.items():
+        base_grid = _by_corruption(baseline, path) if baseline else None
+        table[name] = (_value(clean, path), _by_corruption(runs, path), base_grid)
+    aurocs = {}
+    for c, by_sev in _by_corruption(runs, ("reliability", "auroc")).items():
+        vals = [v for v in by_sev.values() if v is not None]
+        aurocs[c] = sum(vals) / len(vals) if vals else None
+    return robustness_summary(table, baseline_dir, aurocs)
+
+
+def _load_baseline(path: str) -> dict:
+    import json
+    from rctad.errors import UserError
+    grid = Path(path) / "grid.json"
+    if not grid.is_file():
+        raise UserError(f"--baseline '{path}' is not a corruption-grid directory (no grid.json); run `rctad eval --corrupt ...` for the baseline first")
+    conds = json.loads(grid.read_text())["conditions"]
+    return {t: {"metrics": json.loads((Path(path) / c["dir"] / "metrics.json").read_text()), "corruption": c["corruption"]}
+            for t, c in conds.items()}

@@ -1,0 +1,181 @@
+"""`rctad eval`: run a checkpoint over a split, clean or under a corruption schedule, into a run
+directory (docs/interfaces.md §4): config.toml, predictions/, metrics.json, reliability.csv.
+
+The loop plays the split's scenes in order as parallel streams (the model's temporal state carried
+and reset at scene starts, exactly as in training), decodes every sample's outputs, writes the
+prediction files and then scores them with `score_predictions`, the same code `rctad score` runs:
+every number in metrics.json is recomputed from what is on disk. Under torchrun the scenes are
+sharded over ranks and the predictions gathered on rank 0.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from rctad.config import Config, as_overrides, build_config, config_from_dict, to_toml
+from rctad.errors import UserError
+from rctad.evaluation.outputs import SamplePrediction, decode_sample
+from rctad.utils.io import atomic_write_json, atomic_write_text
+
+RELIABILITY_COLUMNS = ("scene", "frame", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
+                       "R", "route", "iters", "corruption", "corrupted")
+
+
+@dataclass
+class EvalRequest:
+    checkpoint: Path
+    out: Path
+    dataroot: str | None = None
+    version: str | None = None
+    split: str | None = None
+    overrides: list[str] = field(default_factory=list)   # inference-time switches, e.g. rca.tau=0.75
+    corruption: object | None = None                      # rctad.corruptions.schedule.Schedule
+    corruption_info: dict | None = None                   # how the schedule was asked for (for metrics.json)
+    seed: int = 0
+    device: str = "auto"
+    batch_size: int = 1
+    name: str | None = None
+
+
+def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.device):
+    """Checkpoint -> (model in eval mode, its config with the inference-time overrides applied)."""
+    from rctad.model import build_model
+    from rctad.train.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(checkpoint)
+    trained = config_from_dict(ckpt["config"])
+    cfg = build_config(trained.preset, overrides=as_overrides(trained) + list(overrides))
+    model = build_model(cfg)
+    model.load_state_dict(ckpt["model"])
+    return model.to(device).eval(), cfg
+
+
+def evaluate(req: EvalRequest) -> dict:
+    """One evaluation (one condition) into `req.out`; returns the metrics dict written there."""
+    from rctad.evaluation.predictions import score_predictions, write_predictions
+    from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
+    from rctad.train.distributed import init_distributed
+
+    info = init_distributed(req.device)
+    torch.manual_seed(req.seed)
+    model, cfg = load_model_for_eval(Path(req.checkpoint), _data_overrides(req), info.device)
+    dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
+    split = req.split or cfg.data.val_split
+    records = split_records(cfg, dataroot, split)
+    stream = build_eval_stream(cfg, dataroot, records, batch_size=req.batch_size, corruption=req.corruption,
+                               seed=req.seed, rank=info.rank, world=info.world)
+    t0 = time.monotonic()
+    predictions = _run_model(model, stream, info.device)
+    predictions = _gather(predictions, info)
+    if not info.is_main:
+        return {}
+    out = Path(req.out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.toml", to_toml(cfg))
+    write_predictions(out / "predictions", predictions, records)
+    metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split)
+    metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
+    metrics["reliability"] = reliability_summary(predictions)
+    atomic_write_text(out / "reliability.csv", reliability_csv(predictions, req.corruption_info))
+    atomic_write_json(out / "metrics.json", metrics)
+    return metrics
+
+
+def _data_overrides(req: EvalRequest) -> list[str]:
+    extra = list(req.overrides)
+    if req.dataroot:
+        extra.append(f"data.dataroot={req.dataroot}")
+    if req.version:
+        extra.append(f"data.version={req.version}")
+    return extra
+
+
+@torch.no_grad()
+def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
+    state = model.init_state(stream.batch_size)
+    preds: list[SamplePrediction] = []
+    frame_of: dict[int, int] = {}
+    for batch in stream:
+        batch = _to(batch, device)
+        out, state = model(batch, state)
+        for b in range(len(batch["sample_token"])):
+            if not bool(batch["valid"][b]):
+                continue
+            frame_of[b] = 0 if bool(batch["is_first"][b]) else frame_of.get(b, 0) + 1
+            preds.append(decode_sample(out, batch, b, frame_of[b]))
+    return preds
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    if device.type == "cpu":
+        return batch
+    return {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+
+
+def _gather(preds: list[SamplePrediction], info) -> list[SamplePrediction]:
+    if info.world == 1:
+        return preds
+    import torch.distributed as dist
+    parts: list = [None] * info.world if info.is_main else None
+    dist.gather_object(preds, parts, dst=0)
+    if not info.is_main:
+        return []
+    merged = [p for part in parts for p in part]
+    return sorted(merged, key=lambda p: (p.scene_name, p.frame_index))
+
+
+def _run_info(req: EvalRequest, cfg: Config, dataroot: Path, split: str, device, wall_s: float) -> dict:
+    return {
+        "name": req.name or Path(req.out).name, "checkpoint": str(req.checkpoint), "preset": cfg.preset,
+        "version": cfg.data.version, "split": split, "dataroot": str(dataroot), "seed": req.seed,
+        "device": str(device), "corruption": req.corruption_info, "wall_s": round(wall_s, 2),
+        "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
+        "variant": {"rca": cfg.rca.enabled, "filo": cfg.rca.filo, "tau": cfg.rca.tau,
+                    "alphas": list(cfg.rca.alphas), "max_iters": cfg.rca.max_iters,
+                    "planner": cfg.planner.enabled, "temporal_lstm": cfg.planner.temporal_lstm},
+    }
+
+
+def reliability_summary(preds: list[SamplePrediction]) -> dict:
+    rows = [p.reliability for p in preds if p.reliability]
+    if not rows:
+        return {"mean_R": None, "mean_iters": None, "routes": {}, "auroc": None}
+    routes: dict[str, int] = {}
+    for r in rows:
+        routes[str(r.get("route"))] = routes.get(str(r.get("route")), 0) + 1
+    from rctad.evaluation.robustness import reliability_auroc
+    corrupted = [any(p.corrupted) for p in preds if p.reliability]
+    return {
+        "mean_R": float(sum(float(r["R"]) for r in rows) / len(rows)),
+        "mean_iters": float(sum(float(r.get("iters", 0)) for r in rows) / len(rows)),
+        "routes": routes,
+        "auroc": reliability_auroc([float(r["R"]) for r in rows], corrupted),
+    }
+
+
+def reliability_csv(preds: list[SamplePrediction], corruption_info: dict | None) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(RELIABILITY_COLUMNS)
+    name = corruption_info.get("type", "") if corruption_info else ""
+    for p in preds:
+        r = p.reliability
+        writer.writerow([p.scene_name, p.frame_index, p.sample_token,
+                         *(_fmt(r.get(k)) for k in ("iou", "conf", "entropy", "stability", "clarity", "R")),
+                         r.get("route", ""), r.get("iters", ""), name, int(any(p.corrupted))])
+    return buf.getvalue()
+
+
+def _fmt(v) -> str:
+    return "" if v is None else f"{float(v):.5f}"
+
+
+def check_checkpoint_arg(checkpoint: str | None) -> Path:
+    if not checkpoint:
+        raise UserError("--checkpoint is required: pass a final.pt written by `rctad train`")
+    return Path(checkpoint)

@@ -1,0 +1,77 @@
+"""Console summaries of metrics.json / robustness.json, and scoring of saved predictions."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from rctad.errors import UserError
+from rctad.utils.io import atomic_write_json
+
+
+def parse_severities(text: str) -> tuple[int, ...]:
+    if text.strip().lower() == "all":
+        return (1, 2, 3, 4, 5)
+    try:
+        values = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        values = ()
+    if not values or any(v < 1 or v > 5 for v in values):
+        raise UserError(f"--severity must be 1..5, a list like 1,3,5, or 'all'; got '{text}'")
+    return values
+
+
+def _get(d: dict | None, *keys):
+    for k in keys:
+        if not isinstance(d, dict) or d.get(k) is None:
+            return None
+        d = d[k]
+    return d
+
+
+def _f(v, digits: int = 3) -> str:
+    return "-" if v is None else f"{float(v):.{digits}f}"
+
+
+def format_metrics(m: dict) -> str:
+    """A few lines a person reads after `rctad eval`: the headline of every task, protocol named."""
+    plan = m.get("planning") or {}
+    lines = [
+        f"detection  mAP {_f(_get(m, 'detection', 'mAP'))}  NDS {_f(_get(m, 'detection', 'NDS'))}   [{_get(m, 'detection', 'protocol') or '-'}]",
+        f"tracking   AMOTA {_f(_get(m, 'tracking', 'AMOTA'))}  AMOTP {_f(_get(m, 'tracking', 'AMOTP'))}  IDS {_get(m, 'tracking', 'IDS') if _get(m, 'tracking', 'IDS') is not None else '-'}",
+        f"segment.   mIoU {_f(_get(m, 'segmentation', 'mIoU'))}",
+        f"mapping    mAP {_f(_get(m, 'mapping', 'mAP'))}",
+        f"motion     car minADE {_f(_get(m, 'motion', 'car', 'minADE'))}  ped minADE {_f(_get(m, 'motion', 'pedestrian', 'minADE'))}",
+        f"planning   L2 avg {_f(_get(plan, 'L2', 'avg'))} m  collision avg {_f(_get(plan, 'collision', 'avg'), 2)} %   [{plan.get('protocol', '-')}]"
+        + (f"   const-velocity L2 avg {_f(_get(plan, 'baseline_cv', 'L2', 'avg'))} m" if _get(plan, 'baseline_cv') else ""),
+        f"RCA        mean R {_f(_get(m, 'reliability', 'mean_R'))}  mean iters {_f(_get(m, 'reliability', 'mean_iters'), 2)}  routes {_get(m, 'reliability', 'routes') or {}}",
+    ]
+    return "\n".join(lines)
+
+
+def format_robustness(r: dict) -> str:
+    lines = []
+    for metric, block in (r.get("metrics") or {}).items():
+        if isinstance(block, dict):
+            lines.append(f"{metric}: mRR {_f(block.get('mRR'))}  mCE {_f(block.get('mCE'))}")
+    auroc = r.get("auroc") or {}
+    if auroc:
+        lines.append("AUROC of 1 - R_t: " + ", ".join(f"{k} {_f(v)}" for k, v in auroc.items()))
+    return "\n".join(lines) or "no robustness numbers (only a clean run?)"
+
+
+def score_saved(predictions: str, dataroot: str | None, version: str, split: str, out: str | None) -> dict:
+    from rctad.config import build_config
+    from rctad.evaluation.predictions import score_predictions
+    from rctad.pipeline import ensure_dataroot, split_records
+
+    pred_dir = Path(predictions)
+    if (pred_dir / "predictions").is_dir():
+        pred_dir = pred_dir / "predictions"
+    if not pred_dir.is_dir():
+        raise UserError(f"predictions folder '{predictions}' does not exist; pass a run's predictions/ directory")
+    cfg = build_config("tiny", overrides={"data.version": version, **({"data.dataroot": dataroot} if dataroot else {})})
+    root = ensure_dataroot(cfg.data, announce=True)
+    records = split_records(cfg, root, split)
+    metrics = score_predictions(pred_dir, records, root, version, split)
+    if out:
+        atomic_write_json(Path(out), metrics)
+    return metrics
