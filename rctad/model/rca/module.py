@@ -1,0 +1,185 @@
+"""RCA: Reliable Context Awareness, Algorithm 1 run step by step on one stream slot.
+
+Per frame and slot (f_t (C, H, W) from the BEV encoder):
+  step 0  memory ages by one frame;
+  step 1  `score`: the five cues of f_t (cues.py, via the cheap cue heads) and R_t (Eq. 2);
+  step 2  `route`: first frame of a scene (empty bank) -> "first"; R_t >= tau -> "reliable": f_t goes
+          to the bank unchanged, M_t = M_{t-1};
+  step 3  `meta_update`: for k = 1..K_r blend with the warped argmax-R bank frame (Eq. 3-4), re-score
+          (Eq. 2) and stop at R >= tau ("repaired"); otherwise take the warped best history
+          ("fallback"). f~_t is pushed into the FILO buffer (Eq. 5) and stored in the bank;
+  step 4  `maintain`: FILO eviction, promotion and decay;
+  step 5  `aggregate`: Eq. 7 over f~_t and the warped memory, then Eq. 8 channel attention.
+Decisions (routing, loop exit) are not differentiable; the blend of Eq. 4, Eq. 7 and Eq. 8 are.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import torch
+from torch import nn
+
+from rctad.config import Config
+from rctad.geometry import BevGrid
+from rctad.model.rca import cues as C
+from rctad.model.rca.bank import MemoryBank, ReliabilityGate
+from rctad.model.rca.filo import FiloBuffer, decay_weight
+from rctad.model.rca.fusion import ChannelAttention, reliability_fusion
+from rctad.model.rca.score import blend_weight, reliability_score
+from rctad.model.rca.warp import cell_centers, delta_pose_between, warp_bev
+
+CueFn = Callable[[torch.Tensor], dict]   # (1, C, H, W) BEV -> {"seg_logits", "heatmap", "det_logits"} (each or None)
+CUE_KEYS = ("iou", "conf", "entropy", "stability", "clarity")
+
+
+@dataclass
+class RcaSlot:
+    """RCA's state for one stream slot: short-term buffer, long-term bank, previous occupancy."""
+
+    buffer: FiloBuffer
+    bank: MemoryBank
+    prev_occ: torch.Tensor | None = None      # (K, H, W) occupancy of the previous frame's output
+    prev_pose: torch.Tensor | None = None     # (4, 4) float64 ego-to-global of that frame
+
+    @staticmethod
+    def create(cfg: Config) -> "RcaSlot":
+        return RcaSlot(FiloBuffer(cfg.rca.capacity, cfg.rca.decay_beta), MemoryBank(cfg.rca.bank_size))
+
+    def reset(self) -> None:
+        self.buffer.reset()
+        self.bank.reset()
+        self.prev_occ = self.prev_pose = None
+
+    def detach_(self) -> None:
+        self.buffer.detach_()
+        self.bank.detach_()
+        if self.prev_occ is not None:
+            self.prev_occ = self.prev_occ.detach()
+
+
+@dataclass
+class FrameContext:
+    """What RCA needs of the current frame besides f_t (one slot)."""
+
+    images: torch.Tensor                      # (cams, 3, H, W) normalised
+    pose: torch.Tensor                        # (4, 4) float64 ego-to-global
+    cue_fn: CueFn
+    track_xy: torch.Tensor | None = None      # (N, 2) tracks propagated to this frame (ego metres)
+    clarity: float | None = None              # P_t, computed once per frame
+    trace: dict = field(default_factory=dict)
+
+
+class RCA(nn.Module):
+    """Reliable Context Awareness (Section III-B, Algorithm 1). Parameters: CA (Eq. 8), gate g (Eq. 6)."""
+
+    def __init__(self, cfg: Config):
+        super().__init__()
+        self.cfg = cfg
+        self.grid = BevGrid(cfg.data.bev_range, tuple(cfg.data.bev_hw))
+        self.channel_attention = ChannelAttention(cfg.model.embed)
+        self.gate = ReliabilityGate()
+        res = max(self.grid.resolution)
+        self.match_radius = max(2.0, 1.5 * res)
+        self.register_buffer("cell_xy", cell_centers(self.grid), persistent=False)
+
+    # ---- step 1 ---------------------------------------------------------------------------------
+    def cues(self, f: torch.Tensor, slot: RcaSlot, ctx: FrameContext) -> dict:
+        """The five Eq. 2 cues of a candidate feature f (C, H, W) (None where unavailable)."""
+        with torch.no_grad():
+            heads = ctx.cue_fn(f.detach()[None])
+            seg = heads.get("seg_logits")
+            heat = heads.get("heatmap")
+            det = heads.get("det_logits")
+            seg = None if seg is None else seg[0]
+            heat = None if heat is None else heat[0]
+            iou = None
+            if seg is not None and slot.prev_occ is not None:
+                prev, mask = self.warp_to(slot.prev_occ, slot.prev_pose, ctx.pose, with_mask=True)
+                iou = C.iou_cue(C.occupancy(seg), prev, mask)
+            stability = None
+            if heat is not None and ctx.track_xy is not None:
+                det_xy = C.peak_positions(heat, self.cfg.model.num_queries,
+                                          self.cfg.model.track_new_threshold, self.cell_xy)
+                stability = C.stability_cue(ctx.track_xy.to(det_xy.device), det_xy, self.match_radius)
+            if ctx.clarity is None:
+                ctx.clarity = C.clarity_cue(ctx.images)
+            return {"iou": iou,
+                    "conf": C.conf_cue(heat, None if det is None else det[0], self.cfg.rca.topk_conf),
+                    "entropy": C.entropy_cue(seg), "stability": stability, "clarity": ctx.clarity}
+
+    def score(self, cues: dict) -> float:
+        """Eq. 2 on a cue dict."""
+        return float(reliability_score(*(cues[k] for k in CUE_KEYS), alphas=self.cfg.rca.alphas))
+
+    # ---- helpers --------------------------------------------------------------------------------
+    def warp_to(self, feature: torch.Tensor, pose_from: torch.Tensor, pose_to: torch.Tensor,
+                with_mask: bool = False):
+        """Warp(f, delta pose): (C, H, W) stored at pose_from -> current frame at pose_to."""
+        delta = delta_pose_between(pose_from, pose_to).to(feature.device)[None]
+        out = warp_bev(feature[None], delta, self.grid, return_mask=with_mask)
+        return (out[0][0], out[1][0]) if with_mask else out[0]
+
+    # ---- step 3 ---------------------------------------------------------------------------------
+    def meta_update(self, f_t: torch.Tensor, r_t: float, slot: RcaSlot, ctx: FrameContext):
+        """Bounded meta-update (Eq. 3-4): returns (f~_t, R~_t, route, iterations)."""
+        f_k, r_k, warped, best = f_t, r_t, None, None
+        for k in range(1, self.cfg.rca.max_iters + 1):
+            m_star = slot.bank.best()                                         # Eq. 3
+            if m_star is not best:
+                best, warped = m_star, self.warp_to(m_star.feature, m_star.pose, ctx.pose)
+            lam = blend_weight(r_k, best.reliability)                         # Eq. 4, lambda^(k)
+            f_k = lam * f_k + (1.0 - lam) * warped                            # Eq. 4, f_t^(k)
+            r_k = self.score(self.cues(f_k, slot, ctx))                       # re-score by Eq. 2
+            ctx.trace.setdefault("R_iters", []).append(r_k)
+            if r_k >= self.cfg.rca.tau:
+                return f_k, r_k, "repaired", k
+        best = slot.bank.best()
+        fallback = self.warp_to(best.feature, best.pose, ctx.pose)            # historical fallback
+        return fallback, best.reliability, "fallback", self.cfg.rca.max_iters
+
+    # ---- step 5 ---------------------------------------------------------------------------------
+    def aggregate(self, f_acc: torch.Tensor, r_acc: float, slot: RcaSlot, ctx: FrameContext,
+                  exclude: list = ()) -> torch.Tensor:
+        """Eq. 7 over f~_t and the warped memory members, then Eq. 8: returns F_final (C, H, W)."""
+        feats, poses, rel = [], [], []
+        if self.cfg.rca.filo:
+            for e in slot.buffer.entries:
+                if not any(e is x for x in exclude):
+                    feats.append(e.feature), poses.append(e.pose), rel.append(e.reliability * e.weight)
+        for m in slot.bank.frames:
+            if not any(m is x for x in exclude):
+                feats.append(m.feature), poses.append(m.pose)
+                rel.append(m.reliability * decay_weight(m.age, self.cfg.rca.decay_beta))
+        members, weights = [f_acc[None]], [r_acc]
+        if feats:
+            delta = torch.stack([delta_pose_between(p, ctx.pose) for p in poses]).to(f_acc.device)
+            members.append(warp_bev(torch.stack(feats), delta, self.grid))  # (N, C, H, W)
+            weights += rel
+        fused = reliability_fusion(torch.cat(members), torch.tensor(weights, device=f_acc.device))
+        return self.channel_attention(fused[None], f_acc[None])[0]           # Eq. 8
+
+    # ---- Algorithm 1 ----------------------------------------------------------------------------
+    def forward(self, f_t: torch.Tensor, slot: RcaSlot, ctx: FrameContext) -> tuple[torch.Tensor, dict]:
+        """Algorithm 1 on one slot: f_t (C, H, W) -> (F_final (C, H, W), trace)."""
+        slot.buffer.tick()                                                    # step 0: ageing
+        slot.bank.tick()
+        cues = self.cues(f_t, slot, ctx)                                      # step 1
+        r_t = self.score(cues)
+        trace = dict(cues, R=r_t, iters=0)
+        ctx.trace = trace
+        exclude: list = []                                                    # this frame's own entries
+        if len(slot.bank) == 0:                                               # step 2: nothing to repair with
+            f_acc, r_acc, route = f_t, r_t, "first"
+        elif r_t >= self.cfg.rca.tau:                                         # step 2: reliable, M_t = M_{t-1}
+            f_acc, r_acc, route = f_t, r_t, "reliable"
+        else:                                                                 # step 3
+            f_acc, r_acc, route, trace["iters"] = self.meta_update(f_t, r_t, slot, ctx)
+            if self.cfg.rca.filo:
+                exclude.append(slot.buffer.push(f_acc, r_acc, ctx.pose))      # Eq. 5
+        exclude.append(slot.bank.store(f_acc, r_acc, ctx.pose))              # reliable: f_t unchanged
+        if self.cfg.rca.filo:                                                 # step 4
+            slot.buffer.maintain()
+        final = self.aggregate(f_acc, r_acc, slot, ctx, exclude)              # step 5
+        trace.update(route=route, R_final=r_acc)
+        return final, trace
