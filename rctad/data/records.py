@@ -57,3 +57,4 @@ class SampleRecord:
     command: int                # index into COMMANDS, from the GT future (metrics.md rule)
     polylines: dict[str, list[np.ndarray]] = field(default_factory=dict)  # class -> [(P, 2)], P = map_points
     future_boxes: list[Boxes] = field(default_factory=list)  # boxes of the next T_plan samples, in this ego frame (collision GT)
+    seg: np.ndarray | None = None  # (len(SEG_CLASSES), Hb, Wb) bool BEV masks on the DataConfig grid (geometry.BevGrid)

@@ -1,0 +1,48 @@
+"""The corruption hook of the frame stream: the one place a corruption touches the images.
+
+A hook is `corrupt(images_bgr, record, frame_index, previous) -> (images, corrupted)`: six (H, W, 3)
+uint8 BGR images at the network size (after resize + crop, before normalisation), the frame's
+record, its index in its scene, and the images this stream delivered for the previous frame of the
+same scene (None at a scene start, on a resumed epoch's first step and after padding); it returns six
+images of the same shape and six flags saying which cameras it changed. Hooks must be picklable
+(DataLoader workers) and deterministic given their arguments.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from typing import Callable, Optional
+
+import numpy as np
+
+from rctad.data.records import SampleRecord
+from rctad.errors import UserError
+
+CorruptFn = Callable[[list, SampleRecord, int, Optional[list]], tuple[list, list]]
+
+
+class ScheduleCorruption:
+    """Adapter from `rctad.corruptions.schedule.apply_schedule` to the hook signature."""
+
+    def __init__(self, schedule, records: list[SampleRecord]):
+        self.schedule = schedule
+        self.num_frames = dict(Counter(r.scene_name for r in records))  # frames per scene
+
+    def __call__(self, images, record: SampleRecord, frame_index: int, previous):
+        from rctad.corruptions.schedule import apply_schedule
+        out = apply_schedule(images, self.schedule, record.scene_name, frame_index,
+                             self.num_frames[record.scene_name], previous)
+        return out
+
+
+def apply_hook(hook: CorruptFn | None, images: list[np.ndarray], record: SampleRecord, previous):
+    """Run a hook (or none) and check what it hands back."""
+    if hook is None:
+        return images, [False] * len(images)
+    out, flags = hook(images, record, record.index_in_scene, previous)
+    out, flags = list(out), [bool(f) for f in flags]
+    if len(out) != len(images) or len(flags) != len(images):
+        raise UserError(f"corruption hook returned {len(out)} images / {len(flags)} flags, expected {len(images)}")
+    for a, b in zip(out, images):
+        if a.shape != b.shape or a.dtype != np.uint8:
+            raise UserError(f"corruption hook returned an image of {a.shape} {a.dtype}; expected {b.shape} uint8")
+    return out, flags
