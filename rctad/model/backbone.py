@@ -148,12 +148,6 @@ def _init_weights(model: nn.Module) -> None:
         elif isinstance(m, nn.BatchNorm2d):
             nn.init.ones_(m.weight)
             nn.init.zeros_(m.bias)
-    # zero-init the last BN of each residual branch: every block starts as the identity
-    for m in model.modules():
-        if isinstance(m, Bottleneck):
-            nn.init.zeros_(m.bn3.weight)
-        elif isinstance(m, BasicBlock):
-            nn.init.zeros_(m.bn2.weight)
 
 
 def load_torchvision_weights(model: ResNet, path: str | Path) -> None:

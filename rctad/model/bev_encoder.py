@@ -94,23 +94,32 @@ class SpatialCrossAttention(nn.Module):
     def forward(self, query: torch.Tensor, feats: list[torch.Tensor], ref_uv: torch.Tensor,
                 valid: torch.Tensor) -> torch.Tensor:
         """query (B, Q, C) with position added; feats per level (B, N, C, H_l, W_l);
-        ref_uv (B, N, Q, Z, 2); valid (B, N, Q, Z) bool -> (B, Q, C)."""
+        ref_uv (B, N, Q, Z, 2); valid (B, N, Q, Z) bool -> (B, Q, C).
+
+        Each camera only processes the queries it sees (gathered, padded to the busiest camera's
+        count S), as BEVFormer does: a query is seen by one or two of the six cameras."""
         b, q, c = query.shape
         n_cam = feats[0].shape[1]
         h, lv, z, p = self.heads, self.levels, self.heights, self.points
-        off = self.offsets(query).view(b, 1, q, h, lv, z, p, 2)
-        aw = self.attn(query).view(b, q, h, lv * z * p).softmax(-1).view(b, 1, q, h, lv, z, p)
-        aw = aw * valid[:, :, :, None, None, :, None].to(aw.dtype)          # (B, N, Q, h, L, Z, P)
-        sizes = [f.shape[-2:] for f in feats]
-        norm = torch.stack([query.new_tensor([2.0 / w_, 2.0 / h_]) for h_, w_ in sizes])  # (L, 2)
-        locs = ref_uv[:, :, :, None, None, :, None, :] + off * norm[None, None, None, None, :, None, None, :]
+        hits = valid.any(-1)                                                 # (B, N, Q)
+        s = max(1, int(hits.sum(-1).max()))
+        idx = torch.argsort(hits.to(torch.int8), dim=-1, descending=True, stable=True)[..., :s].contiguous()  # (B, N, S)
+        sel = hits.gather(-1, idx)                                           # (B, N, S)
+        q_sel = query.gather(1, idx.view(b, n_cam * s, 1).expand(-1, -1, c)).view(b, n_cam, s, c)
+        uv = ref_uv.gather(2, idx[..., None, None].expand(-1, -1, -1, z, 2))   # (B, N, S, Z, 2)
+        ok = valid.gather(2, idx[..., None].expand(-1, -1, -1, z)) & sel[..., None]  # (B, N, S, Z)
+        off = self.offsets(q_sel).view(b, n_cam, s, h, lv, z, p, 2)
+        aw = self.attn(q_sel).view(b, n_cam, s, h, lv * z * p).softmax(-1).view(b, n_cam, s, h, lv, z, p)
+        aw = aw * ok[:, :, :, None, None, :, None].to(aw.dtype)             # no weight on unseen points
+        norm = torch.stack([query.new_tensor([2.0 / f.shape[-1], 2.0 / f.shape[-2]]) for f in feats])  # (L, 2)
+        locs = uv[:, :, :, None, None, :, None, :] + off * norm[:, None, None, :]  # (B, N, S, h, L, Z, P, 2)
         values = [self.value_proj(f.flatten(3).transpose(-1, -2))            # (B, N, HW, C)
                   .transpose(-1, -2).reshape(b * n_cam, h, c // h, *f.shape[-2:]) for f in feats]
-        locs = locs.reshape(b * n_cam, q, h, lv, z * p, 2)
-        aw = aw.expand(b, n_cam, q, h, lv, z, p).reshape(b * n_cam, q, h, lv, z * p)
-        sampled = deformable_sample(values, locs, aw).view(b, n_cam, q, c)
-        hits = valid.any(-1).to(query.dtype)                                 # (B, N, Q)
-        out = sampled.sum(1) / hits.sum(1).clamp(min=1.0).unsqueeze(-1)      # mean over seeing cameras
+        sampled = deformable_sample(values, locs.reshape(b * n_cam, s, h, lv, z * p, 2),
+                                    aw.reshape(b * n_cam, s, h, lv, z * p))  # (B*N, S, C)
+        sampled = sampled.reshape(b, n_cam * s, c) * sel.reshape(b, n_cam * s, 1).to(query.dtype)
+        out = query.new_zeros(b, q, c).scatter_add(1, idx.view(b, n_cam * s, 1).expand(-1, -1, c), sampled)
+        out = out / hits.sum(1).clamp(min=1).unsqueeze(-1).to(query.dtype)  # mean over seeing cameras
         return self.out_proj(out)
 
 
@@ -157,7 +166,7 @@ class BevEncoder(nn.Module):
         super().__init__()
         m = cfg.model
         self.dim, self.hw = m.embed, tuple(cfg.data.bev_hw)
-        self.backbone = ResNet(m.backbone_depth, out_indices=(1, 2, 3), frozen_bn=bool(m.pretrained))
+        self.backbone = ResNet(m.backbone_depth, out_indices=(1, 2, 3), frozen_bn=bool(getattr(m, "norm_eval", False)))
         if m.pretrained:
             load_torchvision_weights(self.backbone, m.pretrained)
         self.neck = FPN(self.backbone.out_channels, m.embed, num_outs=m.fpn_levels)

@@ -59,7 +59,7 @@ def polyline_orders(points: torch.Tensor) -> torch.Tensor:
     n, p, _ = points.shape
     s = 2 * (p - 1)
     if n == 0:
-        return points.new_zeros(0, s, p, 2)
+        return points.new_zeros(0, max(1, s), p, 2)
     out = []
     for line in points:
         if (line[0] - line[-1]).abs().max() < CLOSED_TOL:
