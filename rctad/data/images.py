@@ -34,7 +34,7 @@ class ImageTransform:
     def reduction(self) -> int:
         """Largest libjpeg reduction whose output is still at least the scaled size."""
         sh, sw = self.scaled_hw
-        return max(f for f in _REDUCED if -(-self.src_hw[0] // f) >= sh and -(-self.src_hw[1] // f) >= sw)
+        return max((f for f in _REDUCED if -(-self.src_hw[0] // f) >= sh and -(-self.src_hw[1] // f) >= sw), default=1)
 
     @property
     def scaled_hw(self) -> tuple[int, int]:
@@ -76,7 +76,8 @@ class ImageTransform:
         """Decoded (h, w, 3) uint8 (already reduced) -> (H, W, 3) uint8."""
         sh, sw = self.scaled_hw
         if decoded.shape[:2] != (sh, sw):
-            decoded = cv2.resize(decoded, (sw, sh), interpolation=cv2.INTER_AREA)
+            shrink = decoded.shape[1] > sw
+            decoded = cv2.resize(decoded, (sw, sh), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
         top = self.top
         if top >= 0:
             return decoded[top:top + self.dst_hw[0]]
