@@ -92,3 +92,11 @@ def test_agents_from_json_reads_interfaces_format():
     agents = agents_from_json([{"center": [1, 2], "score": 0.5, "label": PED,
                                 "trajectories": np.zeros((6, 12, 2)).tolist(), "mode_scores": [1 / 6] * 6}])
     assert agents[0].label == "pedestrian" and agents[0].trajectories.shape == (6, 12, 2)
+
+
+def test_gt_without_any_future_step_is_neither_hit_nor_false_positive():
+    masks = np.ones((2, 12), bool)
+    masks[1] = False  # the second car has left the scene: no annotated future
+    rec = make_record("a", [[10, 0], [20, 0]], [CAR, CAR], masks=masks)
+    d = evaluate_motion([rec], {"a": gt_predictions(rec)}).to_dict()["car"]
+    assert (d["num_gt"], d["num_tp"], d["num_fp"]) == (1, 2, 0) and d["EPA"] == 1.0 and d["minADE"] == 0.0

@@ -20,6 +20,11 @@ UniAD / ViP3D / SparseDrive:
 * EPA (ViP3D): a second greedy pass in the same order; a prediction hits when the nearest unmatched GT
   is within 2.0 m and the min-mode error at that GT's last annotated step (at most step 12) is < 2.0 m.
   EPA = (hits - 0.5 * FP of the first pass) / number of GT agents of the group.
+* A GT agent with no annotated future step (e.g. at the last key frame of a scene) cannot be scored for
+  motion: it still takes part in matching (so a prediction on it is not a false positive), but it is
+  neither a hit nor counted in the EPA denominator nor in the errors. (SparseDrive's code keeps such
+  agents in the denominator, where no prediction can hit them, so even perfect predictions score
+  EPA < 1; we leave them out and say so here.)
 """
 from __future__ import annotations
 
@@ -148,7 +153,7 @@ class MotionResult:
 def _score_group(samples: list[tuple[list[_GT], list[AgentPrediction]]]) -> GroupMotionResult:
     order = sorted(((p.score, s, k) for s, (_, preds) in enumerate(samples) for k, p in enumerate(preds)),
                    key=lambda x: -x[0])  # stable: ties keep sample order
-    num_gt = sum(len(g) for g, _ in samples)
+    num_gt = sum(int(g.mask.any()) for gts, _ in samples for g in gts)  # agents with a scorable future
     taken = [set() for _ in samples]
     errors, fp = [], 0
     for _, s, k in order:  # first pass: detection matching
@@ -169,7 +174,7 @@ def _score_group(samples: list[tuple[list[_GT], list[AgentPrediction]]]) -> Grou
                 final_step_error(preds[k].trajectories, gts[j].future, gts[j].mask) < EPA_FDE_THRESHOLD:
             taken[s].add(j)
             hits += 1
-    num_tp = len(order) - fp
+    num_tp = len(order) - fp  # includes matches to GT without a future (not scored)
     arr = np.array(errors, dtype=float).reshape(-1, 3)
     mean = (lambda c: float(arr[:, c].mean())) if len(arr) else (lambda c: None)
     epa = (hits - 0.5 * fp) / num_gt if num_gt else None
