@@ -167,3 +167,11 @@ def test_synthetic_val_split_gt_reaches_map_nds_amota_one(small_dataroot):
     res = detection.evaluate_detection(det, str(small_dataroot), version, split)
     assert res.mAP >= 0.99 and res.NDS >= 0.99
     assert tracking.evaluate_tracking(trk, str(small_dataroot), version, split).AMOTA >= 0.99
+
+
+def test_a_malformed_submission_is_a_user_error(handmade_dataroot, hand_val):
+    from rctad.errors import UserError
+    det, _ = gt_submissions(hand_val)
+    det["results"][hand_val[0].token] = det["results"][hand_val[0].token][:1] * 501  # over the devkit's 500
+    with pytest.raises(UserError, match="devkit rejected"):
+        detection.evaluate_detection(det, str(handmade_dataroot), HANDMADE_VERSION, "hand_val")

@@ -121,3 +121,12 @@ def test_constant_velocity_baseline_uses_the_past_only():
 def test_no_countable_sample_gives_none_not_a_crash():
     d = P.evaluate_planning([make_record("b", STRAIGHT, mask=[False] * 6)], {}).to_dict()
     assert d["L2"]["1s"] is None and d["num_samples"] == 0
+
+
+def test_protocol_names_resolve_and_bad_ones_are_user_errors():
+    from rctad.errors import UserError
+    plan = STRAIGHT + np.stack([np.zeros(6), np.arange(6.0)], axis=1)
+    res = P.evaluate_planning([make_record("a", STRAIGHT)], {"a": plan}, protocol="uniad")
+    assert res.protocol == P.PROTOCOL_AT_T and res.to_dict()["L2"]["1s"] == pytest.approx(1.0)
+    with pytest.raises(UserError):
+        P.evaluate_planning([make_record("a", STRAIGHT)], {"a": plan}, protocol="mean")

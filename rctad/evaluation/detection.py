@@ -120,7 +120,7 @@ def evaluate_detection(submission: dict, dataroot: str, version: str, split: str
         n_boxes = devkit.count_boxes(sub)
         if n_boxes == 0:
             return empty_result(len(ds.sample_tokens), added, dropped, ds.eval_set)
-        with tempfile.TemporaryDirectory(prefix="rctad_det_") as tmp, devkit.quiet():
+        with tempfile.TemporaryDirectory(prefix="rctad_det_") as tmp, devkit.quiet("detection submission"):
             path = devkit.write_submission(sub, tmp)
             ev = DetectionEval(nusc, config_factory("detection_cvpr_2019"), path, ds.eval_set, tmp, verbose=False)
             metrics, _ = ev.evaluate()

@@ -136,10 +136,14 @@ def write_submission(submission: dict, folder: str) -> str:
 
 
 @contextlib.contextmanager
-def quiet() -> Iterator[None]:
-    """Swallow the devkit's progress bars and prints (exceptions still propagate)."""
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        yield
+def quiet(what: str) -> Iterator[None]:
+    """Swallow the devkit's progress bars and prints; its input assertions become one-line UserErrors."""
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            yield
+    except AssertionError as err:
+        raise UserError(f"the devkit rejected the {what}: {err or 'assertion failed'}; check the submission "
+                        f"format (docs/interfaces.md section 3)") from None
 
 
 def finite_or_none(x) -> float | None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from rctad.config import MAP_CLASSES
 from rctad.data.records import SampleRecord
@@ -50,8 +51,13 @@ def resample_polyline(points: np.ndarray, n: int = RESAMPLE_POINTS) -> np.ndarra
 
 def chamfer_matrix(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """(M, n, 2) and (N, n, 2) resampled polylines -> (M, N) symmetric Chamfer distances."""
-    d = np.linalg.norm(pred[:, None, :, None, :] - gt[None, :, None, :, :], axis=-1)  # (M, N, n, n)
-    return (d.min(axis=3).mean(axis=2) + d.min(axis=2).mean(axis=2)) / 2
+    m, n = pred.shape[:2]
+    flat = pred.reshape(-1, 2)  # (M * n, 2)
+    out = np.zeros((m, len(gt)))
+    for j, g in enumerate(gt):  # one GT at a time keeps memory at (M * n, n)
+        d = cdist(flat, g).reshape(m, n, -1)  # (M, n, n_gt)
+        out[:, j] = (d.min(axis=2).mean(axis=1) + d.min(axis=1).mean(axis=1)) / 2
+    return out
 
 
 def match_sample(scores: np.ndarray, dist: np.ndarray, threshold: float) -> np.ndarray:

@@ -31,6 +31,7 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from rctad.data.records import Boxes, SampleRecord
+from rctad.errors import UserError
 from rctad.geometry import box_footprint
 
 EGO_LENGTH = 4.084
@@ -92,9 +93,23 @@ def constant_velocity_plan(history: np.ndarray, history_mask: np.ndarray, steps:
     return velocity[None] * np.arange(1, steps + 1)[:, None]
 
 
+PROTOCOL_NAMES = {"vad": PROTOCOL_AVERAGED, "averaged": PROTOCOL_AVERAGED, "st-p3": PROTOCOL_AVERAGED,
+                  "uniad": PROTOCOL_AT_T, "at_t": PROTOCOL_AT_T, "at-t": PROTOCOL_AT_T,
+                  PROTOCOL_AVERAGED.lower(): PROTOCOL_AVERAGED, PROTOCOL_AT_T.lower(): PROTOCOL_AT_T}
+
+
+def resolve_protocol(name: str) -> str:
+    """'vad' (default, averaged) or 'uniad' (at t), or a full protocol name -> the protocol name."""
+    try:
+        return PROTOCOL_NAMES[str(name).strip().lower()]
+    except KeyError:
+        raise UserError(f"unknown planning protocol '{name}'; use 'vad' (averaged, default) or 'uniad' (at t)") from None
+
+
 def at_horizons(per_step: np.ndarray, protocol: str) -> dict[str, float]:
     """(T,) per-step means -> {"1s", "2s", "3s", "avg"} under the named protocol."""
     per_step = np.asarray(per_step, dtype=np.float64)
+    protocol = resolve_protocol(protocol)
     if protocol == PROTOCOL_AVERAGED:
         values = {k: float(per_step[:n].mean()) for k, n in HORIZONS.items()}
     elif protocol == PROTOCOL_AT_T:
@@ -184,6 +199,7 @@ class PlanningAccumulator:
         def mean(rows, scale=1.0):
             return np.mean(rows, axis=0) * scale if rows else np.full(self.steps, np.nan)
 
+        protocol = resolve_protocol(protocol)
         return PlanningResult(mean(self._l2), mean(self._col, 100.0), mean(self._cv_l2),
                               mean(self._cv_col, 100.0), len(self._l2), self.skipped, self.missing,
                               protocol, ego_status_input)

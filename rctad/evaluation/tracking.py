@@ -90,7 +90,7 @@ def evaluate_tracking(submission: dict, dataroot: str, version: str, split: str)
             return TrackingResult(w["amota"], w["amotp"], w["recall"], 0.0, len(ds.sample_tokens), 0, added,
                                   dropped, "rctad (empty submission: scored as the config's worst values, "
                                   "the devkit cannot run on it)", ds.eval_set)
-        with tempfile.TemporaryDirectory(prefix="rctad_trk_") as tmp, devkit.quiet():
+        with tempfile.TemporaryDirectory(prefix="rctad_trk_") as tmp, devkit.quiet("tracking submission"):
             path = devkit.write_submission(sub, tmp)
             ev = TrackingEval(cfg, path, ds.eval_set, tmp, ds.version, ds.dataroot, verbose=False)
             metrics, _ = ev.evaluate()
