@@ -72,6 +72,7 @@ class ModelConfig:
     track_new_threshold: float = 0.3
     motion_modes: int = 6
     plan_modes: int = 6
+    det_seg_head: bool = True       # Table VI: Detection and Segmentation Head on/off (off: no det/seg/track/motion outputs)
     heads: int = 8
 
 
@@ -86,6 +87,7 @@ class RCAConfig:
     bank_size: int = 6              # long-term bank entries (frames)
     decay_beta: float = 0.5         # w = exp(-beta * age)
     topk_conf: int = 10             # Conf_t: mean of the top-k detection scores
+    straight_through: bool = True   # training only: a fallback frame passes the gradient to f_t (value unchanged)
 
 
 @dataclass

@@ -11,6 +11,9 @@ Per frame and slot (f_t (C, H, W) from the BEV encoder):
   step 4  `maintain`: FILO eviction, promotion and decay;
   step 5  `aggregate`: Eq. 7 over f~_t and the warped memory, then Eq. 8 channel attention.
 Decisions (routing, loop exit) are not differentiable; the blend of Eq. 4, Eq. 7 and Eq. 8 are.
+The historical fallback carries no gradient to f_t (its value is detached history); while training with
+`rca.straight_through` (default) the identity gradient is passed to f_t instead, so that the encoder
+still learns on frames RCA does not trust (an untrained model trusts none).
 """
 from __future__ import annotations
 
@@ -175,6 +178,8 @@ class RCA(nn.Module):
             f_acc, r_acc, route = f_t, r_t, "reliable"
         else:                                                                 # step 3
             f_acc, r_acc, route, trace["iters"] = self.meta_update(f_t, r_t, slot, ctx)
+            if route == "fallback" and self.training and self.cfg.rca.straight_through:
+                f_acc = f_acc + (f_t - f_t.detach())                          # value: history; grad: to f_t
             if self.cfg.rca.filo:
                 exclude.append(slot.buffer.push(f_acc, r_acc, ctx.pose))      # Eq. 5
         exclude.append(slot.bank.store(f_acc, r_acc, ctx.pose))              # reliable: f_t unchanged
