@@ -175,3 +175,15 @@ def test_a_malformed_submission_is_a_user_error(handmade_dataroot, hand_val):
     det["results"][hand_val[0].token] = det["results"][hand_val[0].token][:1] * 501  # over the devkit's 500
     with pytest.raises(UserError, match="devkit rejected"):
         detection.evaluate_detection(det, str(handmade_dataroot), HANDMADE_VERSION, "hand_val")
+
+
+def test_score_predictions_rejects_a_folder_without_prediction_files(tmp_path, handmade_dataroot, hand_val):
+    from rctad.errors import UserError
+    with pytest.raises(UserError, match="does not exist"):
+        score_predictions(tmp_path / "nope", hand_val, handmade_dataroot, HANDMADE_VERSION, "hand_val")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(UserError, match="holds none of"):
+        score_predictions(tmp_path / "empty", hand_val, handmade_dataroot, HANDMADE_VERSION, "hand_val")
+    (tmp_path / "empty" / "planning.jsonl").write_text('{"sample_token": "x", "plan": null}\n')
+    with pytest.raises(UserError, match="plan of sample x"):
+        score_predictions(tmp_path / "empty", hand_val, handmade_dataroot, HANDMADE_VERSION, "hand_val")
