@@ -1,0 +1,142 @@
+"""Temporal Trajectory Planner (Section III-C, Eq. 9-12): small random tensors."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _model_batches import tiny_cfg  # noqa: E402
+
+from rctad.model.planner import GraphAttention, PlannerSlot, TemporalEncoder, TemporalTrajectoryPlanner
+from rctad.model.planning_loss import motion_state_labels, trajectory_loss, winner_mode
+
+
+def test_windowed_lstm_equals_lstm_over_the_whole_stream():
+    torch.manual_seed(0)
+    enc = TemporalEncoder(dim=8, history=3)
+    xs = torch.randn(7, 2, 8)                          # 7 frames, 2 modes
+    seq, outs = None, []
+    for t in range(7):
+        h, (seq,) = enc(xs[t][None], [seq])
+        outs.append(h[0])
+        assert len(seq.window) <= 2                    # history 3 = 2 stored + the current input
+    full, _ = enc.lstm(xs.transpose(0, 1))             # (2 modes, 7, 8) from a zero state
+    assert torch.allclose(torch.stack(outs), full.transpose(0, 1), atol=1e-5)
+
+
+def test_lstm_state_per_sequence_never_mixes():
+    torch.manual_seed(0)
+    enc = TemporalEncoder(dim=8, history=6)
+    a, b = torch.randn(4, 1, 8), torch.randn(4, 1, 8)
+    sa = sb = None
+    alone = None
+    for t in range(4):
+        h, (sa, sb) = enc(torch.stack([a[t], b[t]]), [sa, sb])
+        ha, (alone,) = enc(a[t][None], [alone])
+        assert torch.allclose(h[0], ha[0], atol=1e-6)
+
+
+def test_graph_attention_ignores_masked_keys():
+    torch.manual_seed(0)
+    layer = GraphAttention(16, 4, scale=10.0).eval()
+    q, q_xy = torch.randn(1, 3, 16), torch.randn(1, 3, 2)
+    kv, kv_xy = torch.randn(1, 4, 16), torch.randn(1, 4, 2)
+    mask = torch.tensor([[True, True, False, True]])
+    out = layer(q, q_xy, kv, kv_xy, mask)
+    kv2 = kv.clone()
+    kv2[0, 2] = 100.0
+    assert torch.allclose(out, layer(q, q_xy, kv2, kv_xy, mask), atol=1e-6)
+    assert not torch.allclose(out, layer(q, q_xy, kv2, kv_xy, torch.ones_like(mask)))
+
+
+def test_motion_state_rule():
+    dt, t = 0.5, 6
+    k = torch.arange(1, t + 1, dtype=torch.float32)
+    stopped = torch.zeros(t, 2)
+    cruise = torch.stack([5.0 * dt * k, torch.zeros(t)], -1)
+    accel = torch.stack([0.5 * 2.0 * (dt * k) ** 2 + 2.0 * dt * k, torch.zeros(t)], -1)   # a = 2 m/s^2
+    brake = torch.stack([8.0 * dt * k - 0.5 * 2.0 * (dt * k) ** 2, torch.zeros(t)], -1)
+    labels = motion_state_labels(torch.stack([stopped, cruise, accel, brake]), torch.ones(4, t, dtype=torch.bool))
+    assert labels.tolist() == [0, 1, 2, 2]
+    one = torch.zeros(1, t, dtype=torch.bool)
+    one[0, 0] = True
+    assert motion_state_labels(cruise[None], one).tolist() == [-1]
+
+
+def test_eq12_winner_take_all():
+    gt = torch.stack([torch.arange(1, 7).float(), torch.zeros(6)], -1)[None]           # (1, 6, 2)
+    traj = torch.stack([gt[0] + 3.0, gt[0] + 0.1, gt[0] - 2.0])[None].requires_grad_(True)  # (1, 3, 6, 2)
+    mask = torch.ones(1, 6, dtype=torch.bool)
+    assert winner_mode(traj, gt, mask).tolist() == [1]
+    logits = torch.zeros(1, 3, requires_grad=True)
+    states = torch.zeros(1, 3, 3, requires_grad=True)
+    loss = trajectory_loss(logits, traj, states, gt, mask, 0.5, 1.0, 0.2, 3)
+    assert loss["reg"].item() == pytest.approx(0.1, abs=1e-6)        # only the winner: 0.1 on x and on y
+    assert loss["cls"].item() == pytest.approx(torch.log(torch.tensor(3.0)).item(), abs=1e-6)
+    loss["total"].backward()
+    assert traj.grad[0, 0].abs().sum() == 0 and traj.grad[0, 1].abs().sum() > 0
+
+
+def _planner_inputs(cfg, b=2, q=5, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    c, (hb, wb) = cfg.model.embed, cfg.data.bev_hw
+    agents = {"feats": torch.randn(b, q, c, generator=g), "boxes": torch.randn(b, q, 9, generator=g) * 5,
+              "valid": torch.ones(b, q, dtype=torch.bool), "ids": torch.arange(q).expand(b, q).clone()}
+    m = cfg.model.num_map_queries
+    map_out = {"map_feats": torch.randn(b, m, c, generator=g), "map_points": torch.randn(b, m, 20, 2, generator=g)}
+    return (torch.randn(b, c, hb, wb, generator=g), torch.randn(b, 3, 2, generator=g),
+            torch.ones(b, 3, dtype=torch.bool), agents, map_out)
+
+
+def test_planner_shapes_and_history_state():
+    cfg = tiny_cfg()
+    torch.manual_seed(0)
+    planner = TemporalTrajectoryPlanner(cfg).eval()
+    bev, hist, hmask, agents, map_out = _planner_inputs(cfg)
+    slots = [PlannerSlot(), PlannerSlot()]
+    out = planner(bev, hist, hmask, slots, agents, map_out)
+    assert out["plan"].shape == (2, 3, cfg.data.plan_steps, 2)
+    assert out["motion"].shape == (2, 5, cfg.model.motion_modes, cfg.data.motion_steps, 2)
+    assert torch.allclose(out["motion_scores"].sum(-1), torch.ones(2, 5))
+    assert set(slots[0].agents) == set(range(5)) and slots[0].ego is not None
+    again = planner(bev, hist, hmask, slots, agents, map_out)            # the same frame, now with history
+    assert not torch.allclose(again["plan"], out["plan"])
+    slots[0].reset()
+    fresh = planner(bev, hist, hmask, [slots[0], PlannerSlot()], agents, map_out)
+    assert torch.allclose(fresh["plan"][0], out["plan"][0], atol=1e-5)   # reset = a new scene
+
+
+def test_temporal_lstm_off_uses_the_current_frame_only():
+    cfg = tiny_cfg(**{"planner.temporal_lstm": False})
+    torch.manual_seed(0)
+    planner = TemporalTrajectoryPlanner(cfg).eval()
+    assert not any(isinstance(m, torch.nn.LSTM) for m in planner.modules())
+    bev, hist, hmask, agents, map_out = _planner_inputs(cfg)
+    slots = [PlannerSlot(), PlannerSlot()]
+    first = planner(bev, hist, hmask, slots, agents, map_out)
+    second = planner(bev, hist, hmask, slots, agents, map_out)
+    assert torch.allclose(first["plan"], second["plan"]) and slots[0].ego is None
+
+
+def test_planner_off_decodes_without_eq9_eq10():
+    cfg = tiny_cfg(**{"planner.enabled": False})
+    planner = TemporalTrajectoryPlanner(cfg)
+    names = {n.split(".")[0] for n, _ in planner.named_parameters()}
+    assert not names & {"agent_temporal", "ego_temporal", "gnn", "agent_proj", "map_enc"}
+    bev, hist, hmask, agents, map_out = _planner_inputs(cfg)
+    out = planner(bev, hist, hmask, [PlannerSlot(), PlannerSlot()], agents, map_out)
+    assert out["plan"].shape[1] == 3 and "motion" in out
+
+
+def test_planner_without_agents_uses_map_and_bev():
+    cfg = tiny_cfg()
+    planner = TemporalTrajectoryPlanner(cfg).eval()
+    bev, hist, hmask, _, map_out = _planner_inputs(cfg)
+    out = planner(bev, hist, hmask, [PlannerSlot(), PlannerSlot()], None, map_out)
+    assert "motion" not in out and torch.isfinite(out["plan"]).all()
+    map2 = dict(map_out, map_feats=map_out["map_feats"] + 1.0)
+    out2 = planner(bev, hist, hmask, [PlannerSlot(), PlannerSlot()], None, map2)
+    assert not torch.allclose(out["plan"], out2["plan"])
