@@ -1,0 +1,135 @@
+"""The six cameras of one sample with the predicted boxes projected (rctad.geometry), and the
+corruption contact sheet drawn by `rctad.corruptions.sheet.contact_sheet` when that module exists."""
+from __future__ import annotations
+
+import importlib
+import os
+from pathlib import Path
+
+import cv2
+import matplotlib.pyplot as plt
+import numpy as np
+
+from rctad.geometry import apply_transform, box_corners, invert_transform, project_to_image
+from rctad.reports.dataroot import Box, Camera, submission_boxes
+from rctad.reports.fig_bev import CLASS_COLOURS, MIN_SCORE, bev_runs, pick_sample, sample_view
+from rctad.reports.figures import Figure, make_readable, save, slug
+from rctad.reports.predictions import read_submission
+from rctad.reports.runs import RunSet
+
+LAYOUT = (("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT"), ("CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"))
+EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
+
+
+def read_rgb(path: Path) -> np.ndarray | None:
+    """A JPEG as (H, W, 3) uint8 RGB, or None when unreadable."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    return None if img is None else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def project_box(box: Box, cam: Camera, hw: tuple[int, int]) -> np.ndarray | None:
+    """The 8 corners (8, 2) of a global box in `cam`'s pixels; None if any corner is behind the camera
+    or the box falls outside the image."""
+    corners = box_corners(box.center, box.wlh, box.yaw)                              # (8, 3) global
+    ego = apply_transform(invert_transform(cam.ego_to_global), corners)              # (8, 3) camera-time ego
+    uv, depth = project_to_image(ego, cam.cam_to_ego, cam.intrinsic)                 # (8, 2), (8,)
+    if np.any(depth < 0.5):
+        return None
+    h, w = hw
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    return uv if inside.any() else None
+
+
+def draw_cameras(images: dict[str, np.ndarray], cams: dict[str, Camera], boxes: list[Box], title: str,
+                 path: Path) -> Path:
+    h0, w0 = next(iter(images.values())).shape[:2]
+    fig, axes = plt.subplots(2, 3, figsize=(12, 12 * 2 * h0 / (3 * w0) + 0.6))
+    for row, names in zip(axes, LAYOUT):
+        for ax, name in zip(row, names):
+            ax.axis("off")
+            ax.set_title(name, fontsize=8)
+            if name not in images:
+                ax.text(0.5, 0.5, "no image", ha="center", va="center", transform=ax.transAxes)
+                continue
+            img = images[name]
+            ax.imshow(img)
+            for box in boxes:
+                uv = project_box(box, cams[name], img.shape[:2])
+                if uv is None:
+                    continue
+                colour = CLASS_COLOURS.get(box.name, "yellow")
+                for a, b in EDGES:
+                    ax.plot(uv[[a, b], 0], uv[[a, b], 1], color=colour, linewidth=1.5)
+            ax.set_xlim(0, img.shape[1])
+            ax.set_ylim(img.shape[0], 0)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def camera_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:
+    """The six cameras of the BEV figure's sample with the predicted boxes; skipped without images."""
+    figures, notes = [], []
+    for run in bev_runs(runset)[:1]:
+        token = pick_sample(run)
+        view = sample_view(run, token) if token else None
+        if view is None or not view.cameras:
+            notes.append(f"run '{run.label}': no readable dataroot images (dataroot '{run.dataroot}', version "
+                         f"'{run.version}'): six-camera figure skipped")
+            continue
+        images = {c: read_rgb(cam.image) for c, cam in view.cameras.items()}
+        images = {c: im for c, im in images.items() if im is not None}
+        if not images:
+            notes.append(f"run '{run.label}': camera images of sample {token} are missing: six-camera figure skipped")
+            continue
+        boxes = submission_boxes(read_submission(run.predictions / "detection.json").get(token, []), MIN_SCORE)
+        path = draw_cameras(images, view.cameras, boxes, f"{run.label}: sample {token[:12]}",
+                            fig_dir / f"cameras_{slug(run.label)}.png")
+        figures.append((f"Six cameras: {run.label}", path,
+                        f"Sample {token}: predicted boxes with score ≥ {MIN_SCORE} projected into each camera "
+                        "(clean images from the dataroot; a corrupted run saw them corrupted)."))
+    if not figures and not notes:
+        notes.append("no run with predictions: six-camera figure skipped")
+    return figures, notes
+
+
+def contact_sheet_figure(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:
+    """`rctad.corruptions.sheet.contact_sheet(image_bgr) -> sheet_bgr` on a front-camera image of the
+    dataroot, written as it comes (its labels are drawn at full resolution)."""
+    try:
+        sheet = importlib.import_module("rctad.corruptions.sheet")
+        contact_sheet = sheet.contact_sheet
+    except (ImportError, AttributeError):
+        return [], ["rctad.corruptions.sheet.contact_sheet does not exist: corruption contact sheet skipped"]
+    image = _front_image(runset)
+    if image is None:
+        return [], ["no dataroot image to corrupt: corruption contact sheet skipped"]
+    bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    out = contact_sheet(bgr, tile_width=min(240, bgr.shape[1]))
+    if not isinstance(out, np.ndarray) or out.ndim != 3:
+        return [], [f"contact_sheet returned {type(out).__name__}, not an (H, W, 3) image: skipped"]
+    path = save_png(out, fig_dir / "contact_sheet.png")
+    return [("Corruption contact sheet", path,
+             "Every corruption type (rows) at every severity (columns) on one front-camera image of the dataroot; "
+             "the temporal 'stuck' type shows the image unchanged (it needs a previous frame).")], []
+
+
+def save_png(bgr: np.ndarray, path: Path) -> Path:
+    """Write a BGR uint8 image as PNG atomically (temp file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    if not cv2.imwrite(str(tmp), bgr):
+        raise OSError(f"could not write {tmp}")
+    make_readable(tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def _front_image(runset: RunSet) -> np.ndarray | None:
+    for run in bev_runs(runset):
+        token = pick_sample(run)
+        view = sample_view(run, token) if token else None
+        cam = view.cameras.get("CAM_FRONT") if view else None
+        if cam is not None and (img := read_rgb(cam.image)) is not None:
+            return img
+    return None

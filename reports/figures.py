@@ -1,0 +1,195 @@
+"""Figures of the report (matplotlib, Agg, PNG): metric against severity per corruption with and
+without RCA; R_t over a scene with the corrupted frames shaded and tau drawn; the BEV view and the
+six cameras (fig_bev, fig_cameras); the corruption contact sheet. Each figure that cannot be drawn
+(missing file, dataroot, module) is skipped with a note; a figure never stops the report."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rctad.reports.robustness import METRICS, condition_runs, grid_labels, metric_of  # noqa: E402
+from rctad.reports.runs import Run, RunSet, read_reliability  # noqa: E402
+
+Figure = tuple[str, Path, str]  # (title, png path, caption)
+GRID_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
+MAX_TRACES = 4
+
+
+def save(fig, path: Path) -> Path:
+    """Save a figure atomically (temp file in the same folder, then rename) and close it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        make_readable(Path(tmp))
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        Path(tmp).unlink(missing_ok=True)
+    return path
+
+
+def make_readable(path: Path) -> None:
+    """mkstemp creates files 0600: give them the mode a plain open() would (0666 less the umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
+def make_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:
+    """Draw every figure the inputs allow into `fig_dir`; returns the figures and notes on those skipped."""
+    from rctad.reports.fig_bev import bev_figures
+    from rctad.reports.fig_cameras import camera_figures, contact_sheet_figure
+
+    figures: list[Figure] = []
+    notes: list[str] = []
+    for build in (severity_figures, reliability_figures, bev_figures, camera_figures, contact_sheet_figure):
+        try:
+            made, skipped = build(runset, fig_dir)
+        except Exception as err:  # a broken input file must not stop the report: say what failed
+            made, skipped = [], [f"{build.__name__} failed: {type(err).__name__}: {err}"]
+        figures += made
+        notes += skipped
+    return figures, notes
+
+
+def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:
+    """One PNG per grid metric (NDS, L2, collision): a panel per corruption, metric against severity,
+    one line per grid (with / without RCA), the grid's clean value dashed."""
+    if not runset.grids:
+        return [], ["no corruption grid given: no metric-against-severity figures"]
+    grids, labels = runset.grids, grid_labels(runset.grids)
+    notes: list[str] = []
+    by_grid = [condition_runs(g, notes) for g in grids]
+    corruptions = sorted({c for d in by_grid for c, _ in d if c != "clean"})
+    if not corruptions:
+        return [], ["the grids hold no corrupted run: no metric-against-severity figures"]
+    figures = []
+    for metric, (_, _, _, name, _) in METRICS.items():
+        ncols = min(4, len(corruptions))
+        nrows = int(np.ceil(len(corruptions) / ncols))
+        fig, axes = plt.subplots(nrows, ncols, figsize=(3.3 * ncols, 2.7 * nrows + 0.6), squeeze=False,
+                                 layout="constrained")
+        for i, (ax, corr) in enumerate(zip(axes.flat, corruptions)):
+            _severity_panel(ax, corr, metric, by_grid, labels)
+            if i >= len(corruptions) - ncols:
+                ax.set_xlabel("severity")
+        for ax in list(axes.flat)[len(corruptions):]:
+            ax.axis("off")
+        unit = {"NDS": "NDS (%)", "L2": "L2 Avg (m)", "collision": "Collision Avg (%)"}[metric]
+        fig.supylabel(unit)
+        handles, leg = axes.flat[0].get_legend_handles_labels()
+        fig.legend(handles, leg, loc="outside upper center", ncol=max(1, len(leg)), frameon=False)
+        path = save(fig, fig_dir / f"robustness_{metric}.png")
+        figures.append((f"{name} against corruption severity", path,
+                        f"{unit} per corruption and severity; solid: corrupted runs, dashed: the same grid's clean "
+                        f"run; one colour per grid ({', '.join(labels)})."))
+    return figures, notes
+
+
+def _severity_panel(ax, corr: str, metric: str, by_grid: list[dict], labels: list[str]) -> None:
+    for i, (d, lab) in enumerate(zip(by_grid, labels)):
+        colour = GRID_COLOURS[i % len(GRID_COLOURS)]
+        pts = sorted((s, metric_of(r, metric)) for (c, s), r in d.items() if c == corr)
+        pts = [(s, v) for s, v in pts if v is not None]
+        if pts:
+            ax.plot(*zip(*pts), marker="o", color=colour, label=lab)
+        clean = metric_of(d.get(("clean", 0)), metric)
+        if clean is not None:
+            ax.axhline(clean, color=colour, linestyle="--", linewidth=1, label=f"{lab} clean")
+    ax.set_title(corr, fontsize=10)
+    ax.set_xticks(range(1, 6))
+    ax.set_xlim(0.7, 5.3)
+    ax.grid(alpha=0.3)
+
+
+def _trace_sets(runset: RunSet) -> list[tuple[str, list[tuple[str, Run]]]]:
+    """Which reliability traces to draw: per corruption, its highest-severity run of every grid
+    (overlaid, so RCA and no RCA share a panel); without grids, the clean runs given directly."""
+    sets = []
+    if runset.grids:
+        notes: list[str] = []
+        by_grid = [condition_runs(g, notes) for g in runset.grids]
+        corruptions = sorted({c for d in by_grid for c, _ in d if c != "clean"})
+        for corr in corruptions[:MAX_TRACES]:
+            members = []
+            for d, lab in zip(by_grid, grid_labels(runset.grids)):
+                sev = max((s for c, s in d if c == corr), default=None)
+                if sev is not None:
+                    members.append((f"{lab}, s{sev}", d[(corr, sev)]))
+            sets.append((corr, members))
+    else:
+        sets = [(r.label, [(r.label, r)]) for r in runset.runs if not r.missing][:MAX_TRACES]
+    return sets
+
+
+def _pick_scene(df) -> str:
+    """The scene with the most even mix of corrupted and clean frames (ties: first by name)."""
+    counts = df.groupby("scene")["corrupted"].agg(["sum", "count"])
+    mix = np.minimum(counts["sum"], counts["count"] - counts["sum"])
+    return str(sorted(mix.index[mix == mix.max()])[0])
+
+
+def reliability_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:
+    """R_t (Eq. 2) over one scene: corrupted frames shaded, tau dashed, meta-update iterations below."""
+    figures, notes = [], []
+    for name, members in _trace_sets(runset):
+        traces = [(lab, run, read_reliability(run, notes)) for lab, run in members]
+        traces = [t for t in traces if t[2] is not None and len(t[2])]
+        if not traces:
+            continue
+        scene = _pick_scene(traces[0][2])
+        fig, (ax, ax_it) = plt.subplots(2, 1, figsize=(8, 4.2), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+        base = traces[0][2][traces[0][2]["scene"].astype(str) == scene].sort_values("frame")
+        _shade(ax, base)
+        _shade(ax_it, base)
+        _cues(ax, base)
+        for i, (lab, run, df) in enumerate(traces):
+            colour = GRID_COLOURS[i % len(GRID_COLOURS)]
+            s = df[df["scene"].astype(str) == scene].sort_values("frame")
+            ax.plot(s["frame"], s["R"], color=colour, linewidth=2, marker=".", label=f"R_t ({lab})")
+            if run.tau is not None:
+                ax.axhline(run.tau, color=colour, linestyle="--", linewidth=1, label=f"τ = {run.tau:.2f} ({lab})")
+            if "iters" in s:
+                width = 0.8 / len(traces)
+                ax_it.bar(s["frame"] + (i - (len(traces) - 1) / 2) * width, s["iters"], width=width, color=colour)
+        ax.set_ylim(0, 1.02)
+        ax.set_ylabel("reliability")
+        ax.set_title(f"{name}: scene {scene}", fontsize=10)
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
+        ax_it.set_ylabel("meta-update\niterations", fontsize=8)
+        ax_it.set_xlabel("frame in scene")
+        path = save(fig, fig_dir / f"reliability_{slug(name)}.png")
+        figures.append((f"Reliability R_t over a scene: {name}", path,
+                        "Grey bands: frames the corruption schedule touched. Thick lines: R_t (Eq. 2); dashed: τ; "
+                        "thin: the five cues of the first run (1 − H for entropy). Bars: Alg. 1 meta-update iterations."))
+    if not figures:
+        notes.append("no run with a reliability.csv: no R_t figure")
+    return figures, notes
+
+
+def _shade(ax, df) -> None:
+    for frame in df.loc[df["corrupted"], "frame"]:
+        ax.axvspan(frame - 0.5, frame + 0.5, color="0.85", zorder=0, linewidth=0)
+
+
+def _cues(ax, df) -> None:
+    cues = {"iou": ("IoU_t", "tab:green"), "conf": ("Conf_t", "tab:olive"), "entropy": ("1 − H_t", "tab:cyan"),
+            "stability": ("S_t", "tab:brown"), "clarity": ("P_t", "tab:pink")}
+    for col, (lab, colour) in cues.items():
+        if col in df:
+            y = 1.0 - df[col] if col == "entropy" else df[col]
+            ax.plot(df["frame"], y, linewidth=0.9, linestyle=":", color=colour, label=lab)
+
+
+def slug(text: str) -> str:
+    """A file-name-safe version of a label."""
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in text)[:60]

@@ -1,0 +1,140 @@
+"""`write_report`: run directories -> one markdown report with the paper's Tables I-X, the robustness
+tables and figures (PNG files in `<out stem>_figures/`, linked relatively). Written atomically."""
+from __future__ import annotations
+
+import datetime as dt
+import os
+from pathlib import Path
+
+import pandas as pd
+
+from rctad.errors import UserError
+from rctad.reports.paper import paper_label, paper_table
+from rctad.reports.render import markdown_table
+from rctad.reports.robustness import robustness_tables
+from rctad.reports.runs import Run, RunSet, load_runs
+from rctad.reports.tables import PAPER_TABLES, VARIANT_TABLES
+from rctad.utils.io import atomic_write_text
+
+
+def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) -> Path:
+    """Write the markdown report for `run_dirs` to `out` (figures beside it) and return its path."""
+    out = Path(out)
+    if out.suffix.lower() != ".md":
+        raise UserError(f"report path '{out}' must end in .md (e.g. --out report.md)")
+    if not run_dirs:
+        raise UserError("no run directories given: pass one or more runs/<name> paths")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    runset = load_runs([Path(p) for p in run_dirs])
+    fig_dir = out.parent / f"{out.stem}_figures"
+    from rctad.reports.figures import make_figures, make_readable  # matplotlib only when a report is written
+
+    figures, fig_notes = make_figures(runset, fig_dir)
+    parts = [_summary(runset, run_dirs)]
+    parts.append(_tables_section(runset, include_paper))
+    parts.append(_robustness_section(runset))
+    parts.append(_figures_section(figures, fig_notes, out.parent))
+    atomic_write_text(out, "\n\n".join(p for p in parts if p) + "\n")
+    make_readable(out)
+    return out
+
+
+def _when(run: Run) -> str:
+    try:
+        stamp = (run.path / "metrics.json").stat().st_mtime
+    except OSError:
+        return "-"
+    return dt.datetime.fromtimestamp(stamp, dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def _run_rows(runs: list[Run], kind: str) -> list[dict]:
+    rows = []
+    for r in runs:
+        info = r.info
+        corr = r.corruption
+        rows.append({
+            "Run": r.label, "Kind": kind if not r.missing else f"{kind} (missing)", "Path": str(r.path),
+            "Preset": info.get("preset"), "Checkpoint": info.get("checkpoint"),
+            "Data": f"{info.get('version')} / {info.get('split')}" if info.get("version") or info.get("split") else None,
+            "Dataroot": (r.dataroot or "embedded synthetic set") if not r.missing else None,
+            "Device": info.get("device"), "Seed": info.get("seed"),
+            "Corruption": (f"{corr.get('type')} s{corr.get('severity')}" if corr else ("clean" if not r.missing else None)),
+            "Written": _when(r) if not r.missing else None})
+    return rows
+
+
+def _summary(runset: RunSet, run_dirs: list[Path]) -> str:
+    now = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    rows = _run_rows(runset.runs, "run") + _run_rows(runset.ablation_runs, "ablation variant")
+    lines = ["# RCT-AD report", "",
+             f"Generated {now} by `rctad report` from {len(run_dirs)} path(s): "
+             + ", ".join(f"`{p}`" for p in run_dirs) + ".", "", "## Summary", ""]
+    if rows:
+        lines.append(markdown_table(pd.DataFrame(rows, dtype=object), {}))
+    for g in runset.grids:
+        conds = [r.corruption for r in g.runs if r.corruption]
+        types = sorted({str(c.get("type")) for c in conds})
+        sevs = sorted({int(c.get("severity") or 0) for c in conds})
+        lines += ["", f"- Corruption grid `{g.path}` ({g.label}): {len(g.runs)} run(s); "
+                      f"{', '.join(types) or 'no corruption'} at severities {', '.join(map(str, sevs)) or '-'}"
+                      + ("; clean run present" if g.clean else "; no clean run")]
+    devices = sorted({str(r.info.get("device")) for r in runset.all_runs if r.info.get("device")})
+    lines += ["", f"- Devices: {', '.join(devices) or '-'}"]
+    if runset.notes:
+        lines += ["", "Notes on the inputs:", ""] + [f"- {n}" for n in runset.notes]
+    return "\n".join(lines)
+
+
+def _table_block(df: pd.DataFrame) -> list[str]:
+    lines = [f"### {df.attrs['title']}", "", df.attrs["caption"], "", markdown_table(df), ""]
+    lines += [f"Protocol: {p}" for p in df.attrs.get("protocols") or ["- (no protocol recorded)"]]
+    lines += [""] + [f"Data: {d}" for d in df.attrs.get("data") or ["- (no run)"]]
+    notes = df.attrs.get("notes") or []
+    if notes:
+        lines += ["", "Notes:", ""] + [f"- {n}" for n in notes]
+    # a trailing double space keeps each Protocol/Data line on its own line in rendered markdown
+    return [f"{line}  " if line.startswith(("Protocol:", "Data:")) else line for line in lines]
+
+
+def _paper_block(table_id: str, measured: pd.DataFrame) -> list[str]:
+    df = paper_table(table_id)
+    if df is None:
+        return []
+    return ["", f"**{paper_label().capitalize()}** (Table {table_id}; not measured here, for comparison only). "
+            + df.attrs["caption"], "", markdown_table(df, measured.attrs.get("formats", {}))]
+
+
+def _tables_section(runset: RunSet, include_paper: bool) -> str:
+    lines = ["## Tables I-X", "", "Tables I-V and X list the runs given directly and the clean run of each corruption grid."]
+    if runset.ablation_runs:
+        lines += ["Tables VI-IX list the variants of the ablation directories.", ""]
+    else:
+        lines += ["No ablation directory given: Tables VI-IX list the clean runs given directly.", ""]
+    for table_id, build in PAPER_TABLES.items():
+        runs = runset.variant_runs if table_id in VARIANT_TABLES else runset.table_runs
+        df = build(runs)
+        lines += _table_block(df)
+        if include_paper:
+            lines += _paper_block(table_id, df)
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _robustness_section(runset: RunSet) -> str:
+    tables = robustness_tables(runset.grids)
+    if not tables:
+        return "## Robustness\n\nNo corruption grid given (a directory with grid.json): no robustness tables."
+    lines = ["## Robustness", ""]
+    for df in tables:
+        lines += _table_block(df) + [""]
+    return "\n".join(lines)
+
+
+def _figures_section(figures: list[tuple[str, Path, str]], notes: list[str], base: Path) -> str:
+    lines = ["## Figures", ""]
+    for title, path, caption in figures:
+        rel = os.path.relpath(path, base).replace(os.sep, "/")
+        lines += [f"### {title}", "", f"![{title}]({rel})", "", caption, ""]
+    if notes:
+        lines += ["Figures not drawn or drawn in part:", ""] + [f"- {n}" for n in notes]
+    return "\n".join(lines)

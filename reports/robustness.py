@@ -1,0 +1,187 @@
+"""Robustness tables from corruption grids: corruption x severity values with and without RCA, and
+per grid the resilience rate, corruption error and how well R_t flags corrupted frames.
+
+The numbers come from each grid's robustness.json as `rctad.evaluation.grid` writes it:
+{"protocol", "baseline", "metrics": {metric: {"per_corruption": {c: {"value", "RR", "CE"}}, "mRR", "mCE"}},
+"auroc": {c: v}}. The protocol (shared/notes/metrics.md, after RoboBEV / nuScenes-C and ImageNet-C) is
+that of `rctad.evaluation.robustness`: severities pooled by their mean; RR = m / m_clean for NDS and
+m_clean / m for L2 and collision (so 1 = unaffected, < 1 = degraded for all three); CE against the
+named baseline grid. Where robustness.json is absent or lacks a value, RR is computed here from the
+grid's runs with those same functions and AUROC from their reliability.csv (noted); CE stays "-".
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import pandas as pd
+
+from rctad.evaluation.robustness import HIGHER_IS_BETTER, PROTOCOL, pool_severities, reliability_auroc, resilience_rate
+from rctad.reports.cells import data_lines, protocols
+from rctad.reports.runs import Grid, Run, dig, read_reliability
+
+# metric name in robustness.json -> (section, key path, scale to the shown unit, column label, format)
+METRICS = {
+    "NDS": ("detection", ("NDS",), 100.0, "NDS", ".1f"),
+    "L2": ("planning", ("L2", "avg"), 1.0, "L2 Avg", ".2f"),
+    "collision": ("planning", ("collision", "avg"), 1.0, "Collision Avg", ".2f"),
+}
+
+
+def metric_of(run: Run | None, metric: str) -> float | None:
+    """A grid metric of one run in its shown unit (NDS %, L2 m, collision %), or None."""
+    if run is None or run.missing:
+        return None
+    section, keys, scale, _, _ = METRICS[metric]
+    v = dig(run.metrics, section, *keys)
+    return float(v) * scale if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+
+def grid_labels(grids: list[Grid]) -> list[str]:
+    """'RCA' / 'no RCA' per grid, made unique with the grid name where two share a label."""
+    labels = [g.label for g in grids]
+    return [f"{lab} ({g.name})" if labels.count(lab) > 1 else lab for lab, g in zip(labels, grids)]
+
+
+def condition_runs(grid: Grid, notes: list[str]) -> dict[tuple[str, int], Run]:
+    """(corruption type, severity) -> run; ('clean', 0) for the clean condition."""
+    out: dict[tuple[str, int], Run] = {}
+    for run in grid.runs:
+        c = run.corruption
+        key = (str(c.get("type")), int(c.get("severity") or 0)) if c else ("clean", 0)
+        if key in out:
+            notes.append(f"grid '{grid.name}' holds two runs for {key[0]} s{key[1]}: using '{out[key].name}'")
+            continue
+        out[key] = run
+    return out
+
+
+def severity_table(grids: list[Grid]) -> pd.DataFrame:
+    """Corruption x severity -> NDS (%), L2 Avg (m), collision Avg (%), one column per grid (with / without RCA)."""
+    notes: list[str] = []
+    labels = grid_labels(grids)
+    by_grid = [condition_runs(g, notes) for g in grids]
+    keys = sorted({k for d in by_grid for k in d}, key=lambda k: (k[0] != "clean", k[0], k[1]))
+    columns, formats = ["Corruption", "Severity"], {}
+    for metric, (_, _, _, name, fmt) in METRICS.items():
+        for lab in labels:
+            columns.append(f"{name} ({lab})")
+            formats[columns[-1]] = fmt
+    rows = []
+    for key in keys:
+        row = {"Corruption": key[0], "Severity": key[1] if key[0] != "clean" else None}
+        for metric, (_, _, _, name, _) in METRICS.items():
+            for lab, d in zip(labels, by_grid):
+                row[f"{name} ({lab})"] = metric_of(d.get(key), metric)
+        rows.append(row)
+    for lab, d in zip(labels, by_grid):
+        lacking = [f"{k[0]} s{k[1]}" for k in keys if k not in d]
+        if lacking:
+            notes.append(f"grid '{lab}' has no run for {', '.join(lacking)}: shown as '-'")
+    if len(grids) == 1:
+        notes.append("only one grid given: run the grid again with RCA off (`rctad ablate --no-rca`) to compare")
+    runs = [r for g in grids for r in g.runs]
+    df = pd.DataFrame(rows, columns=columns, dtype=object)
+    df = df.where(pd.notna(df), None)
+    df.attrs.update(title="Robustness: corruption x severity",
+                    caption="NDS ↑ in %, L2 Avg ↓ in m, collision Avg ↓ in %; columns per grid, with and without RCA.",
+                    formats=formats, notes=notes,
+                    protocols=protocols(runs, "detection", "planning", with_runs=False),
+                    data=data_lines(runs, with_runs=False))
+    return df
+
+
+def _from_json(robustness: dict | None, metric: str, key: str, corruption: str | None = None) -> float | None:
+    """metrics[metric].per_corruption[corruption][key] (RR, CE) or metrics[metric][key] (mRR, mCE)."""
+    block = dig(robustness or {}, "metrics", metric)
+    value = dig(block, "per_corruption", corruption, key) if corruption is not None else dig(block, key)
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
+def _raw(run: Run | None, metric: str) -> float | None:
+    """The metric in metrics.json's own unit (NDS as a fraction), as robustness.json pools it."""
+    value = metric_of(run, metric)
+    return None if value is None else value / METRICS[metric][2]
+
+
+def _computed_rr(runs: dict[tuple[str, int], Run], corruption: str, metric: str) -> float | None:
+    """RR from the grid's own runs, by rctad.evaluation.robustness (severities pooled by the mean)."""
+    clean = _raw(runs.get(("clean", 0)), metric)
+    pooled = pool_severities({s: _raw(r, metric) for (c, s), r in runs.items() if c == corruption})
+    if clean is None or pooled is None:
+        return None
+    return resilience_rate(pooled, clean, HIGHER_IS_BETTER[metric])
+
+
+def _computed_auroc(runs: dict[tuple[str, int], Run], corruption: str, notes: list[str]) -> float | None:
+    """AUROC of 1 - R_t against the schedule's corrupted flag, pooled over the corruption's severities."""
+    frames = [read_reliability(r, notes) for (c, _), r in runs.items() if c == corruption]
+    frames = [f for f in frames if f is not None]
+    if not frames:
+        return None
+    df = pd.concat(frames)
+    return reliability_auroc(df["R"].to_numpy(dtype=float), df["corrupted"].to_numpy())
+
+
+def resilience_table(grid: Grid) -> pd.DataFrame:
+    """Per corruption: RR and CE of NDS, L2, collision, and AUROC of 1 - R_t; last row the means (mRR, mCE)."""
+    notes: list[str] = []
+    runs = condition_runs(grid, notes)
+    rob = grid.robustness
+    corruptions = sorted({c for c, _ in runs if c != "clean"})
+    columns = ["Corruption"] + [f"RR {m}" for m in METRICS] + [f"CE {m}" for m in METRICS] + ["AUROC (1 − R_t)"]
+    rows, computed = [], set()
+    for corr in corruptions:
+        row = {"Corruption": corr}
+        for m in METRICS:
+            rr = _from_json(rob, m, "RR", corr)
+            if rr is None:
+                rr = _computed_rr(runs, corr, m)
+                computed.update(["RR"] if rr is not None else [])
+            row[f"RR {m}"] = rr
+            row[f"CE {m}"] = _from_json(rob, m, "CE", corr)
+        auc = dig(rob or {}, "auroc", corr)
+        if auc is None:
+            auc = _computed_auroc(runs, corr, notes)
+            computed.update(["AUROC"] if auc is not None else [])
+        row["AUROC (1 − R_t)"] = auc
+        rows.append(row)
+    rows.append(_mean_row(rows, rob))
+    if computed:
+        notes.append(f"{' and '.join(sorted(computed))} computed by the report from the grid's runs "
+                     "(robustness.json lacks them)")
+    if rob and rob.get("baseline"):
+        notes.append(f"CE baseline: {rob['baseline']}")
+    elif all(r[f"CE {m}"] is None for r in rows for m in METRICS):
+        notes.append("no CE baseline named in robustness.json: CE and mCE show '-'")
+    df = pd.DataFrame(rows, columns=columns, dtype=object)
+    df = df.where(pd.notna(df), None)
+    df.attrs.update(title=f"Robustness summary: grid '{grid.name}' ({grid.label})",
+                    caption="RR: 1 = unaffected, < 1 = degraded (NDS: corrupted / clean; L2 and collision: "
+                            "clean / corrupted; severities pooled by the mean). CE: against the baseline grid, < 1 = "
+                            "fewer errors. AUROC of 1 − R_t for detecting the corrupted frames (0.5 = chance). "
+                            "Last row: mRR, mCE, mean AUROC.",
+                    formats={c: ".3f" for c in columns[1:]}, notes=notes,
+                    protocols=[f"robustness: {(rob or {}).get('protocol') or PROTOCOL}"]
+                    + protocols(grid.runs, "detection", "planning", with_runs=False),
+                    data=data_lines(grid.runs, with_runs=False))
+    return df
+
+
+def _mean_row(rows: list[dict], rob: dict | None) -> dict:
+    out = {"Corruption": "mean (mRR / mCE)"}
+    for kind, mean_key in (("RR", "mRR"), ("CE", "mCE")):
+        for m in METRICS:
+            given = _from_json(rob, m, mean_key)
+            vals = [r[f"{kind} {m}"] for r in rows if r[f"{kind} {m}"] is not None]
+            out[f"{kind} {m}"] = given if given is not None else (float(np.mean(vals)) if vals else None)
+    vals = [r["AUROC (1 − R_t)"] for r in rows if r["AUROC (1 − R_t)"] is not None]
+    out["AUROC (1 − R_t)"] = float(np.mean(vals)) if vals else None
+    return out
+
+
+def robustness_tables(grids: list[Grid]) -> list[pd.DataFrame]:
+    """The corruption x severity table over all grids, then one summary table per grid."""
+    if not grids:
+        return []
+    return [severity_table(grids)] + [resilience_table(g) for g in grids]

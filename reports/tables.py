@@ -1,0 +1,322 @@
+"""The paper's Tables I-X, one function per table, each a DataFrame with one row per measured run.
+
+Columns and horizons follow the paper's layout. Units follow the paper too: mAP, NDS, per-class AP
+and IoU are shown in % (metrics.json holds the devkit's fractions, multiplied by 100 here); L2 in m,
+collision rate in % (as metrics.json holds them); ADE/FDE in m; EPA, MR, AMOTA, recall as fractions.
+A missing run or metric leaves None (printed "-") and a note in `df.attrs["notes"]`.
+"""
+from __future__ import annotations
+
+import pandas as pd
+
+from rctad.config import DETECTION_CLASSES, SEG_CLASSES
+from rctad.reports.cells import Missing, finish, grouped, head, tick
+from rctad.reports.runs import DEFAULT_RCA, Run, dig
+
+HORIZONS = ("1s", "2s", "3s", "avg")
+PAPER_DET_ORDER = ("car", "truck", "bus", "trailer", "construction_vehicle", "pedestrian",
+                   "motorcycle", "bicycle", "barrier", "traffic_cone")
+DET_LABELS = {"car": "Car", "truck": "Truck", "bus": "Bus", "trailer": "Trailer",
+              "construction_vehicle": "C. vehicle", "pedestrian": "Ped", "motorcycle": "Motorcycle",
+              "bicycle": "Bicycle", "barrier": "Barrier", "traffic_cone": "T. Cone"}
+SEG_LABELS = {"drivable_area": "Drivable", "ped_crossing": "Ped. crossing", "walkway": "Walkway",
+              "divider": "Divider", "vehicle": "Vehicle", "pedestrian": "Pedestrian"}
+ALPHA_COLUMNS = ("α1 (IoU)", "α2 (Conf)", "α3 (1−H)", "α4 (S)", "α5 (P)")
+UNIAD_PROTOCOL = "UniAD (value at t)"
+assert set(PAPER_DET_ORDER) == set(DETECTION_CLASSES) and set(SEG_LABELS) == set(SEG_CLASSES)
+
+
+def with_sections(runs: list[Run], notes: list[str], *sections: str) -> list[Run]:
+    """The runs that hold at least one of `sections` (a missing run is kept: it shows "-");
+    the others are left out of the table with one note."""
+    keep = [r for r in runs if r.missing or any(r.metrics.get(s) for s in sections)]
+    left = [r.label for r in runs if r not in keep]
+    if left:
+        notes.append(f"left out (no {' / '.join(sections)} metrics): {', '.join(left)}")
+    return keep
+
+
+def _fmt(columns, spec: str) -> dict[str, str]:
+    return {c: spec for c in columns}
+
+
+def _col(metric: str, horizon: str) -> str:
+    """'L2', '1s' -> 'L2 1s'; 'avg' -> 'Avg' as the paper heads it."""
+    return f"{metric} {'Avg' if horizon == 'avg' else horizon}"
+
+
+def planning_table(runs: list[Run]) -> pd.DataFrame:
+    """Table I: L2 (m) and collision rate (%) at 1/2/3 s and their average, one row per protocol.
+
+    The default protocol (metrics.json `planning`) is VAD/ST-P3's average over steps 1..2t; where a run
+    also holds `planning.uniad`, a second row gives UniAD's value at step 2t; `planning.baseline_cv`
+    (constant velocity) is shown as a reference row when present.
+    """
+    l2, col = [_col("L2", h) for h in HORIZONS], [_col("Collision", h) for h in HORIZONS]
+    miss, rows, notes, ego = Missing(), [], [], {}
+    runs = with_sections(runs, notes, "planning")
+    for run in runs:
+        rows.append(_plan_row(run, miss, (), dig(run.metrics, "planning", "protocol"), l2, col))
+        for other in ("uniad", "vad"):  # the second protocol, whichever is not the default
+            if dig(run.metrics, "planning", other):
+                proto = dig(run.metrics, "planning", other, "protocol") or (UNIAD_PROTOCOL if other == "uniad" else other)
+                rows.append(_plan_row(run, miss, (other,), proto, l2, col))
+        if dig(run.metrics, "planning", "baseline_cv", "L2"):
+            row = {**head(run), "Method": f"{run.label}: constant-velocity baseline",
+                   "Protocol": dig(run.metrics, "planning", "protocol")}
+            row.update({c: miss.value(run, "planning", "baseline_cv", "L2", h) for c, h in zip(l2, HORIZONS)})
+            if dig(run.metrics, "planning", "baseline_cv", "collision"):
+                row.update({c: miss.value(run, "planning", "baseline_cv", "collision", h) for c, h in zip(col, HORIZONS)})
+            rows.append(row)
+        if dig(run.metrics, "planning", "ego_status_input") is not None:
+            said = "is" if run.metrics["planning"]["ego_status_input"] else "is not"
+            ego.setdefault(f"ego status {said} a planner input", []).append(run.label)
+    return finish(rows, ["Method", "Backbone", "Protocol"] + l2 + col, title="Table I: open-loop planning",
+                  caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three.",
+                  formats=_fmt(l2 + col, ".2f"), runs=runs, sections=("planning",),
+                  notes=notes + grouped(ego) + miss.notes())
+
+
+def _plan_row(run, miss, sub, protocol, l2, col) -> dict:
+    row = {**head(run), "Protocol": protocol}
+    row.update({c: miss.value(run, "planning", *sub, "L2", h) for c, h in zip(l2, HORIZONS)})
+    row.update({c: miss.value(run, "planning", *sub, "collision", h) for c, h in zip(col, HORIZONS)})
+    return row
+
+
+def motion_table(runs: list[Run]) -> pd.DataFrame:
+    """Table II: minADE, minFDE (m), EPA, MR for car and pedestrian."""
+    spec = [("ADE", "minADE"), ("FDE", "minFDE"), ("EPA", "EPA"), ("MR", "MR")]
+    cols = [f"{m} {c}" for m, _ in spec for c in ("Car", "Ped")]
+    miss, rows = Missing(), []
+    notes: list[str] = []
+    runs = with_sections(runs, notes, "motion")
+    for run in runs:
+        row = head(run)
+        for m, key in spec:
+            row[f"{m} Car"] = miss.value(run, "motion", "car", key)
+            row[f"{m} Ped"] = miss.value(run, "motion", "pedestrian", key)
+        rows.append(row)
+    return finish(rows, ["Method", "Backbone"] + cols, title="Table II: motion prediction",
+                  caption="ADE (m) ↓, FDE (m) ↓, EPA ↑, MR ↓ (fractions, as the paper prints them); "
+                          "6 modes x 12 steps (6 s).",
+                  formats=_fmt(cols, ".2f"), runs=runs, sections=("motion",), notes=notes + miss.notes())
+
+
+def detection_table(runs: list[Run]) -> pd.DataFrame:
+    """Table III: mAP, NDS and per-class AP (%), classes in the paper's column order."""
+    cls_cols = [DET_LABELS[c] for c in PAPER_DET_ORDER]
+    miss, rows = Missing(), []
+    notes: list[str] = []
+    runs = with_sections(runs, notes, "detection")
+    for run in runs:
+        row = {**head(run), "mAP": miss.value(run, "detection", "mAP", scale=100),
+               "NDS": miss.value(run, "detection", "NDS", scale=100)}
+        row.update({DET_LABELS[c]: miss.value(run, "detection", "per_class_AP", c, scale=100)
+                    for c in PAPER_DET_ORDER})
+        rows.append(row)
+    cols = ["mAP", "NDS"] + cls_cols
+    return finish(rows, ["Method", "Backbone"] + cols, title="Table III: 3D detection",
+                  caption="mAP ↑, NDS ↑ and per-class AP ↑, in %.",
+                  formats=_fmt(cols, ".1f"), runs=runs, sections=("detection",), notes=notes + miss.notes())
+
+
+def segmentation_table(runs: list[Run]) -> pd.DataFrame:
+    """Table IV: backbone, input size, mIoU (%) and the IoU (%) of every BEV class."""
+    cls_cols = [SEG_LABELS[c] for c in SEG_CLASSES]
+    miss, rows, notes, grids = Missing(), [], [], {}
+    runs = with_sections(runs, notes, "segmentation")
+    for run in runs:
+        row = {**head(run), "Input Size": run.input_size,
+               "mIoU": miss.value(run, "segmentation", "mIoU", scale=100)}
+        row.update({SEG_LABELS[c]: miss.value(run, "segmentation", "IoU", c, scale=100) for c in SEG_CLASSES})
+        rows.append(row)
+        if dig(run.metrics, "segmentation", "grid"):
+            grids.setdefault(f"BEV grid {_grid_text(run.metrics['segmentation']['grid'])}", []).append(run.label)
+    cols = ["mIoU"] + cls_cols
+    return finish(rows, ["Method", "Backbone", "Input Size"] + cols, title="Table IV: BEV segmentation",
+                  caption="mIoU ↑ and per-class IoU ↑, in %.",
+                  formats=_fmt(cols, ".1f"), runs=runs, sections=("segmentation",),
+                  notes=notes + grouped(grids) + miss.notes())
+
+
+def _grid_text(grid) -> str:
+    """metrics.json's segmentation grid ({range_m, hw, resolution_m, frame}) as one phrase."""
+    if not isinstance(grid, dict) or "hw" not in grid:
+        return str(grid)
+    res = grid.get("resolution_m") or ["?", "?"]
+    return (f"±{grid.get('range_m', '?')} m, {grid['hw'][0]} x {grid['hw'][1]} cells of "
+            f"{res[0]:.2f} m x {res[1]:.2f} m ({grid.get('frame', 'ego frame')})")
+
+
+def tracking_table(runs: list[Run]) -> pd.DataFrame:
+    """Table V: AMOTA, AMOTP (m), recall, identity switches."""
+    miss, rows = Missing(), []
+    notes: list[str] = []
+    runs = with_sections(runs, notes, "tracking")
+    for run in runs:
+        rows.append({**head(run), "AMOTA": miss.value(run, "tracking", "AMOTA"),
+                     "AMOTP": miss.value(run, "tracking", "AMOTP"),
+                     "Recall": miss.value(run, "tracking", "recall"),
+                     "IDS": miss.value(run, "tracking", "IDS")})
+    return finish(rows, ["Method", "Backbone", "AMOTA", "AMOTP", "Recall", "IDS"],
+                  title="Table V: multi-object tracking", caption="AMOTA ↑, AMOTP (m) ↓, Recall ↑, IDS ↓.",
+                  formats={"AMOTA": ".3f", "AMOTP": ".3f", "Recall": ".3f", "IDS": ".0f"},
+                  runs=runs, sections=("tracking",), notes=notes + miss.notes())
+
+
+def _is_default_tau(run: Run) -> bool:
+    return run.tau is None or abs(run.tau - DEFAULT_RCA.tau) < 1e-9
+
+
+def _is_default_alphas(run: Run) -> bool:
+    return run.alphas is None or max(abs(a - b) for a, b in zip(run.alphas, DEFAULT_RCA.alphas)) < 1e-9
+
+
+def _full_architecture(run: Run) -> bool:
+    return run.planner is not False and run.det_seg_head is not False
+
+
+def _is_reference(run: Run) -> bool:
+    """The default configuration: RCA and FILO on, default tau and alphas, every component on."""
+    return run.rca is not False and run.filo is not False and _is_default_tau(run) and _is_default_alphas(run) \
+        and _full_architecture(run)
+
+
+ABLATE_FLAGS = {"VI": "--components", "VII": "--no-filo --no-rca", "VIII": "--tau 0.65,0.75,0.85", "IX": "--alpha-sweep"}
+
+
+def variant_rows(runs: list[Run], table_id: str, fits, notes: list[str]) -> list[Run]:
+    """Rows of ablation Table `table_id`: the variants ablation.json files under it (that `fits`), plus
+    the first default-configuration variant as the reference row when the table has none. Runs
+    that come with no ablation.json (plain runs) are kept wherever they `fits`."""
+    if not any(r.ablation.get("table") for r in runs):
+        return [r for r in runs if fits(r)]
+    rows = [r for r in runs if r.ablation.get("table") == table_id and fits(r)]
+    if not rows:
+        notes.append(f"no variant of Table {table_id} among the ablations given (`rctad ablate {ABLATE_FLAGS[table_id]}`)")
+    elif not any(_is_reference(r) for r in rows):
+        ref = next((r for r in runs if _is_reference(r)), None)
+        if ref is not None:
+            rows.append(ref)
+            notes.append(f"reference row (default configuration): '{ref.label}'")
+    return rows
+
+
+def components_table(runs: list[Run]) -> pd.DataFrame:
+    """Table VI: RCA / Temporal Trajectory Planner / Det&Seg Head on or off -> mAP, NDS, IoU (%),
+    ADE, FDE, EPA. Motion columns are the mean of car and pedestrian (this reproduces the paper's
+    row 4 from its Table II). Detection/segmentation show "-" where the head is off.
+    Rows: runs at the default tau and alphas with FILO on."""
+    miss, rows, notes = Missing(), [], []
+    runs = variant_rows(runs, "VI", lambda r: _is_default_tau(r) and _is_default_alphas(r) and r.filo is not False, notes)
+    runs = with_sections(runs, notes, "detection", "segmentation", "motion")
+    notes += [f"variant '{r.label}': {r.ablation['how']}" for r in runs
+              if r.ablation.get("how") and r.ablation["how"] != "inference-time switch"]
+    for run in runs:
+        head_on = run.det_seg_head is not False
+        row = {**head(run), "RCA": tick(run.rca), "Planner": tick(run.planner),
+               "Det&Seg Head": tick(run.det_seg_head)}
+        for col, sec, key in (("mAP", "detection", "mAP"), ("NDS", "detection", "NDS"), ("IoU", "segmentation", "mIoU")):
+            row[col] = miss.value(run, sec, key, scale=100) if head_on else None
+        for col, key in (("ADE", "minADE"), ("FDE", "minFDE"), ("EPA", "EPA")):
+            pair = [miss.value(run, "motion", c, key) for c in ("car", "pedestrian")]
+            row[col] = sum(pair) / 2 if None not in pair else None
+        rows.append(row)
+    cols = ["mAP", "NDS", "IoU", "ADE", "FDE", "EPA"]
+    return finish(rows, ["Method", "Backbone", "RCA", "Planner", "Det&Seg Head"] + cols,
+                  title="Table VI: component-wise ablation",
+                  caption="✓ on, × off; mAP ↑, NDS ↑, IoU (mIoU) ↑ in %; ADE ↓, FDE ↓ (m), EPA ↑ "
+                          "(mean of car and pedestrian); '-' not applicable.",
+                  formats={**_fmt(cols[:3], ".1f"), **_fmt(cols[3:], ".2f")}, runs=runs,
+                  sections=("detection", "segmentation", "motion"), notes=notes + miss.notes())
+
+
+def rca_filo_table(runs: list[Run]) -> pd.DataFrame:
+    """Table VII: Reliable Features (RCA) and FILO on or off -> NDS (%), at the default tau and alphas."""
+    notes: list[str] = []
+    runs = variant_rows(runs, "VII", lambda r: _is_default_tau(r) and _is_default_alphas(r) and _full_architecture(r), notes)
+    runs = with_sections(runs, notes, "detection")
+    miss = Missing()
+    rows = [{**head(r), "RCA": tick(r.rca), "FILO": tick(r.filo),
+             "NDS": miss.value(r, "detection", "NDS", scale=100)} for r in runs]
+    return finish(rows, ["Method", "Backbone", "RCA", "FILO", "NDS"], title="Table VII: RCA and FILO",
+                  caption="✓ on, × off; NDS ↑ in %.", formats={"NDS": ".1f"}, runs=runs,
+                  sections=("detection",), notes=notes + miss.notes())
+
+
+def tau_table(runs: list[Run]) -> pd.DataFrame:
+    """Table VIII: reliability threshold tau -> mAP, NDS (%), RCA and FILO on, default alphas."""
+    notes: list[str] = []
+    runs = variant_rows(runs, "VIII", lambda r: r.rca is not False and r.filo is not False and _is_default_alphas(r)
+                        and _full_architecture(r), notes)
+    runs = sorted(runs, key=lambda r: (r.tau is None, r.tau or 0.0))
+    runs = with_sections(runs, notes, "detection")
+    miss = Missing()
+    rows = [{**head(r), "τ": r.tau, "mAP": miss.value(r, "detection", "mAP", scale=100),
+             "NDS": miss.value(r, "detection", "NDS", scale=100)} for r in runs]
+    return finish(rows, ["Method", "Backbone", "τ", "mAP", "NDS"], title="Table VIII: reliability threshold",
+                  caption="Threshold τ of Eq. 2's routing; mAP ↑, NDS ↑ in %.",
+                  formats={"τ": ".2f", "mAP": ".1f", "NDS": ".1f"}, runs=runs, sections=("detection",),
+                  notes=notes + miss.notes())
+
+
+def alpha_variant(alphas: tuple[float, ...] | None) -> str | None:
+    """Table IX's row name: which of alpha_1 / alpha_2 moved from the default, and which way."""
+    if alphas is None:
+        return None
+    diff = [a - b for a, b in zip(alphas, DEFAULT_RCA.alphas)]
+    if max(abs(d) for d in diff) < 1e-9:
+        return "Selected (default)"
+    i = 0 if abs(diff[0]) >= abs(diff[1]) else 1
+    if abs(diff[i]) < 1e-9:
+        return "other"
+    return f"{'+' if diff[i] > 0 else '-'}α{i + 1}"
+
+
+def alpha_table(runs: list[Run]) -> pd.DataFrame:
+    """Table IX: the five Eq. 2 weights of each run -> NDS (%), RCA and FILO on, default tau."""
+    notes: list[str] = []
+    runs = variant_rows(runs, "IX", lambda r: r.rca is not False and r.filo is not False and _is_default_tau(r)
+                        and _full_architecture(r), notes)
+    runs = with_sections(runs, notes, "detection")
+    miss, rows = Missing(), []
+    for r in runs:
+        row = {**head(r), "Variant": alpha_variant(r.alphas)}
+        row.update({c: (r.alphas[i] if r.alphas else None) for i, c in enumerate(ALPHA_COLUMNS)})
+        row["NDS"] = miss.value(r, "detection", "NDS", scale=100)
+        rows.append(row)
+    return finish(rows, ["Method", "Backbone", "Variant", *ALPHA_COLUMNS, "NDS"],
+                  title="Table IX: sensitivity of α1 and α2",
+                  caption="Weights of Eq. 2 used by each run; NDS ↑ in %.",
+                  formats={**_fmt(ALPHA_COLUMNS, ".2f"), "NDS": ".1f"}, runs=runs,
+                  sections=("detection",), notes=notes + miss.notes())
+
+
+def runtime_table(runs: list[Run]) -> pd.DataFrame:
+    """Table X: peak memory (GB), latency (ms), GFLOPs, parameters (M), FPS, and the device."""
+    miss, rows = Missing(), []
+    notes: list[str] = []
+    how: dict[str, list[str]] = {}
+    runs = with_sections(runs, notes, "runtime")
+    for r in runs:
+        rows.append({**head(r), "Memory (GB)": miss.value(r, "runtime", "peak_memory_GB"),
+                     "Latency (ms)": miss.value(r, "runtime", "latency_ms"),
+                     "GFLOPs": miss.value(r, "runtime", "GFLOPs"), "Params (M)": miss.value(r, "runtime", "params_M"),
+                     "FPS": miss.value(r, "runtime", "fps"),
+                     "Device": dig(r.metrics, "runtime", "device") or dig(r.metrics, "run", "device")})
+        rt = r.metrics.get("runtime") or {}
+        if rt.get("iters") is not None:
+            how.setdefault(f"{rt.get('warmup', '?')} warm-up + {rt['iters']} timed frames, memory = "
+                           f"{rt.get('memory_kind', 'peak')}", []).append(r.label)
+    cols = ["Memory (GB)", "Latency (ms)", "GFLOPs", "Params (M)", "FPS", "Device"]
+    return finish(rows, ["Method", "Backbone"] + cols, title="Table X: runtime and memory",
+                  caption="Batch size 1, six images = one frame; peak memory ↓, latency ↓, FPS ↑.",
+                  formats={"Memory (GB)": ".2f", "Latency (ms)": ".1f", "GFLOPs": ".1f", "Params (M)": ".2f",
+                           "FPS": ".1f"}, runs=runs, sections=("runtime",), notes=notes + grouped(how) + miss.notes())
+
+
+PAPER_TABLES = {"I": planning_table, "II": motion_table, "III": detection_table, "IV": segmentation_table,
+                "V": tracking_table, "VI": components_table, "VII": rca_filo_table, "VIII": tau_table,
+                "IX": alpha_table, "X": runtime_table}
+VARIANT_TABLES = ("VI", "VII", "VIII", "IX")
