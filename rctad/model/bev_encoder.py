@@ -31,6 +31,11 @@ def reference_points_to_pixels(points_ego: torch.Tensor, intrinsics: torch.Tenso
     u maps to (2u + 1) / W - 1, so integer u is the centre of pixel column u) and valid (B, N, P) bool:
     depth > NEAR_PLANE and inside the image.
     """
+    with torch.autocast(device_type=intrinsics.device.type, enabled=False):   # geometry stays in fp32
+        return _project(points_ego.float(), intrinsics.float(), cam_to_ego.float(), image_hw)
+
+
+def _project(points_ego, intrinsics, cam_to_ego, image_hw):
     b = intrinsics.shape[0]
     if points_ego.dim() == 2:
         points_ego = points_ego.unsqueeze(0).expand(b, -1, -1)
@@ -70,9 +75,10 @@ def deformable_sample(values: list[torch.Tensor], locs: torch.Tensor, weights: t
         c = value.shape[2]
         v = value.flatten(0, 1)                                              # (M*h, c, H, W)
         grid = locs[:, :, :, lvl].permute(0, 2, 1, 3, 4).reshape(m * h, q, p, 2)
-        s = F.grid_sample(v, grid, mode="bilinear", padding_mode="zeros", align_corners=False)  # (M*h, c, Q, P)
+        s = F.grid_sample(v.float(), grid.float(), mode="bilinear", padding_mode="zeros",
+                          align_corners=False)                               # (M*h, c, Q, P), fp32 under AMP
         w = weights[:, :, :, lvl].permute(0, 2, 1, 3).reshape(m * h, 1, q, p)
-        out = out + (s * w).sum(-1).view(m, h, c, q)                        # (M, h, c, Q)
+        out = out + (s * w.float()).sum(-1).view(m, h, c, q)                        # (M, h, c, Q)
     return out.permute(0, 3, 1, 2).reshape(m, q, -1)
 
 
@@ -117,9 +123,9 @@ class SpatialCrossAttention(nn.Module):
                   .transpose(-1, -2).reshape(b * n_cam, h, c // h, *f.shape[-2:]) for f in feats]
         sampled = deformable_sample(values, locs.reshape(b * n_cam, s, h, lv, z * p, 2),
                                     aw.reshape(b * n_cam, s, h, lv, z * p))  # (B*N, S, C)
-        sampled = sampled.reshape(b, n_cam * s, c) * sel.reshape(b, n_cam * s, 1).to(query.dtype)
-        out = query.new_zeros(b, q, c).scatter_add(1, idx.view(b, n_cam * s, 1).expand(-1, -1, c), sampled)
-        out = out / hits.sum(1).clamp(min=1).unsqueeze(-1).to(query.dtype)  # mean over seeing cameras
+        sampled = sampled.reshape(b, n_cam * s, c) * sel.reshape(b, n_cam * s, 1).to(sampled.dtype)
+        out = sampled.new_zeros(b, q, c).scatter_add(1, idx.view(b, n_cam * s, 1).expand(-1, -1, c), sampled)
+        out = out / hits.sum(1).clamp(min=1).unsqueeze(-1).to(out.dtype)    # mean over seeing cameras
         return self.out_proj(out)
 
 
@@ -166,7 +172,8 @@ class BevEncoder(nn.Module):
         super().__init__()
         m = cfg.model
         self.dim, self.hw = m.embed, tuple(cfg.data.bev_hw)
-        self.backbone = ResNet(m.backbone_depth, out_indices=(1, 2, 3), frozen_bn=bool(getattr(m, "norm_eval", False)))
+        frozen_bn = bool(getattr(m, "norm_eval", False))
+        self.backbone = ResNet(m.backbone_depth, out_indices=(1, 2, 3), frozen_bn=frozen_bn)
         if m.pretrained:
             load_torchvision_weights(self.backbone, m.pretrained)
         self.neck = FPN(self.backbone.out_channels, m.embed, num_outs=m.fpn_levels)

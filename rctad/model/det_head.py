@@ -185,7 +185,8 @@ class DetSegHead(nn.Module):
     def track_content(self, bev, track_boxes):
         """Bilinear BEV feature at each propagated track centre: (B, K, 9) -> (B, K, C)."""
         grid = torch.stack([track_boxes[..., 1], track_boxes[..., 0]], -1) / self.range  # (B, K, 2)
-        s = F.grid_sample(bev, grid.unsqueeze(2), mode="bilinear", padding_mode="zeros", align_corners=False)
+        s = F.grid_sample(bev.float(), grid.unsqueeze(2).float(), mode="bilinear", padding_mode="zeros",
+                          align_corners=False)                               # (B, C, K, 1)
         return s.squeeze(-1).transpose(1, 2)
 
     def forward(self, bev, track_queries=None, track_mask=None, track_boxes=None) -> dict:
@@ -199,7 +200,7 @@ class DetSegHead(nn.Module):
             track_mask = torch.ones(b, k, dtype=torch.bool, device=bev.device)
         if track_boxes is None:
             track_boxes = bev.new_zeros(b, k, 9)
-        track_boxes = track_boxes.to(bev.dtype).detach()
+        track_boxes = track_boxes.float().detach()
         ref = torch.cat([ref_det, track_boxes[..., :2]], 1).detach()        # (B, Q, 2)
         valid = torch.cat([torch.ones_like(ref_det[..., 0], dtype=torch.bool), track_mask.bool()], 1)
         pos = self.position_embedding(ref)
