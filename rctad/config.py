@@ -59,6 +59,7 @@ class DataConfig:
 class ModelConfig:
     backbone_depth: int = 18
     pretrained: str = ""            # path to a torchvision-format ResNet state_dict (local file)
+    norm_eval: bool = False         # BatchNorm uses running statistics while training (frozen BN)
     embed: int = 128                # C: BEV and query embedding width
     fpn_levels: int = 1             # how many FPN outputs the BEV encoder samples
     bev_heights: tuple[float, ...] = (-1.0, 0.5, 2.0)  # pillar reference heights (m, ego z)

@@ -121,7 +121,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
         state = model.load_state(start["stream_state"]) if start.get("stream_state") is not None else state
     progress = TrainProgress(stage, total, enabled=show_progress and info.is_main, log_path=run_dir / "metrics.jsonl" if info.is_main else None)
     t0 = time.monotonic()
-    model.train()
+    set_train_mode(model, cfg)
     with progress:
         progress.advance_to(status.step)
         while status.step < total:
@@ -181,11 +181,25 @@ def _check_finite(total: torch.Tensor, losses: dict, status: StageStatus, info: 
                             f"(terms: {', '.join(bad)}); {where}; lower train.lr or check the data")
 
 
+def set_train_mode(model, cfg: Config) -> None:
+    """train() everywhere, except BatchNorm layers under `model.norm_eval` (frozen statistics)."""
+    model.train()
+    if cfg.model.norm_eval:
+        for m in model.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.eval()
+
+
 def _wrap(model, info: DistInfo):
+    """DDP over the ranks. On GPUs BatchNorm is synchronised across ranks (SyncBatchNorm) so the
+    statistics are those of the global batch; gloo on CPU cannot sync them, so there each rank's
+    BatchNorm sees its own streams unless `model.norm_eval` freezes them."""
     if info.world == 1:
         return model
-    ids = [info.device.index] if info.device.type == "cuda" else None
-    return DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
+    if info.device.type == "cuda":
+        model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+        return DistributedDataParallel(model, device_ids=[info.device.index], find_unused_parameters=True)
+    return DistributedDataParallel(model, find_unused_parameters=True)
 
 
 def _amp_settings(cfg: Config, device: torch.device):

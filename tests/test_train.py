@@ -1,0 +1,109 @@
+"""Training: exact resume after a kill, DDP (gloo, 2 processes) against 1 process, the non-finite
+guard, and clear errors for bad config."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from rctad.config import build_config
+from rctad.train.checkpoint import load_checkpoint
+
+# A small, fast variant of the tiny preset (the real tiny preset is what `rctad train` uses).
+SMALL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=20", "model.num_map_queries=8",
+         "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1"]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+
+
+def _cli(args, **kw):
+    return subprocess.run([sys.executable, "-m", "rctad", *args], env=ENV, capture_output=True, text=True, **kw)
+
+
+def _sets(dataroot, extra=()):
+    out = []
+    for s in [*SMALL, f"data.dataroot={dataroot}", "data.train_split=train", "data.val_split=val", *extra]:
+        out += ["--set", s]
+    return out
+
+
+def _weights(path):
+    return load_checkpoint(path)["model"]
+
+
+def test_kill_and_resume_gives_the_uninterrupted_weights(small_dataroot, tmp_path):
+    sets = _sets(small_dataroot, ["train.stage=1", "train.stage1_steps=6", "train.ckpt_every=1"])
+    full = _cli(["train", *sets, "--out", str(tmp_path / "full")], timeout=600)
+    assert full.returncode == 0, full.stderr[-2000:]
+
+    run = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "rctad", "train", *sets, "--out", str(run)], env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if (run / "last.pt").exists() and load_checkpoint(run / "last.pt")["step"] >= 3:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = load_checkpoint(run / "last.pt")["step"]
+    assert 3 <= killed_at < 6 and not (run / "final.pt").exists(), "the kill must land mid-run"
+
+    resumed = _cli(["train", *sets, "--out", str(run), "--resume"], timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    a, b = _weights(tmp_path / "full" / "final.pt"), _weights(run / "final.pt")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), f"{k} differs after resume (killed at step {killed_at})"
+
+
+def test_two_process_gloo_matches_one_process(small_dataroot, tmp_path):
+    """Same global batch (2 streams): 1 process x 2 streams vs 2 processes x 1 stream, BatchNorm
+    frozen (gloo on CPU cannot synchronise its batch statistics; on GPUs SyncBatchNorm does).
+    Tolerance: 1e-4 relative on every logged loss term (float sums in another order)."""
+    common = _sets(small_dataroot, ["train.stage=1", "train.stage1_steps=3", "train.ckpt_every=100", "model.norm_eval=true"])
+    one = _cli(["train", *common, "--set", "train.batch_size=2", "--out", str(tmp_path / "one")], timeout=600)
+    assert one.returncode == 0, one.stderr[-2000:]
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
+                          "-m", "rctad", "train", *common, "--set", "train.batch_size=1", "--out", str(tmp_path / "two")],
+                         env=ENV, capture_output=True, text=True, timeout=600)
+    assert two.returncode == 0, two.stderr[-3000:]
+    log1 = [json.loads(x) for x in (tmp_path / "one" / "metrics.jsonl").read_text().splitlines()]
+    log2 = [json.loads(x) for x in (tmp_path / "two" / "metrics.jsonl").read_text().splitlines()]
+    assert len(log1) == len(log2) == 3, "rank 0 alone writes the log"
+    for r1, r2 in zip(log1, log2):
+        assert r1["total"] == pytest.approx(r2["total"], rel=1e-4)
+    assert sorted(p.name for p in (tmp_path / "two").glob("*.pt")) == ["final.pt", "last.pt"]
+
+
+def test_non_finite_loss_stops_with_the_step_named_and_keeps_the_checkpoint(small_dataroot, tmp_path):
+    from rctad.train.loop import NonFiniteLoss, train
+
+    cfg = build_config("tiny", overrides=[*SMALL, f"data.dataroot={small_dataroot}", "data.train_split=train",
+                                          "train.stage=1", "train.stage1_steps=5", "train.ckpt_every=1"])
+    with pytest.raises(NonFiniteLoss, match=r"stage 1 step 3 .*last good checkpoint kept"):
+        train(cfg, tmp_path / "run", show_progress=False, fail_at_step=3)
+    assert load_checkpoint(tmp_path / "run" / "last.pt")["step"] == 2
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--set", "train.lrr=1"], "unknown config key 'train.lrr'"),
+    (["--preset", "huge"], "unknown preset 'huge'"),
+])
+def test_bad_config_is_one_clear_line(args, needle, tmp_path):
+    res = _cli(["train", *args, "--out", str(tmp_path / "x")])
+    assert res.returncode == 2
+    assert needle in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_resume_refuses_a_checkpoint_of_another_preset(small_dataroot, tmp_path):
+    run = tmp_path / "run"
+    res = _cli(["train", *_sets(small_dataroot, ["train.stage=1", "train.stage1_steps=1"]), "--out", str(run)], timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    again = _cli(["train", "--preset", "t", "--out", str(run), "--resume"])
+    assert again.returncode == 2 and "of preset 'tiny'" in again.stderr
