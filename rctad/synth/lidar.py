@@ -1,0 +1,93 @@
+"""LIDAR_TOP sweeps ray-cast against the synthetic world.
+
+A 32-beam spinning lidar like the nuScenes HDL-32E (elevations -30.67 .. +10.67 degrees, 1084
+azimuth steps, 80 m range) is cast against the ground plane and every box (agents and buildings,
+slab test in each box frame, only over the azimuth columns a box covers). Points are returned in the
+LIDAR_TOP frame as float32 (N, 5): x, y, z, intensity, ring index, with the id of what each point
+hit (agent index + 1, negative for buildings, 0 for ground), so `num_lidar_pts` is a real count.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from rctad.synth.faces import Solid
+
+N_BEAMS, N_AZIMUTH, MAX_RANGE = 32, 1084, 80.0
+_ELEV = np.deg2rad(np.linspace(-30.67, 10.67, N_BEAMS))
+_AZ = np.linspace(-np.pi, np.pi, N_AZIMUTH, endpoint=False)
+
+
+def _directions() -> np.ndarray:
+    """(N_BEAMS, N_AZIMUTH, 3) unit ray directions in the lidar frame."""
+    ce, se = np.cos(_ELEV)[:, None], np.sin(_ELEV)[:, None]
+    return np.stack([ce * np.cos(_AZ)[None], ce * np.sin(_AZ)[None], np.repeat(se, N_AZIMUTH, 1)], -1)
+
+
+_DIRS = _directions()
+
+
+def _columns(solid: Solid, origin: np.ndarray, yaw0: float) -> np.ndarray:
+    """Azimuth columns (in the sensor's own azimuth) that the box's footprint covers."""
+    w, l = solid.wlh[0], solid.wlh[1]
+    c, s = np.cos(solid.yaw), np.sin(solid.yaw)
+    x = np.array([l, -l, -l, l]) / 2
+    y = np.array([w, w, -w, -w]) / 2
+    corners = np.stack([c * x - s * y, s * x + c * y], 1) + solid.center[:2] - origin[:2]
+    az = np.arctan2(corners[:, 1], corners[:, 0]) - yaw0
+    mid = np.angle(np.exp(1j * az).mean())
+    half = np.abs(np.angle(np.exp(1j * (az - mid)))).max() + 2 * np.pi / N_AZIMUTH
+    step = 2 * np.pi / N_AZIMUTH
+    first = int(np.floor((mid - half + np.pi) / step))
+    return np.arange(first, first + int(np.ceil(2 * half / step)) + 1) % N_AZIMUTH
+
+
+def _slab(origin_local: np.ndarray, dirs_local: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Entry distance of rays (M, 3) from one origin into an axis-aligned box (inf: miss)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / dirs_local
+        t1 = (-half - origin_local) * inv
+        t2 = (half - origin_local) * inv
+    tn = np.nanmax(np.minimum(t1, t2), axis=1)
+    tf = np.nanmin(np.maximum(t1, t2), axis=1)
+    hit = (tn <= tf) & (tn > 0)
+    return np.where(hit, tn, np.inf)
+
+
+def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Generator,
+         ground_intensity=None) -> tuple[np.ndarray, np.ndarray]:
+    """One sweep: points (N, 5) float32 in the lidar frame and hit ids (N,) int32."""
+    rot, origin = lidar_to_global[:3, :3], lidar_to_global[:3, 3]
+    dirs = _DIRS @ rot.T                                                     # (B, A, 3) global
+    yaw0 = float(np.arctan2(rot[1, 0], rot[0, 0]))
+    t = np.full((N_BEAMS, N_AZIMUTH), np.inf)
+    ident = np.zeros((N_BEAMS, N_AZIMUTH), np.int32)
+    down = dirs[..., 2] < -1e-6
+    t[down] = origin[2] / -dirs[..., 2][down]
+    for s in solids:
+        if np.hypot(*(s.center[:2] - origin[:2])) - max(s.wlh[:2]) > MAX_RANGE:
+            continue
+        cols = _columns(s, origin, yaw0)
+        c, sn = np.cos(s.yaw), np.sin(s.yaw)
+        r = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])          # global -> box
+        o = r @ (origin - s.center)
+        d = dirs[:, cols].reshape(-1, 3) @ r.T
+        half = np.array([s.wlh[1] / 2, s.wlh[0] / 2, s.wlh[2] / 2])
+        th = _slab(o, d, half).reshape(N_BEAMS, len(cols))
+        sub_t = t[:, cols]
+        closer = th < sub_t
+        t[:, cols] = np.where(closer, th, sub_t)
+        ident[:, cols] = np.where(closer, s.ident, ident[:, cols])
+    keep = (t < MAX_RANGE) & (rng.random(t.shape) > 0.05)
+    rng_noise = rng.normal(0, 0.02, t.shape)
+    dist = (t + rng_noise)[keep]
+    pts_lidar = _DIRS[keep] * dist[:, None]                                  # (N, 3) lidar frame
+    ids = ident[keep]
+    ring = np.nonzero(keep)[0].astype(np.float32)
+    intensity = np.where(ids > 0, 40.0, np.where(ids < 0, 25.0, 8.0)) + rng.uniform(0, 6, len(ids))
+    if ground_intensity is not None:
+        g = ids == 0
+        if g.any():
+            gp = origin + (dirs[keep][g] * dist[g][:, None])
+            intensity[g] = ground_intensity(gp[:, :2])
+    out = np.concatenate([pts_lidar, intensity[:, None], ring[:, None]], axis=1).astype(np.float32)
+    return out, ids.astype(np.int32)

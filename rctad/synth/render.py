@@ -1,0 +1,196 @@
+"""Camera images of the synthetic world, rendered by projecting it, with a per-pixel instance mask.
+
+Ground: every pixel's ray is intersected with the ground plane once per camera (the world is flat
+and the rig is rigid), giving an ego-frame ground point; per frame an affine map takes those points
+to the location's ground texture, sampled with `cv2.remap`. Rays that miss the ground see a sky
+gradient; distance haze blends both. Objects (agents and buildings) are banded, Lambert-shaded boxes
+drawn far to near (painter's algorithm on the footprint's closest distance to the camera), with
+back faces culled and polygons clipped at the near plane (`faces.py`), so projected GT boxes line
+up with their pixels. The mask holds agent index + 1, -(building index + 1) and 0 for ground / sky.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from rctad.geometry import make_transform, invert_transform, yaw_to_quat
+from rctad.synth.agents import Scene
+from rctad.synth.classes import band_fractions
+from rctad.synth.faces import Solid, closest_distance, visible_faces
+from rctad.synth.rig import Camera, cameras
+from rctad.synth.texture import TERRAIN, GroundTexture
+from rctad.synth.world import World
+
+_SHIFT = 3
+_BUILDING_WALLS = ((196, 182, 160), (150, 150, 155), (160, 90, 70), (120, 150, 175))
+MAX_GROUND = 1200.0
+
+
+def ego_to_global(pose) -> np.ndarray:
+    x, y, yaw = pose
+    return make_transform(yaw_to_quat(float(yaw)), [float(x), float(y), 0.0])
+
+
+_GEOMETRY: dict = {}
+
+
+def _camera_geometry(cam: Camera) -> tuple:
+    """Ground hit points (H, W, 2) ego xy, ray length t (H, W) (0: sky) and sky elevation (H, W, 1)."""
+    key = (cam.channel, cam.hw, cam.translation, cam.rotation)
+    if key not in _GEOMETRY:
+        h, w = cam.hw
+        u, v = np.meshgrid(np.arange(w, dtype=np.float32) + 0.5, np.arange(h, dtype=np.float32) + 0.5)
+        m = (cam.cam_to_ego[:3, :3] @ np.linalg.inv(cam.intrinsic)).astype(np.float32)
+        rays = np.stack([u, v, np.ones_like(u)], -1) @ m.T                                  # (H, W, 3)
+        rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+        hit = rays[..., 2] < -1e-4
+        t = np.where(hit, cam.translation[2] / np.maximum(-rays[..., 2], 1e-4), 0.0)
+        t = np.where(t < MAX_GROUND, t, 0.0).astype(np.float32)
+        ground = np.stack([cam.translation[0] + t * rays[..., 0], cam.translation[1] + t * rays[..., 1]], -1)
+        elev = np.clip(np.arcsin(np.clip(rays[..., 2], -1, 1)) / 0.6, 0.0, 1.0)[..., None]
+        _GEOMETRY.clear() if len(_GEOMETRY) > 12 else None
+        _GEOMETRY[key] = (ground.astype(np.float32), t, elev.astype(np.float32))
+    return _GEOMETRY[key]
+
+
+class CameraView:
+    """Per camera and scene: ground hit points, haze weights and the sky image."""
+
+    def __init__(self, cam: Camera, light: dict):
+        self.ground, t, elev = _camera_geometry(cam)
+        haze = np.where(t > 0, 1.0 - np.exp(-t / np.float32(light["fog"])), 1.0).astype(np.float32)
+        self.w_ground = 1.0 - haze
+        self.w_haze = haze
+        top, bottom = np.array(light["sky_top"], np.float32), np.array(light["sky_bottom"], np.float32)
+        self.sky = np.clip(bottom + (top - bottom) * elev, 0, 255).astype(np.uint8)                # (H, W, 3)
+        self.cam = cam
+        rows_ground = np.nonzero((t > 0).any(axis=1))[0]
+        rows_haze = np.nonzero((haze > 0.01).any(axis=1))[0]
+        self.r0 = int(rows_ground[0]) if len(rows_ground) else cam.hw[0]    # first row that sees ground
+        self.r1 = int(rows_haze[-1]) + 1 if len(rows_haze) else 0          # rows below need no haze
+
+
+def lighting_gain(light: dict, normal: np.ndarray) -> np.ndarray:
+    """Lambert shading of a surface with `normal` under the scene light -> (3,) RGB gain."""
+    lam = max(0.0, float(np.dot(normal, light["sun"])))
+    return light["exposure"] * np.asarray(light["tint"]) * (light["ambient"] + light["diffuse"] * lam)
+
+
+def building_solids(world: World) -> list[Solid]:
+    out = []
+    for i, b in enumerate(world.buildings):
+        floors = min(7, max(2, int(b.height / 3.2)))
+        fr, cols = [0.35 / floors], [_BUILDING_WALLS[b.style]]
+        wall = _BUILDING_WALLS[b.style]
+        for f in range(floors):
+            fr += [(f + 0.8) / floors, min(1.0, (f + 1.35) / floors)]
+            cols += [(55, 65, 80), wall]
+        out.append(Solid(np.array([b.center[0], b.center[1], b.height / 2]), (b.wl[0], b.wl[1], b.height),
+                         b.yaw, tuple(fr), tuple(cols), tuple(0.8 * np.array(wall)), -(i + 1)))
+    return out
+
+
+def agent_solids(scene: Scene, k: int) -> list[Solid]:
+    out = []
+    for i, a in enumerate(scene.agents):
+        x, y, yaw = a.poses[k]
+        out.append(Solid(np.array([x, y, a.wlh[2] / 2]), a.wlh, float(yaw), band_fractions(a.cls),
+                         a.colours, a.top, i + 1))
+    return out
+
+
+def in_frustum(solids: list[Solid], g2c: np.ndarray, cam: Camera, max_dist: float = 300.0) -> np.ndarray:
+    """(N,) bool: the bounding sphere of each solid meets the camera's view frustum."""
+    c = np.array([s.center for s in solids]) @ g2c[:3, :3].T + g2c[:3, 3]     # (N, 3) camera frame
+    r = np.array([0.5 * np.linalg.norm(s.wlh) for s in solids])
+    k, (h, w) = cam.intrinsic, cam.hw
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+    planes = np.array([[fx, 0, cx], [-fx, 0, w - cx], [0, fy, cy], [0, -fy, h - cy]], float)
+    planes /= np.linalg.norm(planes, axis=1, keepdims=True)
+    d = c @ planes.T                                                           # (N, 4)
+    return (d >= -r[:, None]).all(axis=1) & (c[:, 2] > -r) & (c[:, 2] < max_dist)
+
+
+class SceneRenderer:
+    """Renders any camera at any key frame of one scene."""
+
+    def __init__(self, scene: Scene, world: World, texture: GroundTexture, image_hw: tuple[int, int]):
+        self.scene, self.texture = scene, texture
+        self.light = scene.lighting
+        self.views = [CameraView(c, self.light) for c in cameras(image_hw)]
+        self.buildings = building_solids(world)
+        g = lighting_gain(self.light, np.array([0.0, 0.0, 1.0]))
+        ramp = np.arange(256, dtype=np.float64)[:, None] * g[None]
+        self.ground_lut = np.clip(ramp, 0, 255).astype(np.uint8)[None]               # (1, 256, 3)
+        self.haze = np.array(self.light["sky_bottom"])
+
+    def render(self, k: int, cam_index: int, areas: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W, 3) uint8 RGB image and (H, W) int32 instance mask of camera `cam_index` at key frame k.
+
+        areas: if given, filled with agent id -> unoccluded projected area (px, clipped to the image).
+        """
+        view = self.views[cam_index]
+        cam = view.cam
+        e2g = ego_to_global(self.scene.ego[k])
+        img = self._ground(view, e2g)
+        mask = np.zeros(cam.hw, np.int32)
+        c2g = e2g @ cam.cam_to_ego
+        g2c = invert_transform(c2g)
+        cam_pos = c2g[:3, 3]
+        solids = self.buildings + agent_solids(self.scene, k)
+        near = [solids[i] for i in np.nonzero(in_frustum(solids, g2c, cam))[0]]
+        near.sort(key=lambda s: -closest_distance(s, cam_pos[:2]))
+        for s in near:
+            area = self._draw(img, mask, s, cam, cam_pos, g2c, areas is not None and s.ident > 0)
+            if area:
+                areas[s.ident] = area
+        return img, mask
+
+    def _ground(self, view: CameraView, e2g: np.ndarray) -> np.ndarray:
+        """Sky above row r0, textured ground below it, haze blended over rows above r1."""
+        a = np.array([[e2g[0, 0], e2g[0, 1], e2g[0, 3]], [e2g[1, 0], e2g[1, 1], e2g[1, 3]], [0.0, 0.0, 1.0]])
+        m = (self.texture.pixel_affine() @ a).astype(np.float32)
+        img = view.sky.copy()
+        r0, r1 = view.r0, max(view.r1, view.r0)
+        if r0 >= img.shape[0]:
+            return img
+        uv = cv2.transform(view.ground[r0:], m)
+        g = cv2.remap(self.texture.image, uv, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=TERRAIN)
+        g = cv2.LUT(g, self.ground_lut)
+        if r1 > r0:
+            g[: r1 - r0] = cv2.blendLinear(g[: r1 - r0], view.sky[r0:r1], view.w_ground[r0:r1], view.w_haze[r0:r1])
+        img[r0:] = g
+        return img
+
+    def _draw(self, img, mask, solid: Solid, cam: Camera, cam_pos, g2c, want_area: bool = False) -> float:
+        """Paint one solid; with want_area, return its projected hull area inside the image."""
+        wholes = []
+        dist = closest_distance(solid, cam_pos[:2])
+        haze = 1.0 - np.exp(-dist / self.light["fog"])
+        for nrm, whole, bands in visible_faces(solid, cam_pos, g2c, cam.intrinsic, cam.hw):
+            if len(whole) < 3:
+                continue
+            gain = lighting_gain(self.light, nrm) * (1 - haze)
+            for uv, colour in bands:
+                if len(uv) >= 3:
+                    col = np.minimum(np.asarray(colour) * gain + self.haze * haze, 255)
+                    cv2.fillPoly(img, [np.round(uv * (1 << _SHIFT)).astype(np.int32)],
+                                 (float(col[0]), float(col[1]), float(col[2])), cv2.LINE_AA, _SHIFT)
+            cv2.fillPoly(mask, [np.round(whole * (1 << _SHIFT)).astype(np.int32)], int(solid.ident),
+                         cv2.LINE_8, _SHIFT)
+            wholes.append(whole)
+        if not want_area or not wholes:
+            return 0.0
+        hull = cv2.convexHull(np.concatenate(wholes).astype(np.float32))
+        h, w = cam.hw
+        rect = np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float32)
+        area, _ = cv2.intersectConvexConvex(rect, hull)
+        return max(float(area), 0.0)
+
+
+def render_camera(scene: Scene, world: World, texture: GroundTexture, k: int, channel: str,
+                  image_hw: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """One camera of one key frame: (H, W, 3) uint8 RGB and (H, W) int32 mask (agent index + 1)."""
+    from rctad.config import CAMERAS
+    return SceneRenderer(scene, world, texture, image_hw).render(k, CAMERAS.index(channel))
