@@ -170,3 +170,17 @@ def test_stage_one_is_perception_only():
     outs, _ = run_frames(model, cfg, frames=1)
     losses = model.loss(outs[0][1], outs[0][0])
     assert "plan" not in losses and "motion" not in losses and "det" in losses
+
+
+def test_split_cue_heads_commute_with_the_eq4_blend():
+    cfg = tiny_cfg()
+    torch.manual_seed(0)
+    model = build_model(cfg).train()
+    a, b = torch.randn(1, cfg.model.embed, *cfg.data.bev_hw), torch.randn(1, cfg.model.embed, *cfg.data.bev_hw)
+    lam = 0.3
+    direct = model.cue_heads(lam * a + (1 - lam) * b)
+    pa, pb = model._cue_first(a), model._cue_first(b)
+    split = model._cue_rest({k: lam * pa[k] + (1 - lam) * pb[k] for k in pa})
+    for key in ("heatmap", "seg_logits"):
+        assert torch.allclose(direct[key], split[key], atol=1e-5)
+    assert model.det_seg.seg_head[1].training            # cue passes leave BatchNorm in training mode

@@ -59,16 +59,34 @@ class RCTAD(nn.Module):
         self.map_head = MapHead(cfg)
         self.planner = TemporalTrajectoryPlanner(cfg)
 
+    @property
+    def _cue_fn(self):
+        """RCA's cue callable, split into its affine first stage and the rest (RCA.cue_pre)."""
+        fn = lambda bev: self.cue_heads(bev)  # noqa: E731
+        fn.first, fn.rest = self._cue_first, self._cue_rest
+        return fn
+
     def init_state(self, batch_size: int) -> StreamState:
         return init_state(self.cfg, batch_size)
 
     # ---- RCA's cheap cue heads ----------------------------------------------------------------
     def cue_heads(self, bev: torch.Tensor) -> dict:
         """(1, C, H, W) -> heatmap and segmentation logits of the Detection and Segmentation Head (no grad)."""
+        return self._cue_rest(self._cue_first(bev))
+
+    def _cue_first(self, bev: torch.Tensor) -> dict:
+        """The affine first layers (3x3 convolutions) of the heatmap and Eq. 14 heads."""
+        if self.det_seg is None:
+            return {}
+        with torch.no_grad():
+            return {"heat": self.det_seg.heatmap[0](bev), "seg": self.det_seg.seg_head[0](bev)}
+
+    def _cue_rest(self, pre: dict) -> dict:
         if self.det_seg is None:
             return {}
         with torch.no_grad(), _frozen_norm(self.det_seg):
-            return {"heatmap": self.det_seg.heatmap(bev), "seg_logits": self.det_seg.seg_head(bev)}
+            return {"heatmap": self.det_seg.heatmap[1:](pre["heat"].clone()),
+                    "seg_logits": self.det_seg.seg_head[1:](pre["seg"].clone())}
 
     # ---- step 1 ---------------------------------------------------------------------------------
     def _begin(self, batch: dict, state: StreamState) -> list[torch.Tensor | None]:
@@ -103,7 +121,7 @@ class RCTAD(nn.Module):
             has_prev = self.det_seg is not None and slot.frames > 0            # S_t needs a previous frame
             track_xy = mem.boxes[mem.scores >= thr, :2].to(bev.device) if has_prev else None
             ctx = FrameContext(images=batch["images"][b], pose=batch["ego_to_global"][b].double().cpu(),
-                               cue_fn=self.cue_heads, track_xy=track_xy)
+                               cue_fn=self._cue_fn, track_xy=track_xy)
             final, trace = self.rca(bev[b], slot.rca, ctx)
             finals.append(final)
             traces.append(trace)

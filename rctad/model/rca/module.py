@@ -32,7 +32,9 @@ from rctad.model.rca.fusion import ChannelAttention, reliability_fusion
 from rctad.model.rca.score import blend_weight, reliability_score
 from rctad.model.rca.warp import cell_centers, delta_pose_between, warp_bev
 
-CueFn = Callable[[torch.Tensor], dict]   # (1, C, H, W) BEV -> {"seg_logits", "heatmap", "det_logits"} (each or None)
+# (1, C, H, W) BEV -> {"seg_logits", "heatmap", "det_logits"} (each or None). Optionally split into an
+# affine `first(bev)` and the rest `rest(first_out)` (see RCA.cue_pre), which makes re-scoring cheap.
+CueFn = Callable[[torch.Tensor], dict]
 CUE_KEYS = ("iou", "conf", "entropy", "stability", "clarity")
 
 
@@ -70,6 +72,8 @@ class FrameContext:
     cue_fn: CueFn
     track_xy: torch.Tensor | None = None      # (N, 2) tracks propagated to this frame (ego metres)
     clarity: float | None = None              # P_t, computed once per frame
+    prev_occ_warped: tuple | None = None      # previous occupancy warped here, and its mask (cache)
+    pre_t: object = None                      # cue_pre(f_t) (cache)
     trace: dict = field(default_factory=dict)
 
 
@@ -87,10 +91,32 @@ class RCA(nn.Module):
         self.register_buffer("cell_xy", cell_centers(self.grid), persistent=False)
 
     # ---- step 1 ---------------------------------------------------------------------------------
-    def cues(self, f: torch.Tensor, slot: RcaSlot, ctx: FrameContext) -> dict:
-        """The five Eq. 2 cues of a candidate feature f (C, H, W) (None where unavailable)."""
+    @staticmethod
+    def cue_pre(f: torch.Tensor, ctx: FrameContext):
+        """The affine first stage of the cue heads on f (C, H, W) (f itself when the heads are not split).
+
+        Because lambda + (1 - lambda) = 1, an affine layer commutes with the Eq. 4 blend:
+        first(lambda a + (1 - lambda) b) = lambda first(a) + (1 - lambda) first(b). The meta-update
+        therefore blends these cached outputs and runs only the cheap rest of the heads per iteration.
+        """
+        first = getattr(ctx.cue_fn, "first", None)
         with torch.no_grad():
-            heads = ctx.cue_fn(f.detach()[None])
+            return first(f.detach()[None]) if first is not None else f.detach()[None]
+
+    @staticmethod
+    def blend_pre(lam: float, a, b):
+        if isinstance(a, dict):
+            return {k: lam * a[k] + (1.0 - lam) * b[k] for k in a}
+        return lam * a + (1.0 - lam) * b
+
+    def cues(self, f: torch.Tensor | None, slot: RcaSlot, ctx: FrameContext, pre=None) -> dict:
+        """The five Eq. 2 cues of a candidate feature f (C, H, W), or of its cached `cue_pre` (None where
+        unavailable)."""
+        with torch.no_grad():
+            rest = getattr(ctx.cue_fn, "rest", None)
+            if pre is None:
+                pre = self.cue_pre(f, ctx)
+            heads = rest(pre) if rest is not None else ctx.cue_fn(pre)
             seg = heads.get("seg_logits")
             heat = heads.get("heatmap")
             det = heads.get("det_logits")
@@ -98,8 +124,9 @@ class RCA(nn.Module):
             heat = None if heat is None else heat[0]
             iou = None
             if seg is not None and slot.prev_occ is not None:
-                prev, mask = self.warp_to(slot.prev_occ, slot.prev_pose, ctx.pose, with_mask=True)
-                iou = C.iou_cue(C.occupancy(seg), prev, mask)
+                if ctx.prev_occ_warped is None:                              # once per frame
+                    ctx.prev_occ_warped = self.warp_to(slot.prev_occ, slot.prev_pose, ctx.pose, with_mask=True)
+                iou = C.iou_cue(C.occupancy(seg), *ctx.prev_occ_warped)
             stability = None
             if heat is not None and ctx.track_xy is not None:
                 det_xy = C.peak_positions(heat, self.cfg.model.num_queries,
@@ -127,13 +154,16 @@ class RCA(nn.Module):
     def meta_update(self, f_t: torch.Tensor, r_t: float, slot: RcaSlot, ctx: FrameContext):
         """Bounded meta-update (Eq. 3-4): returns (f~_t, R~_t, route, iterations)."""
         f_k, r_k, warped, best = f_t, r_t, None, None
+        pre_k = ctx.pre_t if ctx.pre_t is not None else self.cue_pre(f_t, ctx)
         for k in range(1, self.cfg.rca.max_iters + 1):
             m_star = slot.bank.best()                                         # Eq. 3
             if m_star is not best:
                 best, warped = m_star, self.warp_to(m_star.feature, m_star.pose, ctx.pose)
+                pre_w = self.cue_pre(warped, ctx)
             lam = blend_weight(r_k, best.reliability)                         # Eq. 4, lambda^(k)
             f_k = lam * f_k + (1.0 - lam) * warped                            # Eq. 4, f_t^(k)
-            r_k = self.score(self.cues(f_k, slot, ctx))                       # re-score by Eq. 2
+            pre_k = self.blend_pre(lam, pre_k, pre_w)                         # the same blend, cue-head side
+            r_k = self.score(self.cues(None, slot, ctx, pre=pre_k))           # re-score by Eq. 2
             ctx.trace.setdefault("R_iters", []).append(r_k)
             if r_k >= self.cfg.rca.tau:
                 return f_k, r_k, "repaired", k
@@ -167,7 +197,8 @@ class RCA(nn.Module):
         """Algorithm 1 on one slot: f_t (C, H, W) -> (F_final (C, H, W), trace)."""
         slot.buffer.tick()                                                    # step 0: ageing
         slot.bank.tick()
-        cues = self.cues(f_t, slot, ctx)                                      # step 1
+        ctx.pre_t = self.cue_pre(f_t, ctx)
+        cues = self.cues(f_t, slot, ctx, pre=ctx.pre_t)                       # step 1
         r_t = self.score(cues)
         trace = dict(cues, R=r_t, iters=0)
         ctx.trace = trace
