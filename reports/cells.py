@@ -30,7 +30,7 @@ class Missing:
                 self._missing_runs.append(run.label)
             return None
         v = dig(run.metrics, section, *keys)
-        if v is None or isinstance(v, (dict, list, str, bool)):
+        if v is None or isinstance(v, (dict, list, str, bool)) or v != v:  # v != v: NaN
             self._keys[run.label].append(".".join((section,) + keys))
             return None
         return float(v) * scale

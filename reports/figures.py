@@ -120,9 +120,11 @@ def _trace_sets(runset: RunSet) -> list[tuple[str, list[tuple[str, Run]]]]:
         by_grid = [condition_runs(g, notes) for g in runset.grids]
         corruptions = sorted({c for d in by_grid for c, _ in d if c != "clean"})
         for corr in corruptions[:MAX_TRACES]:
+            sevs = [{s for c, s in d if c == corr} for d in by_grid]
+            common = set.intersection(*[x for x in sevs if x]) if any(sevs) else set()
             members = []
-            for d, lab in zip(by_grid, grid_labels(runset.grids)):
-                sev = max((s for c, s in d if c == corr), default=None)
+            for d, lab, have in zip(by_grid, grid_labels(runset.grids), sevs):
+                sev = max(common) if common else max(have, default=None)   # the same severity where possible
                 if sev is not None:
                     members.append((f"{lab}, s{sev}", d[(corr, sev)]))
             sets.append((corr, members))
@@ -156,11 +158,10 @@ def reliability_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], li
             colour = GRID_COLOURS[i % len(GRID_COLOURS)]
             s = df[df["scene"].astype(str) == scene].sort_values("frame")
             ax.plot(s["frame"], s["R"], color=colour, linewidth=2, marker=".", label=f"R_t ({lab})")
-            if run.tau is not None:
-                ax.axhline(run.tau, color=colour, linestyle="--", linewidth=1, label=f"τ = {run.tau:.2f} ({lab})")
             if "iters" in s:
                 width = 0.8 / len(traces)
                 ax_it.bar(s["frame"] + (i - (len(traces) - 1) / 2) * width, s["iters"], width=width, color=colour)
+        _taus(ax, traces)
         ax.set_ylim(0, 1.02)
         ax.set_ylabel("reliability")
         ax.set_title(f"{name}: scene {scene}", fontsize=10)
@@ -174,6 +175,19 @@ def reliability_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], li
     if not figures:
         notes.append("no run with a reliability.csv: no R_t figure")
     return figures, notes
+
+
+def _taus(ax, traces) -> None:
+    """tau of each trace dashed; one line when they share it."""
+    taus = {run.tau for _, run, _ in traces if run.tau is not None}
+    if len(taus) == 1:
+        tau = taus.pop()
+        ax.axhline(tau, color="black", linestyle="--", linewidth=1, label=f"τ = {tau:.2f}")
+        return
+    for i, (lab, run, _) in enumerate(traces):
+        if run.tau is not None:
+            ax.axhline(run.tau, color=GRID_COLOURS[i % len(GRID_COLOURS)], linestyle="--", linewidth=1,
+                       label=f"τ = {run.tau:.2f} ({lab})")
 
 
 def _shade(ax, df) -> None:

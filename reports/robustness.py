@@ -11,7 +11,6 @@ grid's runs with those same functions and AUROC from their reliability.csv (note
 """
 from __future__ import annotations
 
-from collections import defaultdict
 
 import numpy as np
 import pandas as pd

@@ -18,6 +18,9 @@ from typing import Any
 
 from rctad.config import RCAConfig
 
+DEFAULT_RCA = RCAConfig()   # the paper's tau and alphas: what Tables VII-IX call the default
+
+
 
 def dig(data: Any, *keys: str) -> Any:
     """Nested lookup that returns None where any level is missing or null."""
@@ -282,12 +285,6 @@ def _load_into(out: RunSet, path: Path, top: bool, group: str | None = None) -> 
         run = read_run(path, out.notes, group)  # records the note and a missing run
         out.runs.append(run)
 
-
-DEFAULT_RCA = RCAConfig()
-
-
-RELIABILITY_COLUMNS = ("scene", "frame", "timestamp", "sample_token", "iou", "conf", "entropy", "stability",
-                       "clarity", "R", "route", "iters", "corruption", "corrupted")
 
 
 def read_reliability(run: Run, notes: list[str]):

@@ -1,0 +1,268 @@
+"""`rctad report`: tables I-X and robustness from fake run directories (tests/run_factory.py)."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+import run_factory as rf  # noqa: E402
+
+from rctad import ablation  # noqa: E402
+from rctad.errors import UserError  # noqa: E402
+from rctad.reports.markdown import write_report  # noqa: E402
+from rctad.reports.paper import paper_data  # noqa: E402
+
+PAPER = "reported in the paper"
+TITLES = {
+    "Table I: open-loop planning": ["Method", "Backbone", "Protocol", "L2 1s", "L2 2s", "L2 3s", "L2 Avg",
+                                    "Collision 1s", "Collision 2s", "Collision 3s", "Collision Avg"],
+    "Table II: motion prediction": ["Method", "Backbone", "ADE Car", "ADE Ped", "FDE Car", "FDE Ped", "EPA Car",
+                                    "EPA Ped", "MR Car", "MR Ped"],
+    "Table III: 3D detection": ["Method", "Backbone", "mAP", "NDS", "Car", "Truck", "Bus", "Trailer", "C. vehicle",
+                                "Ped", "Motorcycle", "Bicycle", "Barrier", "T. Cone"],
+    "Table IV: BEV segmentation": ["Method", "Backbone", "Input Size", "mIoU", "Drivable", "Ped. crossing", "Walkway",
+                                   "Divider", "Vehicle", "Pedestrian"],
+    "Table V: multi-object tracking": ["Method", "Backbone", "AMOTA", "AMOTP", "Recall", "IDS"],
+    "Table VI: component-wise ablation": ["Method", "Backbone", "RCA", "Planner", "Det&Seg Head", "mAP", "NDS", "IoU",
+                                          "ADE", "FDE", "EPA"],
+    "Table VII: RCA and FILO": ["Method", "Backbone", "RCA", "FILO", "NDS"],
+    "Table VIII: reliability threshold": ["Method", "Backbone", "τ", "mAP", "NDS"],
+    "Table IX: sensitivity of α1 and α2": ["Method", "Backbone", "Variant", "α1 (IoU)", "α2 (Conf)", "α3 (1−H)",
+                                           "α4 (S)", "α5 (P)", "NDS"],
+    "Table X: runtime and memory": ["Method", "Backbone", "Memory (GB)", "Latency (ms)", "GFLOPs", "Params (M)", "FPS",
+                                    "Device"],
+    "Robustness: corruption x severity": ["Corruption", "Severity", "NDS (RCA)", "NDS (no RCA)", "L2 Avg (RCA)",
+                                          "L2 Avg (no RCA)", "Collision Avg (RCA)", "Collision Avg (no RCA)"],
+}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    base = tmp_path_factory.mktemp("runs")
+    root = rf.write_dataroot(base / "data")
+    variants = [ablation.no_filo(), ablation.no_rca(), *ablation.tau_sweep([0.65, 0.75, 0.85]),
+                *ablation.alpha_sweep(), *ablation.component_variants()]
+    return {
+        "root": root,
+        "main": rf.write_run(base / "main", "main", 1, dataroot=root),
+        "partial": rf.write_run(base / "partial", "partial", 2, dataroot=root, predictions=False,
+                                drop=("planning.L2.3s", "tracking", "detection.per_class_AP.bus")),
+        "grid_rca": rf.write_grid(base / "grid_rca", "RCT-AD", rca=True, dataroot=root),
+        "grid_no_rca": rf.write_grid(base / "grid_no_rca", "RCT-AD (no RCA)", rca=False, dataroot=root,
+                                     skip=("low_light-s5",)),
+        "ablate": rf.write_ablation(base / "ablate", variants, dataroot=root),
+        "bench": rf.write_bench(base / "bench"),
+        "missing": base / "not_a_run",
+    }
+
+
+@pytest.fixture(scope="module")
+def report(runs, tmp_path_factory) -> tuple[Path, str]:
+    out = tmp_path_factory.mktemp("out") / "report.md"
+    order = ("main", "partial", "grid_rca", "grid_no_rca", "ablate", "bench", "missing")
+    path = write_report([runs[k] for k in order], out)
+    return path, path.read_text()
+
+
+def section(md: str, title: str) -> str:
+    start = md.index(f"### {title}\n")
+    end = md.find("\n### ", start + 1)
+    return md[start:] if end < 0 else md[start:end]
+
+
+def header(block: str) -> list[str]:
+    line = next(line for line in block.splitlines() if line.startswith("| "))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def rows(block: str, first: str | None = None) -> list[list[str]]:
+    """Body rows of the first table in `block` (or of the first table after the line starting with `first`)."""
+    lines = block.splitlines()
+    if first is not None:
+        lines = lines[next(i for i, line in enumerate(lines) if line.startswith(first)):]
+    start = next(i for i, line in enumerate(lines) if line.startswith("| ")) + 2
+    out = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        out.append([c.strip() for c in line.strip("|").split("|")])
+    return out
+
+
+def measured(block: str) -> list[list[str]]:
+    return rows(block.split("**Reported in the paper**")[0])
+
+
+def row_of(table: list[list[str]], method: str, protocol: str | None = None) -> list[str]:
+    return next(r for r in table if r[0] == method and (protocol is None or r[2] == protocol))
+
+
+def test_every_table_has_the_paper_columns_and_horizons(report):
+    _, md = report
+    for title, columns in TITLES.items():
+        assert header(section(md, title)) == columns, title
+    assert "### Robustness summary: grid 'grid_rca' (RCA)" in md
+    assert header(section(md, "Robustness summary: grid 'grid_rca' (RCA)")) == [
+        "Corruption", "RR NDS", "RR L2", "RR collision", "CE NDS", "CE L2", "CE collision", "AUROC (1 − R_t)"]
+
+
+def test_every_table_names_its_protocol_and_data(report):
+    _, md = report
+    for title in TITLES:
+        block = section(md, title)
+        assert "Protocol:" in block and "Data:" in block, title
+    table1 = section(md, "Table I: open-loop planning")
+    assert "Protocol: planning: VAD/ST-P3 (averaged)" in table1
+    assert "v1.0-mini / split mini_val" in table1
+
+
+def test_measured_values_come_from_metrics_json(report, runs):
+    _, md = report
+    m = json.loads((runs["main"] / "metrics.json").read_text())
+    det = row_of(measured(section(md, "Table III: 3D detection")), "main")
+    assert det[2:4] == [f"{100 * m['detection']['mAP']:.1f}", f"{100 * m['detection']['NDS']:.1f}"]
+    assert det[4] == f"{100 * m['detection']['per_class_AP']['car']:.1f}"
+    assert det[8] == f"{100 * m['detection']['per_class_AP']['construction_vehicle']:.1f}"   # C. vehicle column
+    plan = measured(section(md, "Table I: open-loop planning"))
+    averaged, at_t = row_of(plan, "main", "VAD/ST-P3 (averaged)"), row_of(plan, "main", "UniAD (at t)")
+    assert averaged[3:7] == [f"{m['planning']['L2'][h]:.2f}" for h in ("1s", "2s", "3s", "avg")]
+    assert at_t[3:7] == [f"{m['planning']['uniad']['L2'][h]:.2f}" for h in ("1s", "2s", "3s", "avg")]
+    assert averaged[3:7] != at_t[3:7]
+    assert row_of(plan, "main: constant-velocity baseline")[3] == f"{m['planning']['baseline_cv']['L2']['1s']:.2f}"
+
+
+def test_paper_rows_are_labelled_and_kept_apart(report):
+    _, md = report
+    for title in list(TITLES)[:10]:
+        block = section(md, title)
+        assert all(PAPER not in " ".join(r) for r in measured(block)), title
+        paper_rows = rows(block, "**Reported in the paper**")
+        assert paper_rows and all(r[0] == PAPER for r in paper_rows), title
+    paper = rows(section(md, "Table III: 3D detection"), "**Reported in the paper**")
+    assert row_of([r[1:] for r in paper], "RCT-AD-L (Ours)")[2:4] == ["52.9", "61.5"]
+
+
+def test_paper_json_rows_match_their_columns():
+    tables = paper_data()["tables"]
+    assert list(tables) == ["I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X"]
+    for tid, table in tables.items():
+        for row in table["rows"]:
+            assert set(row["values"]) == set(table["columns"]), (tid, row["method"])
+            assert row["method"]
+    assert tables["I"]["rows"][-1]["values"]["L2 Avg"] == 0.54 and tables["X"]["rows"][-1]["values"]["FPS"] == 7.2
+
+
+def test_no_paper_flag_leaves_the_paper_out(runs, tmp_path):
+    md = write_report([runs["main"]], tmp_path / "r.md", include_paper=False).read_text()
+    assert PAPER not in md and "### Table III: 3D detection" in md
+
+
+def test_missing_run_and_metric_give_dash_and_note(report):
+    _, md = report
+    det = measured(section(md, "Table III: 3D detection"))
+    assert row_of(det, "not_a_run")[2:] == ["-"] * 12
+    assert row_of(det, "partial")[6] == "-"                          # Bus AP dropped
+    assert "run 'partial' has no detection.per_class_AP.bus in metrics.json" in section(md, "Table III: 3D detection")
+    assert row_of(measured(section(md, "Table I: open-loop planning")), "partial", "VAD/ST-P3 (averaged)")[5] == "-"
+    assert "left out (no tracking metrics): partial, bench" in section(md, "Table V: multi-object tracking")
+    assert "run 'not_a_run' is missing" in section(md, "Table I: open-loop planning")
+    sev = measured(section(md, "Robustness: corruption x severity"))
+    low5 = next(r for r in sev if r[:2] == ["low_light", "5"])
+    assert low5[2] != "-" and low5[3] == "-"
+    assert "condition 'low_light-s5' has no run" in md
+
+
+def test_ablation_tables_select_their_variants(report):
+    _, md = report
+    six = measured(section(md, "Table VI: component-wise ablation"))
+    assert [r[0] for r in six] == ["ablate/full", "ablate/rca_head", "ablate/rca_only", "ablate/rca_planner"]
+    assert row_of(six, "ablate/rca_only")[2:5] == ["✓", "×", "×"] and row_of(six, "ablate/rca_only")[5:8] == ["-"] * 3
+    assert "inference-time removal (not retrained)" in section(md, "Table VI: component-wise ablation")
+    seven = measured(section(md, "Table VII: RCA and FILO"))
+    assert {(r[2], r[3]) for r in seven} == {("✓", "×"), ("×", "✓"), ("✓", "✓")}
+    assert [r[2] for r in measured(section(md, "Table VIII: reliability threshold"))] == ["0.65", "0.75", "0.85"]
+    nine = measured(section(md, "Table IX: sensitivity of α1 and α2"))
+    assert [r[2] for r in nine] == ["-α1", "+α1", "-α2", "+α2", "Selected (default)"]
+    for r in nine:
+        assert abs(sum(float(x) for x in r[3:8]) - 1.0) < 0.03     # two-decimal display of weights summing to 1
+
+
+def test_robustness_summary_reads_robustness_json(report, runs):
+    _, md = report
+    rob = json.loads((runs["grid_rca"] / "robustness.json").read_text())
+    table = measured(section(md, "Robustness summary: grid 'grid_rca' (RCA)"))
+    blur = next(r for r in table if r[0] == "motion_blur")
+    assert blur[1] == f"{rob['metrics']['NDS']['per_corruption']['motion_blur']['RR']:.3f}"
+    assert blur[2] == f"{rob['metrics']['L2']['per_corruption']['motion_blur']['RR']:.3f}"
+    assert blur[7] == f"{rob['auroc']['motion_blur']:.3f}"
+    mean = next(r for r in table if r[0].startswith("mean"))
+    assert mean[1] == f"{rob['metrics']['NDS']['mRR']:.3f}"
+
+
+def test_rr_and_auroc_are_computed_without_robustness_json(tmp_path, runs):
+    with_json = rf.write_grid(tmp_path / "a", "A", robustness=True)
+    without = rf.write_grid(tmp_path / "b", "B", robustness=False)
+    md_a = write_report([with_json], tmp_path / "a.md", include_paper=False).read_text()
+    md_b = write_report([without], tmp_path / "b.md", include_paper=False).read_text()
+    ta = measured(section(md_a, "Robustness summary: grid 'a' (RCA)"))
+    tb = measured(section(md_b, "Robustness summary: grid 'b' (RCA)"))
+    assert [r[1:4] for r in ta] == [r[1:4] for r in tb]              # RR: same numbers either way
+    assert all(r[7] != "-" for r in tb)
+    assert "computed by the report" in section(md_b, "Robustness summary: grid 'b' (RCA)")
+
+
+def test_figures_exist_as_non_empty_pngs_with_relative_links(report):
+    path, md = report
+    links = [line.split("](")[1].rstrip(")") for line in md.splitlines() if line.startswith("![")]
+    names = {Path(link).name.split("_")[0] for link in links}
+    assert {"robustness", "reliability", "bev", "cameras"} <= names
+    for link in links:
+        assert not Path(link).is_absolute() and link.startswith("report_figures/")
+        png = path.parent / link
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+        img = mpimg.imread(png)
+        assert img.shape[0] > 100 and img.shape[1] > 100 and img.std() > 0.01   # not a blank canvas
+    assert not [p for p in path.parent.rglob(".*") if p.is_file()]             # no temp files left
+
+
+def test_figures_without_dataroot_or_predictions_are_skipped_with_a_note(tmp_path):
+    run = rf.write_run(tmp_path / "r", "r", 3, dataroot=tmp_path / "absent", predictions=True)
+    md = write_report([run], tmp_path / "rep.md").read_text()
+    assert "six-camera figure skipped" in md
+    assert "boxes (global frame) and GT are not drawn" in md
+    assert "### BEV view: r" in md
+    bare = rf.write_run(tmp_path / "bare", "bare", 4, predictions=False)
+    md = write_report([bare], tmp_path / "bare.md").read_text()
+    assert "no BEV figure" in md and "### Table I: open-loop planning" in md
+
+
+def test_only_missing_runs_still_write_a_report(tmp_path):
+    md = write_report([tmp_path / "nothing_here"], tmp_path / "rep.md").read_text()
+    assert "run 'nothing_here' is missing" in md
+    assert "No corruption grid given" in md
+
+
+def test_bad_arguments_are_user_errors(tmp_path, runs):
+    with pytest.raises(UserError, match=r"\.md"):
+        write_report([runs["main"]], tmp_path / "report.txt")
+    with pytest.raises(UserError, match="no run directories"):
+        write_report([], tmp_path / "report.md")
+
+
+def test_cli_report_command(tmp_path, runs):
+    import typer
+    from typer.testing import CliRunner
+
+    from rctad.cli.report import register
+
+    app = typer.Typer()
+    register(app)
+    app.command("noop")(lambda: None)  # keep `report` a named sub-command
+    out = tmp_path / "cli.md"
+    result = CliRunner().invoke(app, ["report", str(runs["main"]), "--out", str(out), "--no-paper"])
+    assert result.exit_code == 0, result.output
+    assert result.output.strip() == str(out) and PAPER not in out.read_text()
