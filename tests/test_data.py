@@ -218,3 +218,40 @@ def test_synthetic_set_loads(small_dataroot):
         check_against_devkit(records[:4], nusc)
         total += len(records)
     assert total >= 3 * 8
+
+
+def test_synthetic_variant_runs_unchanged(tmp_path):
+    """Another image size, seed and custom splits: the same code path, records, streams and picture."""
+    synth = pytest.importorskip("rctad.synth")
+    from rctad.data.loader import SceneStreamLoader
+    from rctad.data.visualize import render_sample
+    root = synth.write_dataset(tmp_path / "v", scenes=2, samples_per_scene=4, image_hw=(96, 176), seed=7,
+                               version="v1.0-trainval", workers=1)
+    splits = json.loads((root / "v1.0-trainval" / "splits.json").read_text())
+    split = sorted(splits)[0]
+    records = load_records(root, "v1.0-trainval", split, DataConfig(bev_hw=(24, 24)))
+    assert records[0].image_hw == (96, 176)
+    check_against_devkit(records, open_nuscenes(root, "v1.0-trainval"))
+    batch = next(SceneStreamLoader(records, root, (64, 128), 2, seed=7))
+    assert batch["images"].shape[-2:] == (64, 128) and batch["seg"].shape[-2:] == (24, 24)
+    png = render_sample(records[1], root, tmp_path / "pic" / "s.png", width=200)
+    assert png.stat().st_size > 10_000
+
+
+def test_show_command(tmp_path, handmade_dataroot):
+    import subprocess
+    import sys
+    from typer.testing import CliRunner
+    from rctad.cli.app import app
+    from rctad.cli import show
+    if not any(c.name == "show" for c in app.registered_commands):
+        show.register(app)
+    out = tmp_path / "s.png"
+    res = CliRunner().invoke(app, ["show", "--dataroot", str(handmade_dataroot), "--version", V,
+                                   "--split", "hand_all", "--sample", "3", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.stat().st_size > 10_000 and "scene-0001 #3" in res.output
+    bad = subprocess.run([sys.executable, "-m", "rctad", "show", "--dataroot", str(handmade_dataroot), "--version", V,
+                          "--split", "hand_all", "--sample", "nosuchtoken", "--out", str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "nosuchtoken" in bad.stderr

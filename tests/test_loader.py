@@ -204,3 +204,20 @@ def test_other_image_size_and_batch_contract(tmp_path):
     t = b["targets"][0]
     assert t["boxes"].shape[1] == 9 and t["map_points"].shape[1:] == (20, 2) and len(t["future_boxes"]) == 6
     assert abs(float(b["images"][0].mean())) < 3.0  # normalised
+
+
+def test_schedule_adapter_is_deterministic_across_workers(streams_root):
+    schedule_mod = pytest.importorskip("rctad.corruptions.schedule")
+    from rctad.data.corrupt import ScheduleCorruption
+    root, records = streams_root
+    schedule = schedule_mod.Schedule.parse("gaussian_noise", "3", "all", "CAM_FRONT", seed=4)
+    hook = ScheduleCorruption(schedule, records)
+    runs = [_epoch(SceneStreamLoader(records, root, (32, 64), 2, seed=0, corrupt=hook, num_workers=w)) for w in (0, 2)]
+    clean = _epoch(SceneStreamLoader(records, root, (32, 64), 2, seed=0))
+    for a, b, c in zip(*runs, clean):
+        assert torch.equal(a["images"], b["images"]) and torch.equal(a["corrupted"], b["corrupted"])
+        for s in range(2):
+            if a["valid"][s]:
+                assert a["corrupted"][s].tolist() == [True] + [False] * 5
+                assert not torch.equal(a["images"][s, 0], c["images"][s, 0])
+                assert torch.equal(a["images"][s, 1:], c["images"][s, 1:])

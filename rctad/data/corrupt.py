@@ -9,7 +9,6 @@ images of the same shape and six flags saying which cameras it changed. Hooks mu
 """
 from __future__ import annotations
 
-from collections import Counter
 from typing import Callable, Optional
 
 import numpy as np
@@ -25,13 +24,14 @@ class ScheduleCorruption:
 
     def __init__(self, schedule, records: list[SampleRecord]):
         self.schedule = schedule
-        self.num_frames = dict(Counter(r.scene_name for r in records))  # frames per scene
+        self.num_frames: dict[str, int] = {}  # frames per scene (its last index + 1)
+        for r in records:
+            self.num_frames[r.scene_name] = max(self.num_frames.get(r.scene_name, 0), r.index_in_scene + 1)
 
     def __call__(self, images, record: SampleRecord, frame_index: int, previous):
         from rctad.corruptions.schedule import apply_schedule
-        out = apply_schedule(images, self.schedule, record.scene_name, frame_index,
-                             self.num_frames[record.scene_name], previous)
-        return out
+        return apply_schedule(images, self.schedule, record.scene_name, frame_index,
+                              self.num_frames[record.scene_name], previous)
 
 
 def apply_hook(hook: CorruptFn | None, images: list[np.ndarray], record: SampleRecord, previous):
