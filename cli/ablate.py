@@ -39,7 +39,7 @@ def ablate(
     from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg
 
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
-    schedule, info = corruption_for(corrupt, severity, frames, cameras)
+    schedule, info = corruption_for(corrupt, severity, frames, cameras, seed)
     base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
                        split=split, overrides=list(overrides or []), seed=seed, device=device,
                        corruption=schedule, corruption_info=info)

@@ -26,6 +26,7 @@ def eval_command(
     baseline: Optional[str] = typer.Option(None, "--baseline", help="Grid directory of a baseline model, for CE / mCE."),
     overrides: Optional[list[str]] = options.SET,
     seed: int = typer.Option(0, "--seed", help="Seed of the corruption schedule."),
+    planning_protocol: str = typer.Option("vad", "--planning-protocol", help="vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
     out: str = typer.Option("runs/eval", "--out", help="Run directory to write."),
     device: str = typer.Option("auto", "--device"),
 ) -> None:
@@ -35,7 +36,8 @@ def eval_command(
     from rctad.evaluation.summary import format_metrics, format_robustness, parse_severities
 
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
-                      split=split, overrides=list(overrides or []), seed=seed, device=device)
+                      split=split, overrides=list(overrides or []), seed=seed, device=device,
+                      planning_protocol=planning_protocol)
     if corrupt is None:
         typer.echo(format_metrics(evaluate(req)))
         typer.echo(f"run directory: {out}")

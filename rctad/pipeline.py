@@ -30,3 +30,33 @@ def bev_grid(cfg: Config) -> BevGrid:
 def split_records(cfg: Config, dataroot: Path, split: str):
     from rctad.data.build import load_records
     return load_records(dataroot, cfg.data.version, split, cfg.data)
+
+
+def build_train_stream(cfg: Config, dataroot: Path, *, rank: int = 0, world: int = 1):
+    """The training split as `cfg.train.batch_size` shuffled scene streams per rank (endless)."""
+    from rctad.data.loader import SceneStreamLoader
+    records = split_records(cfg, dataroot, cfg.data.train_split)
+    return SceneStreamLoader(records, dataroot, tuple(cfg.data.image_hw), cfg.train.batch_size, shuffle=True,
+                             seed=cfg.train.seed, rank=rank, world=world, num_workers=cfg.data.num_workers)
+
+
+class EvalStream:
+    """One pass over a split's scenes in order, `batch_size` streams per rank."""
+
+    def __init__(self, loader, batch_size: int):
+        self.loader, self.batch_size = loader, batch_size
+
+    def __iter__(self):
+        return self.loader.one_epoch()
+
+
+def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int = 1, corruption=None,
+                      seed: int = 0, rank: int = 0, world: int = 1) -> EvalStream:
+    """Scenes in order (no shuffle), with the corruption schedule applied in the data layer's hook.
+    The schedule's own seed makes the corrupted images; `seed` only names the stream order."""
+    from rctad.data.corrupt import ScheduleCorruption
+    from rctad.data.loader import SceneStreamLoader
+    hook = ScheduleCorruption(corruption, records) if corruption is not None else None
+    loader = SceneStreamLoader(records, dataroot, tuple(cfg.data.image_hw), batch_size, shuffle=False, seed=seed,
+                               rank=rank, world=world, num_workers=cfg.data.num_workers, corrupt=hook)
+    return EvalStream(loader, batch_size)

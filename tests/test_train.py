@@ -26,7 +26,7 @@ def _cli(args, **kw):
 
 def _sets(dataroot, extra=()):
     out = []
-    for s in [*SMALL, f"data.dataroot={dataroot}", "data.train_split=train", "data.val_split=val", *extra]:
+    for s in [*SMALL, f"data.dataroot={dataroot}", "data.train_split=synth_train", "data.val_split=synth_val", *extra]:
         out += ["--set", s]
     return out
 
@@ -83,7 +83,7 @@ def test_two_process_gloo_matches_one_process(small_dataroot, tmp_path):
 def test_non_finite_loss_stops_with_the_step_named_and_keeps_the_checkpoint(small_dataroot, tmp_path):
     from rctad.train.loop import NonFiniteLoss, train
 
-    cfg = build_config("tiny", overrides=[*SMALL, f"data.dataroot={small_dataroot}", "data.train_split=train",
+    cfg = build_config("tiny", overrides=[*SMALL, f"data.dataroot={small_dataroot}", "data.train_split=synth_train",
                                           "train.stage=1", "train.stage1_steps=5", "train.ckpt_every=1"])
     with pytest.raises(NonFiniteLoss, match=r"stage 1 step 3 .*last good checkpoint kept"):
         train(cfg, tmp_path / "run", show_progress=False, fail_at_step=3)

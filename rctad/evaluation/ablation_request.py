@@ -26,12 +26,12 @@ def build_variants(*, no_filo: bool, no_rca: bool, tau: str | None, alpha_sweep:
     return variants
 
 
-def corruption_for(corrupt: str | None, severity: int, frames: str, cameras: str):
+def corruption_for(corrupt: str | None, severity: int, frames: str, cameras: str, seed: int = 0):
     if corrupt is None:
         return None, None
     from rctad.corruptions.schedule import Schedule
-    schedule = Schedule.parse(type=corrupt, severity=str(severity), frames=frames, cameras=cameras)
-    return schedule, {"type": corrupt, "severity": severity, "frames": frames, "cameras": cameras}
+    schedule = Schedule.parse(type=corrupt, severity=str(severity), frames=frames, cameras=cameras, seed=seed)
+    return schedule, {"type": corrupt, "severity": severity, "frames": frames, "cameras": cameras, "seed": seed}
 
 
 def train_variant(checkpoint: str | None, device: str):

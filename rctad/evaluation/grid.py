@@ -30,9 +30,9 @@ def conditions(spec: GridSpec) -> list[tuple[str, int]]:
     return [(name, s) for name in names for s in spec.severities]
 
 
-def schedule_for(spec: GridSpec, name: str, severity: int):
+def schedule_for(spec: GridSpec, name: str, severity: int, seed: int):
     from rctad.corruptions.schedule import Schedule
-    return Schedule.parse(type=name, severity=str(severity), frames=spec.frames, cameras=spec.cameras)
+    return Schedule.parse(type=name, severity=str(severity), frames=spec.frames, cameras=spec.cameras, seed=seed)
 
 
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
@@ -43,9 +43,9 @@ def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = Tr
     for tag, name, severity in todo:
         if on_condition is not None:
             on_condition(tag)
-        info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras}
+        info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras, "seed": base.seed}
         req = dataclasses.replace(base, out=out / tag, name=f"{base.name or out.name}/{tag}",
-                                  corruption=None if name is None else schedule_for(spec, name, severity),
+                                  corruption=None if name is None else schedule_for(spec, name, severity, base.seed),
                                   corruption_info=info)
         runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
     grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}

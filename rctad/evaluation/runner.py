@@ -22,6 +22,8 @@ from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
+PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
+                  "in the current ego frame; no CAN-bus ego status and nothing from the future")
 RELIABILITY_COLUMNS = ("scene", "frame", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
                        "R", "route", "iters", "corruption", "corrupted")
 
@@ -40,6 +42,7 @@ class EvalRequest:
     device: str = "auto"
     batch_size: int = 1
     name: str | None = None
+    planning_protocol: str = "vad"                        # "vad" (averaged, default) or "uniad" (at t)
 
 
 def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.device):
@@ -57,8 +60,9 @@ def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.de
 
 def evaluate(req: EvalRequest) -> dict:
     """One evaluation (one condition) into `req.out`; returns the metrics dict written there."""
+    from rctad.evaluation.planning import resolve_protocol
     from rctad.evaluation.predictions import score_predictions, write_predictions
-    from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
+    from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
     from rctad.train.distributed import init_distributed
 
     info = init_distributed(req.device)
@@ -77,8 +81,11 @@ def evaluate(req: EvalRequest) -> dict:
     out = Path(req.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.toml", to_toml(cfg))
-    write_predictions(out / "predictions", predictions, records)
-    metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split)
+    write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
+    metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
+                                planning_protocol=resolve_protocol(req.planning_protocol))
+    if metrics.get("planning"):
+        metrics["planning"]["planner_inputs"] = PLANNER_INPUTS
     metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
     metrics["reliability"] = reliability_summary(predictions)
     atomic_write_text(out / "reliability.csv", reliability_csv(predictions, req.corruption_info))

@@ -11,6 +11,7 @@ step), `last.pt` (the resume point), `stage1.pt`, `final.pt`, `summary.json`.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import math
 import time
@@ -26,6 +27,7 @@ from rctad.train import checkpoint as ckpt_io
 from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown
 from rctad.train.optim import build_optimizer, build_scheduler
 from rctad.train.progress import TrainProgress
+from rctad.train.state_io import from_plain, to_plain
 from rctad.utils.io import atomic_write_text
 
 
@@ -68,8 +70,8 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
         torch.manual_seed(cfg.train.seed)
         dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
         stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
-        model = build_model(cfg).to(info.device)
-        _load_pretrained(model, cfg)
+        model = build_model(copy.deepcopy(cfg)).to(info.device)
+        # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
         result = TrainResult(run_dir=run_dir)
         start = _resume_point(run_dir, cfg, resume)
         if info.is_main:
@@ -107,7 +109,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
                result: TrainResult, start: dict | None, budget_s: float | None, show_progress: bool,
                fail_at_step: int | None) -> StageStatus:
     """One stage: optimiser, schedule, the step loop, periodic checkpoints."""
-    model.set_stage(stage)
+    model.cfg.train.stage = stage  # the model's own config copy: stage 1 leaves the planner losses out
     ddp = _wrap(model, info)
     optimizer = build_optimizer(model, cfg.train)
     scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps)
@@ -118,7 +120,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
     if start is not None:
         _restore(start, model, optimizer, scheduler, scaler, stream)
         status.step = start["step"]
-        state = model.load_state(start["stream_state"]) if start.get("stream_state") is not None else state
+        state = from_plain(start["stream_state"]) if start.get("stream_state") is not None else state
     progress = TrainProgress(stage, total, enabled=show_progress and info.is_main, log_path=run_dir / "metrics.jsonl" if info.is_main else None)
     t0 = time.monotonic()
     set_train_mode(model, cfg)
@@ -229,12 +231,6 @@ def _to_device(batch: dict, device: torch.device) -> dict:
     return move(batch) if device.type != "cpu" else batch
 
 
-def _load_pretrained(model, cfg: Config) -> None:
-    if cfg.model.pretrained:
-        from rctad.model.backbone import load_torchvision_weights
-        load_torchvision_weights(model.backbone, cfg.model.pretrained)
-
-
 def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus, state=None) -> Path:
     payload = {
         "format_version": ckpt_io.FORMAT_VERSION,
@@ -249,7 +245,7 @@ def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, 
     if optimizer is not None:
         payload.update(optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), scaler=scaler.state_dict())
     if state is not None:
-        payload["stream_state"] = model.dump_state(state)
+        payload["stream_state"] = to_plain(state)
     return ckpt_io.atomic_save(payload, path)
 
 
