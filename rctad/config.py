@@ -96,7 +96,7 @@ class PlannerConfig:
     enabled: bool = True            # Table VI: Temporal Trajectory Planner on/off
     temporal_lstm: bool = True      # Eq. 9 LSTM on/off (off: a linear projection)
     gnn_layers: int = 1
-    num_motion_states: int = 3      # Psi_stat classes: stopped, cruising, accelerating
+    num_motion_states: int = 3      # Psi_stat classes: stopped, cruising, changing speed (rule in planning_loss.py)
 
 
 @dataclass
