@@ -78,8 +78,9 @@ def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Genera
         t[:, cols] = np.where(closer, th, sub_t)
         ident[:, cols] = np.where(closer, s.ident, ident[:, cols])
     keep = (t < MAX_RANGE) & (rng.random(t.shape) > 0.05)
-    rng_noise = rng.normal(0, 0.02, t.shape)
-    dist = (t + rng_noise)[keep]
+    noise = rng.normal(0, 0.02, t.shape)
+    noise = np.where(ident != 0, np.abs(noise) + 1e-3, noise)     # object returns stay inside their box
+    dist = (t + noise)[keep]
     pts_lidar = _DIRS[keep] * dist[:, None]                                  # (N, 3) lidar frame
     ids = ident[keep]
     ring = np.nonzero(keep)[0].astype(np.float32)

@@ -157,4 +157,5 @@ def write_maps(root: Path, worlds: list[World], seed: int) -> None:
     for world in worlds:
         with open(root / "maps" / "expansion" / f"{world.location}.json", "w") as fh:
             json.dump(expansion(world, seed), fh, separators=(",", ":"))
-        cv2.imwrite(str(root / prior_filename(world.location, seed)), drivable_mask(world))
+        cv2.imwrite(str(root / prior_filename(world.location, seed)), drivable_mask(world),
+                    [cv2.IMWRITE_PNG_COMPRESSION, 1])

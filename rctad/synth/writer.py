@@ -77,6 +77,31 @@ def _check(out_dir: Path, scenes, samples_per_scene, image_hw, version, workers,
         raise UserError(f"output folder '{out_dir}' exists and is not empty; remove it or pass --overwrite")
 
 
+def rebuild(scenes: int, samples_per_scene: int, seed: int, version: str, textures: bool = True):
+    """The in-memory worlds, ground textures (of the locations in use) and scenes of a set, exactly as
+    `write_dataset` builds them: (worlds {location: World}, textures {location: GroundTexture}, [Scene])."""
+    plan, _ = scene_plan(scenes, version)
+    worlds = {loc: build_world(loc, seed) for loc in LOCATIONS}
+    scene_objs = [build_scene(worlds[loc], i, name, samples_per_scene, np.random.default_rng([seed, i]))
+                  for i, (name, loc) in enumerate(plan)]
+    used = sorted({s.location for s in scene_objs})
+    tex = {loc: _texture(worlds[loc], seed) for loc in used} if textures else {}
+    return worlds, tex, scene_objs
+
+
+_TEXTURES: dict = {}
+
+
+def _texture(world, seed: int):
+    """Ground textures are deterministic in (location, seed): keep the last few of this process."""
+    key = (world.location, seed)
+    if key not in _TEXTURES:
+        while len(_TEXTURES) >= 4:
+            _TEXTURES.pop(next(iter(_TEXTURES)))
+        _TEXTURES[key] = build_texture(world, seed)
+    return _TEXTURES[key]
+
+
 def _render_scene(i: int) -> dict:
     """Worker: write scene i's JPEGs and lidar files; return lidar counts and visibility (T, A)."""
     st = _STATE
@@ -143,10 +168,8 @@ def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, ima
     out_dir = Path(out_dir).expanduser().absolute()
     image_hw = tuple(int(v) for v in image_hw)
     _check(out_dir, scenes, samples_per_scene, image_hw, version, workers, overwrite)
-    plan, splits = scene_plan(scenes, version)
-    worlds = {loc: build_world(loc, seed) for loc in LOCATIONS}
-    scene_objs = [build_scene(worlds[loc], i, name, samples_per_scene, np.random.default_rng([seed, i]))
-                  for i, (name, loc) in enumerate(plan)]
+    _, splits = scene_plan(scenes, version)
+    worlds, textures, scene_objs = rebuild(scenes, samples_per_scene, seed, version)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     root = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}-{time.time_ns() % 10**9}"
     try:
@@ -154,10 +177,9 @@ def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, ima
             (root / "samples" / ch).mkdir(parents=True)
         (root / version).mkdir()
         write_maps(root, list(worlds.values()), seed)
-        used = sorted({s.location for s in scene_objs})
         timestamps = [1532402927000000 + i * 3_600_000_000 + seed % 1000 * 1_000_000 for i in range(scenes)]
         _STATE.update(scenes=scene_objs, worlds=worlds, image_hw=image_hw, root=root, seed=seed,
-                      textures={loc: build_texture(worlds[loc], seed) for loc in used},
+                      textures=textures,
                       logfiles=[log_info(s, i)["logfile"] for i, s in enumerate(scene_objs)], timestamps=timestamps)
         if workers == 1 or scenes == 1:
             results = [_render_scene(i) for i in range(scenes)]

@@ -1,0 +1,225 @@
+"""The synthetic nuScenes-format writer: the unmodified devkit loads, maps and scores what it writes."""
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rctad.config import CAMERAS, DETECTION_CLASSES, TRACKING_CLASSES
+from rctad.errors import UserError
+from rctad.geometry import box_corners, invert_transform, project_to_image
+from rctad.synth import scene_plan, write_dataset
+from rctad.synth.motion import command_of
+from rctad.synth.world import LOCATIONS
+
+SMALL = dict(scenes=3, samples_per_scene=8, image_hw=(180, 320), seed=3, version="v1.0-mini", workers=2)
+MAP_KEYS = {"node", "line", "polygon", "drivable_area", "road_segment", "road_block", "lane", "ped_crossing",
+            "walkway", "stop_line", "carpark_area", "road_divider", "lane_divider", "traffic_light",
+            "lane_connector", "arcline_path_3", "connectivity", "version", "canvas_edge"}
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("synth") / "set", **SMALL)
+
+
+@pytest.fixture(scope="module")
+def nusc(small):
+    from nuscenes.nuscenes import NuScenes
+    return NuScenes(SMALL["version"], str(small), verbose=False)
+
+
+def test_devkit_loads_every_table_and_file(small, nusc):
+    assert len(nusc.scene) == 3 and len(nusc.sample) == 24
+    splits = json.loads((small / SMALL["version"] / "splits.json").read_text())
+    assert sorted(splits["synth_train"] + splits["synth_val"]) == sorted(s["name"] for s in nusc.scene)
+    for sample in nusc.sample:
+        assert set(sample["data"]) == set(CAMERAS) | {"LIDAR_TOP"}
+        for ch in CAMERAS:
+            sd = nusc.get("sample_data", sample["data"][ch])
+            assert (sd["height"], sd["width"]) == SMALL["image_hw"] and Path(nusc.get_sample_data_path(sd["token"])).is_file()
+    import cv2
+    img = cv2.imread(nusc.get_sample_data_path(nusc.sample[0]["data"]["CAM_FRONT"]))
+    assert img.shape == (*SMALL["image_hw"], 3)
+    # an instance has several annotations, hence a finite velocity; one attribute at most
+    ann = nusc.sample_annotation[0]
+    assert np.isfinite(nusc.box_velocity(ann["token"])).all()
+    assert all(len(a["attribute_tokens"]) <= 1 for a in nusc.sample_annotation)
+
+
+def test_lidar_counts_match_points_in_boxes(nusc):
+    from nuscenes.utils.geometry_utils import points_in_box
+    sample = nusc.sample[4]
+    path, boxes, _ = nusc.get_sample_data(sample["data"]["LIDAR_TOP"])
+    pts = np.fromfile(path, dtype=np.float32).reshape(-1, 5)
+    assert len(pts) > 10000
+    checked = 0
+    for box in boxes:
+        ann = nusc.get("sample_annotation", box.token)
+        inside = int(points_in_box(box, pts[:, :3].T).sum())
+        if ann["num_lidar_pts"] >= 5:
+            assert 0.95 * ann["num_lidar_pts"] <= inside <= ann["num_lidar_pts"], (ann["num_lidar_pts"], inside)
+            checked += 1
+    assert checked >= 5
+
+
+def test_map_expansion_loads_for_every_location(small, nusc):
+    from nuscenes.map_expansion.map_api import NuScenesMap
+    for loc in LOCATIONS:
+        assert set(json.loads((small / "maps" / "expansion" / f"{loc}.json").read_text())) == MAP_KEYS
+        nmap = NuScenesMap(str(small), loc)
+        x, y = nmap.node[len(nmap.node) // 2]["x"], nmap.node[len(nmap.node) // 2]["y"]
+        mask = nmap.get_map_mask((x, y, 100, 100), 0, ["drivable_area", "ped_crossing", "walkway",
+                                                        "road_divider", "lane_divider"], (200, 200))
+        assert mask.shape == (5, 200, 200) and mask[0].mean() > 0.1 and mask[2].sum() > 0
+    for rec in nusc.map:
+        assert (small / rec["filename"]).is_file()
+
+
+def _files(root: Path) -> dict:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != "rctad_synth.json"}
+
+
+def test_same_seed_same_bytes(tmp_path):
+    kw = dict(scenes=2, samples_per_scene=3, image_hw=(90, 160), seed=5)
+    a = _files(write_dataset(tmp_path / "a", workers=1, **kw))
+    b = _files(write_dataset(tmp_path / "b", workers=2, **kw))
+    assert a.keys() == b.keys() and len(a) > 40
+    assert all(a[k] == b[k] for k in a)
+
+
+def test_projected_boxes_land_on_their_pixels(small, nusc):
+    """Devkit boxes (tables) projected with the devkit's calibration land on the renderer's mask."""
+    from rctad.geometry import make_transform, quat_to_yaw
+    from rctad.synth.faces import closest_distance
+    from rctad.synth.render import SceneRenderer, agent_solids
+    from rctad.synth.tables import token
+    from rctad.synth.writer import rebuild
+    worlds, textures, scenes = rebuild(**{k: SMALL[k] for k in ("scenes", "samples_per_scene", "seed", "version")})
+    hits = misses = 0
+    for si, scene in enumerate(scenes[:2]):
+        r = SceneRenderer(scene, worlds[scene.location], textures[scene.location], SMALL["image_hw"])
+        ident = {token(SMALL["seed"], "instance", si, ai): ai + 1 for ai in range(len(scene.agents))}
+        for k in (0, 5):
+            sample = nusc.get("sample", token(SMALL["seed"], "sample", si, k))
+            for c, ch in enumerate(CAMERAS):
+                sd = nusc.get("sample_data", sample["data"][ch])
+                cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+                ep = nusc.get("ego_pose", sd["ego_pose_token"])
+                g2e = invert_transform(make_transform(ep["rotation"], ep["translation"]))
+                _, mask = r.render(k, c)
+                solids = {sd_.ident: sd_ for sd_ in r.buildings + agent_solids(scene, k)}
+                cam_xy = (invert_transform(g2e) @ make_transform(cs["rotation"], cs["translation"]))[:2, 3]
+                for ann_tok in sample["anns"]:
+                    ann = nusc.get("sample_annotation", ann_tok)
+                    centre_e = (g2e[:3, :3] @ np.array(ann["translation"]) + g2e[:3, 3])
+                    yaw_e = quat_to_yaw(ann["rotation"]) - quat_to_yaw(ep["rotation"])
+                    corners = box_corners(centre_e, ann["size"], yaw_e)
+                    cam_to_ego = make_transform(cs["rotation"], cs["translation"])
+                    uv, depth = project_to_image(np.vstack([corners, centre_e]), cam_to_ego, cs["camera_intrinsic"])
+                    if depth.min() < 1.0:
+                        continue
+                    me = ident[ann["instance_token"]]
+                    own = np.argwhere(mask == me)
+                    if len(own):   # every pixel of the object lies inside its projected corners
+                        assert own[:, 1].min() >= uv[:8, 0].min() - 2 and own[:, 1].max() <= uv[:8, 0].max() + 2
+                        assert own[:, 0].min() >= uv[:8, 1].min() - 2 and own[:, 0].max() <= uv[:8, 1].max() + 2
+                    u, v = int(uv[8, 0]), int(uv[8, 1])
+                    if not (0 <= u < mask.shape[1] and 0 <= v < mask.shape[0]):
+                        continue
+                    if mask[v, u] == me:
+                        hits += 1
+                    else:   # only a nearer object may cover the centre
+                        other = int(mask[v, u])
+                        assert other != 0, f"{ann['token']} centre pixel shows ground"
+                        assert closest_distance(solids[other], cam_xy) < closest_distance(solids[me], cam_xy)
+                        misses += 1
+    assert hits >= 30, (hits, misses)
+
+
+def test_all_commands_occur_in_the_default_world():
+    from rctad.synth.writer import rebuild
+    _, _, scenes = rebuild(scenes=10, samples_per_scene=40, seed=0, version="v1.0-mini", textures=False)
+    cmds = Counter(command_of(s.ego, k) for s in scenes for k in range(len(s.ego)))
+    assert cmds[0] > 0 and cmds[1] > 0 and cmds[2] > 0, cmds
+
+
+def test_default_names_are_the_devkit_mini_splits():
+    from nuscenes.utils.splits import create_splits_scenes
+    plan, splits = scene_plan(10, "v1.0-mini")
+    dev = create_splits_scenes()
+    assert sorted(n for n, _ in plan) == sorted(dev["mini_train"] + dev["mini_val"])
+    assert sorted(splits["synth_val"]) == sorted(dev["mini_val"])
+
+
+def _submission(nusc, split: str, tracking: bool) -> dict:
+    from nuscenes.eval.detection.utils import category_to_detection_name
+    from nuscenes.utils.splits import get_scenes_of_split
+    names = set(get_scenes_of_split(split, nusc))
+    results = {}
+    for sample in nusc.sample:
+        if nusc.get("scene", sample["scene_token"])["name"] not in names:
+            continue
+        boxes = []
+        for tok in sample["anns"]:
+            ann = nusc.get("sample_annotation", tok)
+            if ann["num_lidar_pts"] + ann["num_radar_pts"] == 0:
+                continue   # the devkit drops such GT boxes; predicting them would be false positives
+            cat = nusc.get("category", nusc.get("instance", ann["instance_token"])["category_token"])["name"]
+            name = category_to_detection_name(cat)
+            attr = nusc.get("attribute", ann["attribute_tokens"][0])["name"] if ann["attribute_tokens"] else ""
+            box = {"sample_token": sample["token"], "translation": ann["translation"], "size": ann["size"],
+                   "rotation": ann["rotation"], "velocity": list(nusc.box_velocity(tok)[:2])}
+            if tracking:
+                if name not in TRACKING_CLASSES:
+                    continue
+                box.update(tracking_id=ann["instance_token"], tracking_name=name, tracking_score=1.0)
+            else:
+                box.update(detection_name=name, detection_score=1.0, attribute_name=attr)
+            boxes.append(box)
+        results[sample["token"]] = boxes
+    meta = {"use_camera": True, "use_lidar": False, "use_radar": False, "use_map": False, "use_external": False}
+    return {"meta": meta, "results": results}
+
+
+def test_gt_submission_scores_perfectly(small, nusc, tmp_path):
+    from nuscenes.eval.common.config import config_factory
+    from nuscenes.eval.detection.evaluate import DetectionEval
+    from nuscenes.eval.tracking.evaluate import TrackingEval
+    det = tmp_path / "det.json"
+    det.write_text(json.dumps(_submission(nusc, "synth_val", tracking=False)))
+    ev = DetectionEval(nusc, config_factory("detection_cvpr_2019"), str(det), "synth_val", str(tmp_path / "d"),
+                       verbose=False)
+    metrics, _ = ev.evaluate()
+    assert set(metrics.mean_dist_aps) == set(DETECTION_CLASSES)
+    assert min(metrics.mean_dist_aps.values()) >= 0.99, metrics.mean_dist_aps
+    assert metrics.mean_ap >= 0.99 and metrics.nd_score >= 0.99, (metrics.mean_ap, metrics.nd_score)
+    trk = tmp_path / "trk.json"
+    trk.write_text(json.dumps(_submission(nusc, "synth_val", tracking=True)))
+    te = TrackingEval(config_factory("tracking_nips_2019"), str(trk), "synth_val", str(tmp_path / "t"),
+                      SMALL["version"], str(small), verbose=False)
+    tmetrics, _ = te.evaluate()
+    assert tmetrics.compute_metric("amota") >= 0.99
+
+
+def test_bad_input_and_a_failed_run_leave_nothing(tmp_path, monkeypatch):
+    with pytest.raises(UserError):
+        write_dataset(tmp_path / "x", scenes=0)
+    with pytest.raises(UserError):
+        write_dataset(tmp_path / "x", image_hw=(8, 8))
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "f").write_text("x")
+    with pytest.raises(UserError):
+        write_dataset(tmp_path / "full", scenes=1, samples_per_scene=2)
+    from rctad.synth import writer
+
+    def boom(i):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(writer, "_render_scene", boom)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(tmp_path / "killed", scenes=1, samples_per_scene=2, image_hw=(32, 64), workers=1, seed=3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]
