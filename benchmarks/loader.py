@@ -64,17 +64,20 @@ def main() -> None:
         from rctad.synth import write_dataset
         tmp = tempfile.TemporaryDirectory()
         t0 = time.perf_counter()
-        root = write_dataset(Path(tmp.name) / "synth", scenes=2, samples_per_scene=max(20, args.frames // 2 + 2),
+        root = write_dataset(Path(tmp.name) / "synth", scenes=2, samples_per_scene=max(20, args.frames // 2 + 4),
                              image_hw=(900, 1600), seed=0, version=args.version)
         print(f"wrote a 2-scene 1600x900 synthetic set in {time.perf_counter() - t0:.1f} s")
-    if split is None:
+    if split is None:  # every scene of the set: the splits of splits.json, else mini_train + mini_val
         import json
         splits_file = Path(root) / args.version / "splits.json"
-        split = next(iter(json.loads(splits_file.read_text()))) if splits_file.is_file() else "mini_train"
-    records = load_records(root, args.version, split, DataConfig(cache_dir=tmp.name if tmp else ""))
+        splits = list(json.loads(splits_file.read_text())) if splits_file.is_file() else ["mini_train", "mini_val"]
+    else:
+        splits = [split]
+    cfg = DataConfig(cache_dir=tmp.name if tmp else "")
+    records = [r for s in splits for r in load_records(root, args.version, s, cfg)]
     print(f"load average {os.getloadavg()[0]:.1f}; {len(records)} records, stored images {records[0].image_hw[1]}x{records[0].image_hw[0]}, "
           f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
-    frames = min(args.frames, len(records) // 2 - 2)
+    frames = min(args.frames, len(records) - 4)
     for preset in ("tiny", "t"):
         hw = tuple(build_config(preset).data.image_hw)
         ms = cpu_ms_per_frame(records, root, hw, frames)
