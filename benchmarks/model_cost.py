@@ -63,7 +63,8 @@ def parameter_table(model: Perception) -> dict[str, float]:
     parts = {"backbone": model.encoder.backbone, "neck": model.encoder.neck, "det_seg_head": model.det_seg,
              "map_head": model.map_head}
     table = {k: sum(p.numel() for p in m.parameters()) / 1e6 for k, m in parts.items()}
-    table["bev_encoder_rest"] = sum(p.numel() for p in model.encoder.parameters()) / 1e6 - table["backbone"] - table["neck"]
+    encoder = sum(p.numel() for p in model.encoder.parameters()) / 1e6
+    table["bev_encoder_rest"] = encoder - table["backbone"] - table["neck"]
     table["total"] = sum(p.numel() for p in model.parameters()) / 1e6
     return table
 

@@ -109,7 +109,8 @@ class SpatialCrossAttention(nn.Module):
         h, lv, z, p = self.heads, self.levels, self.heights, self.points
         hits = valid.any(-1)                                                 # (B, N, Q)
         s = max(1, int(hits.sum(-1).max()))
-        idx = torch.argsort(hits.to(torch.int8), dim=-1, descending=True, stable=True)[..., :s].contiguous()  # (B, N, S)
+        order = torch.argsort(hits.to(torch.int8), dim=-1, descending=True, stable=True)
+        idx = order[..., :s].contiguous()                                    # (B, N, S) seen queries first
         sel = hits.gather(-1, idx)                                           # (B, N, S)
         q_sel = query.gather(1, idx.view(b, n_cam * s, 1).expand(-1, -1, c)).view(b, n_cam, s, c)
         uv = ref_uv.gather(2, idx[..., None, None].expand(-1, -1, -1, z, 2))   # (B, N, S, Z, 2)
