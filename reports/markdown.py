@@ -56,7 +56,7 @@ def _run_rows(runs: list[Run], kind: str) -> list[dict]:
             "Run": r.label, "Kind": kind if not r.missing else f"{kind} (missing)", "Path": str(r.path),
             "Preset": info.get("preset"), "Checkpoint": info.get("checkpoint"),
             "Data": f"{info.get('version')} / {info.get('split')}" if info.get("version") or info.get("split") else None,
-            "Dataroot": (r.dataroot or "embedded synthetic set") if not r.missing else None,
+            "Dataroot": r.dataroot or ("embedded synthetic set" if info.get("version") else None),
             "Device": info.get("device"), "Seed": info.get("seed"),
             "Corruption": (f"{corr.get('type')} s{corr.get('severity')}" if corr else ("clean" if not r.missing else None)),
             "Written": _when(r) if not r.missing else None})
