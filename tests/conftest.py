@@ -198,9 +198,27 @@ def handmade_dataroot(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def small_dataroot(tmp_path_factory) -> Path:
-    """3 scenes x 8 samples at 180x320 from `rctad.synth.write_dataset` (custom splits)."""
-    synth = pytest.importorskip("rctad.synth")
-    if not hasattr(synth, "write_dataset"):
-        pytest.skip("rctad.synth.write_dataset is not available yet")
-    return Path(synth.write_dataset(tmp_path_factory.mktemp("synth"), scenes=3, samples_per_scene=8,
-                                    image_hw=(180, 320), seed=0, version="v1.0-mini", workers=1))
+    """3 scenes x 8 samples at 180x320 from `rctad.synth.write_dataset` (custom splits
+    synth_train: 2 scenes, synth_val: 1 scene). Read-only for the tests that share it."""
+    from rctad.synth import write_dataset
+    return Path(write_dataset(tmp_path_factory.mktemp("synth"), scenes=3, samples_per_scene=8,
+                              image_hw=(180, 320), seed=0, version="v1.0-mini", workers=1))
+
+
+# A small, fast variant of the tiny preset for tests that train or evaluate (the real tiny preset is
+# what `rctad train` uses).
+SMALL_MODEL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=20", "model.num_map_queries=8",
+               "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1"]
+
+
+def small_overrides(dataroot: Path, extra=()) -> list[str]:
+    return [*SMALL_MODEL, f"data.dataroot={dataroot}", "data.train_split=synth_train", "data.val_split=synth_val", *extra]
+
+
+@pytest.fixture(scope="session")
+def small_checkpoint(small_dataroot, tmp_path_factory) -> Path:
+    """A checkpoint of the small model after 2 steps of each stage on `small_dataroot`."""
+    from rctad.config import build_config
+    from rctad.train.loop import train
+    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, ["train.stage1_steps=2", "train.stage2_steps=2"]))
+    return train(cfg, tmp_path_factory.mktemp("ckpt"), show_progress=False).final_checkpoint

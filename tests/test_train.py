@@ -14,9 +14,7 @@ import torch
 from rctad.config import build_config
 from rctad.train.checkpoint import load_checkpoint
 
-# A small, fast variant of the tiny preset (the real tiny preset is what `rctad train` uses).
-SMALL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=20", "model.num_map_queries=8",
-         "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1"]
+from conftest import small_overrides
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
 
 
@@ -26,7 +24,7 @@ def _cli(args, **kw):
 
 def _sets(dataroot, extra=()):
     out = []
-    for s in [*SMALL, f"data.dataroot={dataroot}", "data.train_split=synth_train", "data.val_split=synth_val", *extra]:
+    for s in small_overrides(dataroot, extra):
         out += ["--set", s]
     return out
 
@@ -83,8 +81,7 @@ def test_two_process_gloo_matches_one_process(small_dataroot, tmp_path):
 def test_non_finite_loss_stops_with_the_step_named_and_keeps_the_checkpoint(small_dataroot, tmp_path):
     from rctad.train.loop import NonFiniteLoss, train
 
-    cfg = build_config("tiny", overrides=[*SMALL, f"data.dataroot={small_dataroot}", "data.train_split=synth_train",
-                                          "train.stage=1", "train.stage1_steps=5", "train.ckpt_every=1"])
+    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, ["train.stage=1", "train.stage1_steps=5", "train.ckpt_every=1"]))
     with pytest.raises(NonFiniteLoss, match=r"stage 1 step 3 .*last good checkpoint kept"):
         train(cfg, tmp_path / "run", show_progress=False, fail_at_step=3)
     assert load_checkpoint(tmp_path / "run" / "last.pt")["step"] == 2

@@ -58,6 +58,20 @@ def format_robustness(r: dict) -> str:
     return "\n".join(lines) or "no robustness numbers (only a clean run?)"
 
 
+def _grid_of(pred_dir: Path) -> dict:
+    """The BEV grid the segmentation predictions were made on (the GT masks are built on the same)."""
+    import numpy as np
+    path = pred_dir / "segmentation.npz"
+    if not path.is_file():
+        return {}
+    with np.load(path, allow_pickle=False) as z:
+        grid = z["grid"]
+    out = {"data.bev_hw": (int(grid[1]), int(grid[2]))}
+    if np.isfinite(grid[0]):
+        out["data.bev_range"] = float(grid[0])
+    return out
+
+
 def score_saved(predictions: str, dataroot: str | None, version: str, split: str, out: str | None) -> dict:
     from rctad.config import build_config
     from rctad.evaluation.predictions import score_predictions
@@ -68,7 +82,8 @@ def score_saved(predictions: str, dataroot: str | None, version: str, split: str
         pred_dir = pred_dir / "predictions"
     if not pred_dir.is_dir():
         raise UserError(f"predictions folder '{predictions}' does not exist; pass a run's predictions/ directory")
-    cfg = build_config("tiny", overrides={"data.version": version, **({"data.dataroot": dataroot} if dataroot else {})})
+    sets = {"data.version": version, **({"data.dataroot": dataroot} if dataroot else {}), **_grid_of(pred_dir)}
+    cfg = build_config("tiny", overrides=sets)
     root = ensure_dataroot(cfg.data, announce=True)
     records = split_records(cfg, root, split)
     metrics = score_predictions(pred_dir, records, root, version, split)
