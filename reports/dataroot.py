@@ -115,7 +115,8 @@ class Dataroot:
         view.cameras = cameras
         cats = self._category_of_instance
         view.gt = [Box(np.asarray(a["translation"], float), np.asarray(a["size"], float), quat_to_yaw(a["rotation"]),
-                       cats.get(a["instance_token"], "?")) for a in self._annotations.get(token, [])]
+                       cats.get(a["instance_token"], "?")) for a in self._annotations.get(token, [])
+                   if a.get("num_lidar_pts", 1) + a.get("num_radar_pts", 0) > 0]   # the boxes the devkit evaluates
         return view
 
 

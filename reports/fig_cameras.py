@@ -41,7 +41,9 @@ def project_box(box: Box, cam: Camera, hw: tuple[int, int]) -> np.ndarray | None
 
 
 def draw_cameras(images: dict[str, np.ndarray], cams: dict[str, Camera], boxes: list[Box], title: str,
-                 path: Path) -> Path:
+                 path: Path, gt: list[Box] = ()) -> Path:
+    """2 x 3 camera panels (front row, back row as nuScenes shows them); predicted boxes in class
+    colours, GT boxes thin dashed white."""
     h0, w0 = next(iter(images.values())).shape[:2]
     fig, axes = plt.subplots(2, 3, figsize=(12, 12 * 2 * h0 / (3 * w0) + 0.6))
     for row, names in zip(axes, LAYOUT):
@@ -53,13 +55,14 @@ def draw_cameras(images: dict[str, np.ndarray], cams: dict[str, Camera], boxes: 
                 continue
             img = images[name]
             ax.imshow(img)
-            for box in boxes:
+            for box, is_gt in [(b, True) for b in gt] + [(b, False) for b in boxes]:
                 uv = project_box(box, cams[name], img.shape[:2])
                 if uv is None:
                     continue
-                colour = CLASS_COLOURS.get(box.name, "yellow")
+                colour = "white" if is_gt else CLASS_COLOURS.get(box.name, "yellow")
                 for a, b in EDGES:
-                    ax.plot(uv[[a, b], 0], uv[[a, b], 1], color=colour, linewidth=1.5)
+                    ax.plot(uv[[a, b], 0], uv[[a, b], 1], color=colour, linewidth=0.8 if is_gt else 1.5,
+                            linestyle="--" if is_gt else "-")
             ax.set_xlim(0, img.shape[1])
             ax.set_ylim(img.shape[0], 0)
     fig.suptitle(title, fontsize=10)
@@ -84,10 +87,11 @@ def camera_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[st
             continue
         boxes = submission_boxes(read_submission(run.predictions / "detection.json").get(token, []), MIN_SCORE)
         path = draw_cameras(images, view.cameras, boxes, f"{run.label}: sample {token[:12]}",
-                            fig_dir / f"cameras_{slug(run.label)}.png")
+                            fig_dir / f"cameras_{slug(run.label)}.png", gt=view.gt)
         figures.append((f"Six cameras: {run.label}", path,
-                        f"Sample {token}: predicted boxes with score ≥ {MIN_SCORE} projected into each camera "
-                        "(clean images from the dataroot; a corrupted run saw them corrupted)."))
+                        f"Sample {token}: {len(boxes)} predicted boxes with score ≥ {MIN_SCORE} (class colours) and "
+                        f"{len(view.gt)} GT boxes (dashed white) projected into each camera (clean images from the "
+                        "dataroot; a corrupted run saw them corrupted)."))
     if not figures and not notes:
         notes.append("no run with predictions: six-camera figure skipped")
     return figures, notes

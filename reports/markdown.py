@@ -75,9 +75,12 @@ def _summary(runset: RunSet, run_dirs: list[Path]) -> str:
         conds = [r.corruption for r in g.runs if r.corruption]
         types = sorted({str(c.get("type")) for c in conds})
         sevs = sorted({int(c.get("severity") or 0) for c in conds})
+        first = next((r for r in g.runs if not r.missing), None)
+        data = (f"; data {first.info.get('version')} / {first.info.get('split')} at {first.dataroot or '-'}, "
+                f"device {first.info.get('device') or '-'}, written {_when(first)}") if first else ""
         lines += ["", f"- Corruption grid `{g.path}` ({g.label}): {len(g.runs)} run(s); "
                       f"{', '.join(types) or 'no corruption'} at severities {', '.join(map(str, sevs)) or '-'}"
-                      + ("; clean run present" if g.clean else "; no clean run")]
+                      + ("; clean run present" if g.clean else "; no clean run") + data]
     devices = sorted({str(r.info.get("device")) for r in runset.all_runs if r.info.get("device")})
     lines += ["", f"- Devices: {', '.join(devices) or '-'}"]
     if runset.notes:
