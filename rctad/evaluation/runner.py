@@ -24,7 +24,7 @@ from rctad.utils.io import atomic_write_json, atomic_write_text
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
                   "in the current ego frame; no CAN-bus ego status and nothing from the future")
-RELIABILITY_COLUMNS = ("scene", "frame", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
+RELIABILITY_COLUMNS = ("scene", "frame", "timestamp", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
                        "R", "route", "iters", "corruption", "corrupted")
 
 
@@ -54,8 +54,21 @@ def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.de
     trained = config_from_dict(ckpt["config"])
     cfg = build_config(trained.preset, overrides=as_overrides(trained) + list(overrides))
     model = build_model(cfg)
-    model.load_state_dict(ckpt["model"])
+    load_weights_for_variant(model, ckpt["model"], checkpoint)
     return model.to(device).eval(), cfg
+
+
+def load_weights_for_variant(model, weights: dict, checkpoint: Path) -> None:
+    """Load trained weights into a model whose inference-time switches may have removed modules
+    (RCA off, Det&Seg head off): the removed modules' weights are the only keys allowed to be left
+    over, and every weight the variant needs must be in the checkpoint."""
+    missing, unexpected = model.load_state_dict(weights, strict=False)
+    removed = [name for name in ("rca", "det_seg") if getattr(model, name, 0) is None]
+    stray = [k for k in unexpected if k.split(".", 1)[0] not in removed]
+    if missing or stray:
+        what = f"missing {missing[:3]}" if missing else f"unexpected {stray[:3]}"
+        raise UserError(f"checkpoint '{checkpoint}' does not fit this model variant ({what}); "
+                        f"a switch that adds a module needs a checkpoint trained with it (`rctad ablate --retrain`)")
 
 
 def evaluate(req: EvalRequest) -> dict:
@@ -88,7 +101,7 @@ def evaluate(req: EvalRequest) -> dict:
         metrics["planning"]["planner_inputs"] = PLANNER_INPUTS
     metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
     metrics["reliability"] = reliability_summary(predictions)
-    atomic_write_text(out / "reliability.csv", reliability_csv(predictions, req.corruption_info))
+    atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, req.corruption_info))
     atomic_write_json(out / "metrics.json", metrics)
     return metrics
 
@@ -139,12 +152,14 @@ def _gather(preds: list[SamplePrediction], info) -> list[SamplePrediction]:
 def _run_info(req: EvalRequest, cfg: Config, dataroot: Path, split: str, device, wall_s: float) -> dict:
     return {
         "name": req.name or Path(req.out).name, "checkpoint": str(req.checkpoint), "preset": cfg.preset,
-        "version": cfg.data.version, "split": split, "dataroot": str(dataroot), "seed": req.seed,
+        "version": cfg.data.version, "split": split, "seed": req.seed,
         "device": str(device), "corruption": req.corruption_info, "wall_s": round(wall_s, 2),
+        "dataroot": str(Path(dataroot).resolve()),
         "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
         "variant": {"rca": cfg.rca.enabled, "filo": cfg.rca.filo, "tau": cfg.rca.tau,
                     "alphas": list(cfg.rca.alphas), "max_iters": cfg.rca.max_iters,
-                    "planner": cfg.planner.enabled, "temporal_lstm": cfg.planner.temporal_lstm},
+                    "planner": cfg.planner.enabled, "temporal_lstm": cfg.planner.temporal_lstm,
+                    "det_seg_head": cfg.model.det_seg_head},
     }
 
 
@@ -165,14 +180,16 @@ def reliability_summary(preds: list[SamplePrediction]) -> dict:
     }
 
 
-def reliability_csv(preds: list[SamplePrediction], corruption_info: dict | None) -> str:
+def reliability_csv(preds: list[SamplePrediction], records, corruption_info: dict | None) -> str:
+    """One row per evaluated frame: the Eq. 2 cues, R_t, the route, the iterations, the corruption."""
+    timestamps = {r.token: r.timestamp for r in records}
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(RELIABILITY_COLUMNS)
     name = corruption_info.get("type", "") if corruption_info else ""
     for p in preds:
         r = p.reliability
-        writer.writerow([p.scene_name, p.frame_index, p.sample_token,
+        writer.writerow([p.scene_name, p.frame_index, timestamps.get(p.sample_token, ""), p.sample_token,
                          *(_fmt(r.get(k)) for k in ("iou", "conf", "entropy", "stability", "clarity", "R")),
                          r.get("route", ""), r.get("iters", ""), name, int(any(p.corrupted))])
     return buf.getvalue()

@@ -7,9 +7,8 @@ and the config. It is a plain dict of tensors and primitive containers, so that
 """
 from __future__ import annotations
 
-import os
+import io
 import random
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -17,25 +16,16 @@ import numpy as np
 import torch
 
 from rctad.errors import UserError
+from rctad.utils.io import atomic_write_bytes
 
 FORMAT_VERSION = 1  # bump when the layout of a checkpoint or the model's parameters change
 
 
 def atomic_save(obj: Any, path: str | Path) -> Path:
-    """torch.save into a temp file in the same directory, fsync, then rename over `path`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """torch.save to memory, then an atomic write (temp file in the same directory, rename)."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def rng_state() -> dict[str, Any]:
