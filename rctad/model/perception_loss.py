@@ -5,9 +5,11 @@
   only where `vel_valid`), normalised by the number of GT boxes.
 - det_heatmap: CenterNet penalty-reduced focal loss on Gaussian class heatmaps around GT centres, plus
   L1 on the dense box code at each GT centre cell (the auxiliary dense branch that seeds the queries).
-- seg: per-class BCE + soft dice on the Eq. 14 output.
+- seg: per-class BCE + soft dice on the Eq. 14 output, the dice per sample (mean over valid slots).
 - map: Hungarian matching with permutation-invariant polyline L1 (normalised coordinates), focal class loss.
-Padded batch slots (`valid` False) contribute nothing.
+Padded batch slots (`valid` False) contribute nothing. Every count normaliser (GT boxes, heatmap peaks,
+centre cells, valid slots, polylines) is the global one of `loss_norm.global_count`, so that DDP over
+ranks gives the gradients of one process on the global batch.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from rctad.model.det_head import NUM_CLASSES, encode_boxes
+from rctad.model.loss_norm import global_count
 from rctad.model.matcher import (BOX_COST, CLS_COST, CODE_WEIGHTS, PTS_COST, match_detections, match_polylines,
                                  polyline_orders)
 
@@ -40,7 +43,7 @@ def _cell_size(cfg, device) -> torch.Tensor:
 def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
     cell = _cell_size(cfg, out["det_logits"].device)
     w = out["det_logits"].new_tensor(CODE_WEIGHTS)
-    n_gt = max(1, sum(int(t["labels"].numel()) for t, v in zip(targets, valid) if v))
+    n_gt = global_count(sum(int(t["labels"].numel()) for t, v in zip(targets, valid) if v), w.device)
     layers = out["det_logits_layers"].shape[0]
     cls_total, box_total = 0.0, 0.0
     for lvl in range(layers):
@@ -98,16 +101,17 @@ def heatmap_targets(targets: list[dict], cfg, device) -> tuple[torch.Tensor, lis
 
 
 def heatmap_focal(logits: torch.Tensor, gt: torch.Tensor, alpha: float = 2.0, beta: float = 4.0) -> torch.Tensor:
-    """CenterNet penalty-reduced focal loss, normalised by the number of peaks (cells with gt == 1)."""
+    """CenterNet penalty-reduced focal loss, normalised by the global number of peaks (cells with gt == 1)."""
     p = logits.sigmoid().clamp(1e-4, 1 - 1e-4)
     pos = gt.eq(1).to(p.dtype)
     pos_loss = -(p.log() * (1 - p) ** alpha * pos).sum()
     neg_loss = -((1 - p).log() * p ** alpha * (1 - gt) ** beta * (1 - pos)).sum()
-    return (pos_loss + neg_loss) / pos.sum().clamp(min=1.0)
+    return (pos_loss + neg_loss) / global_count(pos.sum())
 
 
 def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, cfg) -> torch.Tensor:
-    """L1 between the dense box code (B, 10, Hb, Wb) at each GT centre cell and the GT code."""
+    """L1 between the dense box code (B, 10, Hb, Wb) at each GT centre cell and the GT code, normalised
+    by the global number of centre cells."""
     b_, _, hb, wb = dense.shape
     cell = _cell_size(cfg, dense.device)
     w = dense.new_tensor(CODE_WEIGHTS)
@@ -125,19 +129,23 @@ def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, cfg
             mask[:, 8:10] = t["vel_valid"].to(dense.device)[idx].to(mask.dtype).unsqueeze(-1)
         total = total + ((flat[b, cells] - gt).abs() * w * mask).sum()
         count += idx.numel()
-    return total / max(1, count)
+    return total / global_count(count, dense.device)
 
 
 def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Per-class BCE + soft dice over (B, 6, Hb, Wb), valid slots only."""
-    logits, gt = logits[valid], gt[valid].to(logits.dtype)
-    if logits.shape[0] == 0:
-        return logits.sum() * 0.0
-    bce = F.binary_cross_entropy_with_logits(logits, gt)
+    """Per-class BCE (mean over elements) + soft dice (per valid slot and class, mean over classes, then
+    over the valid slots of the global batch) over (B, 6, Hb, Wb), valid slots only.
+
+    The dice is per sample, not over the batch: a dice of batch sums does not decompose over ranks.
+    """
+    logits, gt = logits[valid], gt[valid].to(logits.dtype)                   # (V, 6, Hb, Wb)
+    n_slots = global_count(logits.shape[0], logits.device)
+    per_slot = logits[0].numel() if logits.shape[0] else 1
+    bce = F.binary_cross_entropy_with_logits(logits, gt, reduction="sum") / (n_slots * per_slot)
     p = logits.sigmoid()
-    inter = (p * gt).sum(dim=(0, 2, 3))
-    dice = 1 - (2 * inter + 1) / (p.sum(dim=(0, 2, 3)) + gt.sum(dim=(0, 2, 3)) + 1)
-    return bce + dice.mean()
+    inter = (p * gt).sum(dim=(2, 3))                                         # (V, 6)
+    dice = 1 - (2 * inter + 1) / (p.sum(dim=(2, 3)) + gt.sum(dim=(2, 3)) + 1)  # (V, 6)
+    return bce + dice.mean(dim=1).sum() / n_slots
 
 
 def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
@@ -158,7 +166,7 @@ def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
         if q.numel():
             pts_total = pts_total + (pts[b][q] - orders[g, o]).abs().mean(dim=(-1, -2)).sum()
         n_gt += labels.numel()
-    n_gt = max(1, n_gt)
+    n_gt = global_count(n_gt, logits.device)
     return {"map_cls": CLS_COST * cls_total / n_gt, "map_pts": PTS_COST * pts_total / n_gt}
 
 

@@ -9,12 +9,17 @@ starting at the agent (offsets; the first displacement is from the current posit
                      or braking;
   1 "cruising"       otherwise.
 Fewer than 2 valid steps: label -1 (ignored).
+
+Every mean over a count of the local batch (sequences, valid future coordinates, labelled states, masked
+cells) divides by `loss_norm.global_count` of it, so that DDP gives the gradients of one process on the
+global batch; the collectives run on every rank also when its count is zero.
 """
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
 
+from rctad.model.loss_norm import global_count
 from rctad.model.matcher import match_detections
 
 DT = 0.5
@@ -53,20 +58,27 @@ def trajectory_loss(logits, traj, state_logits, gt, mask, lam_cls: float, lam_re
     """Eq. 12 (winner-take-all): lambda_cls CE(p, winner) + lambda_reg ||y_winner - y||_1 + lambda_stat CE(s, s*).
 
     logits (N, S), traj (N, S, T, 2), state_logits (N, S, states), gt (N, T, 2), mask (N, T) bool.
-    Returns cls, reg, stat (each averaged over the N sequences) and their weighted sum `total`.
+    Returns cls, reg, stat (each averaged over the sequences, valid coordinates, labelled sequences of
+    the global batch) and their weighted sum `total`. N may be 0 (the normalisers are still reduced).
     """
     zero = traj.sum() * 0.0
+    m = mask.to(traj.dtype)[..., None]                                              # (N, T, 1)
+    with torch.no_grad():
+        states = motion_state_labels(gt, mask).clamp_max(num_states - 1)            # (N,)
+    keep = states >= 0
+    n_seq = global_count(traj.shape[0], traj.device)
+    n_coord = global_count(m.sum() * 2, traj.device)
+    n_stat = global_count(keep.sum(), traj.device)
     if traj.shape[0] == 0:
         return {"cls": zero, "reg": zero, "stat": zero, "total": zero}
     with torch.no_grad():
         win = winner_mode(traj.detach(), gt, mask)                                  # (N,)
-        states = motion_state_labels(gt, mask).clamp_max(num_states - 1)
     ar = torch.arange(traj.shape[0], device=traj.device)
-    cls = F.cross_entropy(logits, win)
-    m = mask.to(traj.dtype)[..., None]
-    reg = ((traj[ar, win] - gt).abs() * m).sum() / (m.sum() * 2).clamp_min(1.0)
-    keep = states >= 0
-    stat = F.cross_entropy(state_logits[ar, win][keep], states[keep]) if keep.any() else zero
+    cls = F.cross_entropy(logits, win, reduction="sum") / n_seq
+    reg = ((traj[ar, win] - gt).abs() * m).sum() / n_coord
+    stat = zero
+    if keep.any():
+        stat = F.cross_entropy(state_logits[ar, win][keep], states[keep], reduction="sum") / n_stat
     return {"cls": cls + zero, "reg": reg + zero, "stat": stat + zero,
             "total": lam_cls * cls + lam_reg * reg + lam_stat * stat + zero}
 
@@ -106,9 +118,12 @@ def motion_loss(out: dict, batch: dict, cfg) -> dict:
         states.append(out["motion_state_logits"][b, q])
         gts.append(t["agent_future"].to(gt_boxes)[g] - gt_boxes[g, None, :2])
         masks.append(fut_mask)
-    if not traj:
-        zero = out["motion"].sum() * 0.0
-        return {"cls": zero, "reg": zero, "stat": zero, "total": zero}
+    if not traj:  # no GT agent here: empty (0, ...) inputs, so that the normalisers are still reduced
+        horizon = out["motion"].shape[-2]
+        logits, traj = [out["motion_logits"][0, :0]], [out["motion"][0, :0]]
+        states = [out["motion_state_logits"][0, :0]]
+        gts = [out["motion"].new_zeros(0, horizon, 2)]
+        masks = [torch.zeros(0, horizon, dtype=torch.bool, device=out["motion"].device)]
     lw = cfg.loss
     return trajectory_loss(torch.cat(logits), torch.cat(traj), torch.cat(states), torch.cat(gts), torch.cat(masks),
                            lw.plan_cls, lw.plan_reg, lw.plan_stat, cfg.planner.num_motion_states)
@@ -117,12 +132,13 @@ def motion_loss(out: dict, batch: dict, cfg) -> dict:
 def memory_loss(out: dict, batch: dict) -> torch.Tensor:
     """L_mem: temporal consistency, mean (1 - cosine) over cells between the final BEV of this frame and the
     previous frame's final BEV (detached) warped to this pose, where the previous frame was reliable and the
-    warp covers the cell (`out["mem_mask"]` (B, 1, H, W), zero elsewhere)."""
+    warp covers the cell (`out["mem_mask"]` (B, 1, H, W), zero elsewhere); normalised by the global number
+    of such cells."""
     bev, target, m = out["bev"], out["mem_target"], out["mem_mask"]
     valid = batch["valid"].to(bev.device).to(bev.dtype).view(-1, 1, 1, 1)
     m = m * valid
     cos = F.cosine_similarity(bev, target.detach(), dim=1, eps=1e-6).unsqueeze(1)  # (B, 1, H, W)
-    return ((1.0 - cos) * m).sum() / m.sum().clamp_min(1.0)
+    return ((1.0 - cos) * m).sum() / global_count(m.sum())
 
 
 EQ15_TERMS = ("det", "det_heatmap", "seg", "map", "plan", "motion", "mem")
