@@ -163,6 +163,7 @@ def _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler, cfg
             scaler.scale(total).backward()
         for k, v in losses.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach()) / cfg.train.accumulate
+    sums = _mean_over_ranks(sums, info)
     scaler.unscale_(optimizer)
     if cfg.train.grad_clip > 0:
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
@@ -170,6 +171,16 @@ def _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler, cfg
     scaler.update()
     scheduler.step()
     return sums, state
+
+
+def _mean_over_ranks(values: dict[str, float], info: DistInfo) -> dict[str, float]:
+    """The logged loss terms as their mean over ranks: each rank's loss is its share of the global-batch
+    loss times the world size (rctad/model/loss_norm.py), so the mean equals the one-process value."""
+    if info.world == 1:
+        return values
+    keys = list(values)
+    vals = all_reduce_mean(torch.tensor([values[k] for k in keys], dtype=torch.float64, device=info.device), info)
+    return dict(zip(keys, vals.tolist()))
 
 
 def _check_finite(total: torch.Tensor, losses: dict, status: StageStatus, info: DistInfo, run_dir: Path) -> None:
