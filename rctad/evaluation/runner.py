@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,20 +165,29 @@ def _run_info(req: EvalRequest, cfg: Config, dataroot: Path, split: str, device,
 
 
 def reliability_summary(preds: list[SamplePrediction]) -> dict:
-    rows = [p.reliability for p in preds if p.reliability]
-    if not rows:
-        return {"mean_R": None, "mean_iters": None, "routes": {}, "auroc": None}
     routes: dict[str, int] = {}
-    for r in rows:
-        routes[str(r.get("route"))] = routes.get(str(r.get("route")), 0) + 1
+    for p in preds:
+        route = str(p.reliability.get("route", "none"))
+        routes[route] = routes.get(route, 0) + 1
+    scored = [p for p in preds if p.reliability and _finite(p.reliability.get("R"))]
+    if not scored:  # RCA off: no reliability score exists
+        return {"mean_R": None, "mean_iters": None, "routes": routes, "auroc": None}
+    rows = [p.reliability for p in scored]
     from rctad.evaluation.robustness import reliability_auroc
-    corrupted = [any(p.corrupted) for p in preds if p.reliability]
+    corrupted = [any(p.corrupted) for p in scored]
     return {
         "mean_R": float(sum(float(r["R"]) for r in rows) / len(rows)),
         "mean_iters": float(sum(float(r.get("iters", 0)) for r in rows) / len(rows)),
         "routes": routes,
         "auroc": reliability_auroc([float(r["R"]) for r in rows], corrupted),
     }
+
+
+def _finite(v) -> bool:
+    try:
+        return v is not None and math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
 
 
 def reliability_csv(preds: list[SamplePrediction], records, corruption_info: dict | None) -> str:
@@ -196,7 +206,7 @@ def reliability_csv(preds: list[SamplePrediction], records, corruption_info: dic
 
 
 def _fmt(v) -> str:
-    return "" if v is None else f"{float(v):.5f}"
+    return f"{float(v):.5f}" if _finite(v) else ""
 
 
 def check_checkpoint_arg(checkpoint: str | None) -> Path:
