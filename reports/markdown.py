@@ -91,12 +91,13 @@ def _summary(runset: RunSet, run_dirs: list[Path]) -> str:
 def _table_block(df: pd.DataFrame) -> list[str]:
     lines = [f"### {df.attrs['title']}", "", df.attrs["caption"], "", markdown_table(df), ""]
     lines += [f"Protocol: {p}" for p in df.attrs.get("protocols") or ["- (no protocol recorded)"]]
+    lines += [f"Planner inputs: {p}" for p in df.attrs.get("inputs") or []]
     lines += [""] + [f"Data: {d}" for d in df.attrs.get("data") or ["- (no run)"]]
     notes = df.attrs.get("notes") or []
     if notes:
         lines += ["", "Notes:", ""] + [f"- {n}" for n in notes]
-    # a trailing double space keeps each Protocol/Data line on its own line in rendered markdown
-    return [f"{line}  " if line.startswith(("Protocol:", "Data:")) else line for line in lines]
+    # a trailing double space keeps each Protocol/Planner inputs/Data line on its own line in rendered markdown
+    return [f"{line}  " if line.startswith(("Protocol:", "Planner inputs:", "Data:")) else line for line in lines]
 
 
 def _paper_block(table_id: str, measured: pd.DataFrame) -> list[str]:

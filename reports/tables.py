@@ -12,8 +12,8 @@ import pandas as pd
 from rctad.config import DETECTION_CLASSES, SEG_CLASSES
 from rctad.reports.cells import Missing, finish, grouped, head, tick
 from rctad.reports.runs import DEFAULT_RCA, Run, dig
+from rctad.reports.table_planning import planning_table, with_sections
 
-HORIZONS = ("1s", "2s", "3s", "avg")
 PAPER_DET_ORDER = ("car", "truck", "bus", "trailer", "construction_vehicle", "pedestrian",
                    "motorcycle", "bicycle", "barrier", "traffic_cone")
 DET_LABELS = {"car": "Car", "truck": "Truck", "bus": "Bus", "trailer": "Trailer",
@@ -22,66 +22,11 @@ DET_LABELS = {"car": "Car", "truck": "Truck", "bus": "Bus", "trailer": "Trailer"
 SEG_LABELS = {"drivable_area": "Drivable", "ped_crossing": "Ped. crossing", "walkway": "Walkway",
               "divider": "Divider", "vehicle": "Vehicle", "pedestrian": "Pedestrian"}
 ALPHA_COLUMNS = ("α1 (IoU)", "α2 (Conf)", "α3 (1−H)", "α4 (S)", "α5 (P)")
-UNIAD_PROTOCOL = "UniAD (value at t)"
 assert set(PAPER_DET_ORDER) == set(DETECTION_CLASSES) and set(SEG_LABELS) == set(SEG_CLASSES)
-
-
-def with_sections(runs: list[Run], notes: list[str], *sections: str) -> list[Run]:
-    """The runs that hold at least one of `sections` (a missing run is kept: it shows "-");
-    the others are left out of the table with one note."""
-    keep = [r for r in runs if r.missing or any(r.metrics.get(s) for s in sections)]
-    left = [r.label for r in runs if r not in keep]
-    if left:
-        notes.append(f"left out (no {' / '.join(sections)} metrics): {', '.join(left)}")
-    return keep
 
 
 def _fmt(columns, spec: str) -> dict[str, str]:
     return {c: spec for c in columns}
-
-
-def _col(metric: str, horizon: str) -> str:
-    """'L2', '1s' -> 'L2 1s'; 'avg' -> 'Avg' as the paper heads it."""
-    return f"{metric} {'Avg' if horizon == 'avg' else horizon}"
-
-
-def planning_table(runs: list[Run]) -> pd.DataFrame:
-    """Table I: L2 (m) and collision rate (%) at 1/2/3 s and their average, one row per protocol.
-
-    The default protocol (metrics.json `planning`) is VAD/ST-P3's average over steps 1..2t; where a run
-    also holds `planning.uniad`, a second row gives UniAD's value at step 2t; `planning.baseline_cv`
-    (constant velocity) is shown as a reference row when present.
-    """
-    l2, col = [_col("L2", h) for h in HORIZONS], [_col("Collision", h) for h in HORIZONS]
-    miss, rows, notes, ego = Missing(), [], [], {}
-    runs = with_sections(runs, notes, "planning")
-    for run in runs:
-        rows.append(_plan_row(run, miss, (), dig(run.metrics, "planning", "protocol"), l2, col))
-        for other in ("uniad", "vad"):  # the second protocol, whichever is not the default
-            if dig(run.metrics, "planning", other):
-                proto = dig(run.metrics, "planning", other, "protocol") or (UNIAD_PROTOCOL if other == "uniad" else other)
-                rows.append(_plan_row(run, miss, (other,), proto, l2, col))
-        if dig(run.metrics, "planning", "baseline_cv", "L2"):
-            row = {**head(run), "Method": f"{run.label}: constant-velocity baseline",
-                   "Protocol": dig(run.metrics, "planning", "protocol")}
-            row.update({c: miss.value(run, "planning", "baseline_cv", "L2", h) for c, h in zip(l2, HORIZONS)})
-            if dig(run.metrics, "planning", "baseline_cv", "collision"):
-                row.update({c: miss.value(run, "planning", "baseline_cv", "collision", h) for c, h in zip(col, HORIZONS)})
-            rows.append(row)
-        if dig(run.metrics, "planning", "ego_status_input") is not None:
-            said = "is" if run.metrics["planning"]["ego_status_input"] else "is not"
-            ego.setdefault(f"ego status {said} a planner input", []).append(run.label)
-    return finish(rows, ["Method", "Backbone", "Protocol"] + l2 + col, title="Table I: open-loop planning",
-                  caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three.",
-                  formats=_fmt(l2 + col, ".2f"), runs=runs, sections=("planning",),
-                  notes=notes + grouped(ego) + miss.notes())
-
-
-def _plan_row(run, miss, sub, protocol, l2, col) -> dict:
-    row = {**head(run), "Protocol": protocol}
-    row.update({c: miss.value(run, "planning", *sub, "L2", h) for c, h in zip(l2, HORIZONS)})
-    row.update({c: miss.value(run, "planning", *sub, "collision", h) for c, h in zip(col, HORIZONS)})
-    return row
 
 
 def motion_table(runs: list[Run]) -> pd.DataFrame:

@@ -19,6 +19,8 @@ from rctad.config import CAMERAS, DETECTION_CLASSES, MAP_CLASSES, SEG_CLASSES, b
 from rctad.geometry import apply_transform, make_transform, matrix_to_quat, yaw_to_quat
 
 SCENES, FRAMES = 2, 6
+PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
+                  "in the current ego frame; no CAN-bus ego status and nothing from the future")
 HORIZON_STEPS = {"1s": 2, "2s": 4, "3s": 6}
 IMAGE_HW = (90, 160)
 CAM_YAWS = {"CAM_FRONT": 0.0, "CAM_FRONT_RIGHT": -55.0, "CAM_BACK_RIGHT": -110.0, "CAM_BACK": 180.0,
@@ -72,7 +74,7 @@ def fake_metrics(name: str, seed: int, *, quality: float = 1.0, corruption: dict
     rng = np.random.default_rng(seed)
     q = quality
     l2, col = _per_step(rng, 1.2 / q), _per_step(rng, 0.6 / q)
-    cv = _per_step(rng, 2.0)
+    cv, cv_col = _per_step(rng, 2.0), _per_step(rng, 0.9)
     var = {"rca": True, "filo": True, "tau": 0.85, "alphas": [0.25, 0.30, 0.15, 0.20, 0.10], "max_iters": 3,
            "planner": True, "temporal_lstm": True, **(variant or {})}
     metrics = {
@@ -89,8 +91,8 @@ def fake_metrics(name: str, seed: int, *, quality: float = 1.0, corruption: dict
                      "ego_status_input": False, "L2": _horizons(l2, True), "collision": _horizons(col, True),
                      "uniad": {"protocol": "UniAD (at t)", "L2": _horizons(l2, False), "collision": _horizons(col, False)},
                      "baseline_cv": {"protocol": "VAD/ST-P3 (averaged)", "L2": _horizons(cv, True),
-                                     "collision": _horizons(cv, True)},
-                     "num_samples": 10, "num_skipped": 2, "num_missing": 0},
+                                     "collision": _horizons(cv_col, True)},
+                     "num_samples": 10, "num_skipped": 2, "num_missing": 0, "planner_inputs": PLANNER_INPUTS},
         "motion": {"protocol": "UniAD/ViP3D motion (greedy by score, 2 m; plain mean over matches)",
                    "car": {"minADE": 0.9 / q, "minFDE": 1.6 / q, "MR": 0.3 / (1 + q), "EPA": 0.3 * q, "num_gt": 40},
                    "pedestrian": {"minADE": 1.0 / q, "minFDE": 1.8 / q, "MR": 0.35 / (1 + q), "EPA": 0.2 * q, "num_gt": 20}},
@@ -100,7 +102,8 @@ def fake_metrics(name: str, seed: int, *, quality: float = 1.0, corruption: dict
                          "IoU": {c: float(rng.uniform(0.2, 0.7) * q) for c in SEG_CLASSES}},
         "mapping": {"protocol": "MapTR/VectorMapNet Chamfer AP", "AP": {c: {"0.5": 0.1, "1.0": 0.2, "1.5": 0.3} for c in MAP_CLASSES},
                     "mAP": 0.2 * q},
-        "reliability": {"mean_R": 0.8 * q, "mean_iters": 0.5, "routes": {"reliable": 8, "repaired": 4}, "auroc": None},
+        "reliability": ({"mean_R": 0.8 * q, "mean_iters": 0.5, "routes": {"reliable": 8, "repaired": 4}, "auroc": None}
+                        if var["rca"] else {"mean_R": None, "mean_iters": None, "routes": {"off": 12}, "auroc": None}),
         "runtime": None,
     }
     metrics["segmentation"]["mIoU"] = float(np.mean(list(metrics["segmentation"]["IoU"].values())))
@@ -174,9 +177,11 @@ def write_reliability(path: Path, seed: int, corruption: dict | None, rca: bool 
         r = float(np.dot([0.25, 0.30, 0.15, 0.20, 0.10], cues))
         route = ("repaired" if r < 0.85 else "reliable") if rca else "off"
         iters = int(rng.integers(1, 4)) if route == "repaired" else 0
-        lines.append(f"scene-{s + 1:04d},{f},{1_500_000_000 + f * 500_000},{token},{cues[0]:.5f},{cues[1]:.5f},"
-                     f"{1 - cues[2]:.5f},{cues[3]:.5f},{cues[4]:.5f},{r:.5f},{route},{iters},"
-                     f"{corruption['type'] if corruption else ''},{int(hit)}")
+        # RCA off: the runner writes empty cue and R cells (no score exists), route "off", 0 iterations
+        cells = [f"{cues[0]:.5f}", f"{cues[1]:.5f}", f"{1 - cues[2]:.5f}", f"{cues[3]:.5f}", f"{cues[4]:.5f}",
+                 f"{r:.5f}"] if rca else [""] * 6
+        lines.append(f"scene-{s + 1:04d},{f},{1_500_000_000 + s * 100_000_000 + f * 500_000},{token},"
+                     + ",".join(cells) + f",{route},{iters},{corruption['type'] if corruption else ''},{int(hit)}")
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -197,7 +202,7 @@ def write_run(path: Path, name: str, seed: int = 0, *, quality: float = 1.0, cor
     if predictions:
         write_predictions(path / "predictions", seed)
     write_reliability(path / "reliability.csv", seed, corruption, rca=metrics["run"]["variant"]["rca"])
-    if corruption is not None:  # as the runner does: AUROC of 1 - R_t over this run's frames
+    if corruption is not None and metrics["run"]["variant"]["rca"]:  # as the runner: AUROC of 1 - R_t
         from rctad.evaluation.robustness import reliability_auroc
         rel = np.genfromtxt(path / "reliability.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
         metrics["reliability"]["auroc"] = reliability_auroc(rel["R"], rel["corrupted"].astype(bool))
@@ -301,7 +306,7 @@ def write_dataroot(root: Path, version: str = "v1.0-mini", images: bool = True) 
     for token, s, f in sample_tokens():
         e2g = ego_to_global(s, f)
         ego_yaw = np.arctan2(e2g[1, 0], e2g[0, 0])
-        tables["sample"].append({"token": token, "scene_token": f"scene{s}", "timestamp": 1_500_000_000 + f * 500_000})
+        tables["sample"].append({"token": token, "scene_token": f"scene{s}", "timestamp": 1_500_000_000 + s * 100_000_000 + f * 500_000})
         pose = f"pose_{token}"
         tables["ego_pose"].append({"token": pose, "translation": e2g[:3, 3].tolist(),
                                    "rotation": matrix_to_quat(e2g[:3, :3]), "timestamp": 0})

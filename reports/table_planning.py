@@ -1,0 +1,131 @@
+"""Table I (open-loop planning) from metrics.json's `planning` block, as rctad.evaluation.planning writes it:
+{"protocol", "collision_variant", "ego_status_input", "L2", "collision", "uniad" | "vad" (the other
+protocol), "baseline_cv" (constant velocity: "protocol", "L2", "collision"), "per_step", "num_samples",
+"num_skipped", "num_missing", "planner_inputs" (a sentence set by rctad.evaluation.runner)}.
+
+Rows per run: the default protocol (VAD/ST-P3, averaged over steps 1..2t), the other protocol (UniAD,
+value at step 2t) where present, and the constant-velocity baseline where present. The baseline is no
+network, so its Backbone is "-", and its collision columns are filled only from
+`baseline_cv.collision` ("-" with a note where metrics.json gives L2 only).
+"""
+from __future__ import annotations
+
+import pandas as pd
+
+from rctad.reports.cells import Missing, finish, grouped, head
+from rctad.reports.runs import Run, dig
+
+HORIZONS = ("1s", "2s", "3s", "avg")
+UNIAD_PROTOCOL = "UniAD (value at t)"
+CV_LABEL = "constant-velocity baseline"
+
+
+def _col(metric: str, horizon: str) -> str:
+    """'L2', '1s' -> 'L2 1s'; 'avg' -> 'Avg' as the paper heads it."""
+    return f"{metric} {'Avg' if horizon == 'avg' else horizon}"
+
+
+L2_COLUMNS = [_col("L2", h) for h in HORIZONS]
+COLLISION_COLUMNS = [_col("Collision", h) for h in HORIZONS]
+
+
+def with_sections(runs: list[Run], notes: list[str], *sections: str) -> list[Run]:
+    """The runs that hold at least one of `sections` (a missing run is kept: it shows "-");
+    the others are left out of the table with one note."""
+    keep = [r for r in runs if r.missing or any(r.metrics.get(s) for s in sections)]
+    left = [r.label for r in runs if r not in keep]
+    if left:
+        notes.append(f"left out (no {' / '.join(sections)} metrics): {', '.join(left)}")
+    return keep
+
+
+def _metric_row(run: Run, miss: Missing, sub: tuple[str, ...], protocol) -> dict:
+    row = {**head(run), "Protocol": protocol}
+    row.update({c: miss.value(run, "planning", *sub, "L2", h) for c, h in zip(L2_COLUMNS, HORIZONS)})
+    row.update({c: miss.value(run, "planning", *sub, "collision", h) for c, h in zip(COLLISION_COLUMNS, HORIZONS)})
+    return row
+
+
+def _cv_row(run: Run, miss: Missing, l2_only: list[str]) -> dict:
+    """The constant-velocity row: L2 from baseline_cv.L2, collision only where baseline_cv.collision exists."""
+    cv = dig(run.metrics, "planning", "baseline_cv") or {}
+    row = {"Method": f"{run.label}: {CV_LABEL}", "Backbone": None,
+           "Protocol": cv.get("protocol") or dig(run.metrics, "planning", "protocol")}
+    row.update({c: miss.value(run, "planning", "baseline_cv", "L2", h) for c, h in zip(L2_COLUMNS, HORIZONS)})
+    if isinstance(cv.get("collision"), dict):
+        row.update({c: miss.value(run, "planning", "baseline_cv", "collision", h)
+                    for c, h in zip(COLLISION_COLUMNS, HORIZONS)})
+    else:
+        row.update({c: None for c in COLLISION_COLUMNS})
+        l2_only.append(run.label)
+    return row
+
+
+def _rows_of(run: Run, miss: Missing, l2_only: list[str]) -> list[dict]:
+    plan = run.metrics.get("planning") or {}
+    rows = [_metric_row(run, miss, (), plan.get("protocol"))]
+    for other in ("uniad", "vad"):  # the second protocol, whichever is not the default
+        if isinstance(plan.get(other), dict):
+            proto = plan[other].get("protocol") or (UNIAD_PROTOCOL if other == "uniad" else other)
+            rows.append(_metric_row(run, miss, (other,), proto))
+    if isinstance(plan.get("baseline_cv"), dict) and plan["baseline_cv"].get("L2"):
+        rows.append(_cv_row(run, miss, l2_only))
+    return rows
+
+
+def planner_input_lines(runs: list[Run]) -> list[str]:
+    """`planning.planner_inputs` verbatim, once per distinct sentence (naming the runs only when the
+    runs disagree); runs without it fall back to `ego_status_input`."""
+    said: dict[str, list[str]] = {}
+    for run in runs:
+        text = dig(run.metrics, "planning", "planner_inputs")
+        if isinstance(text, str) and text.strip():
+            said.setdefault(text.strip(), []).append(run.label)
+        elif dig(run.metrics, "planning", "ego_status_input") is not None:
+            flag = "is" if run.metrics["planning"]["ego_status_input"] else "is not"
+            said.setdefault(f"ego status {flag} a planner input (ego_status_input; no planner_inputs recorded)",
+                            []).append(run.label)
+    if len(said) == 1:
+        return [next(iter(said))]
+    return [f"{text} (runs: {', '.join(names)})" for text, names in said.items()]
+
+
+def _sample_notes(runs: list[Run]) -> list[str]:
+    """How many samples each run's planning numbers average over, and why the others were not scored."""
+    seen: dict[str, list[str]] = {}
+    for run in runs:
+        plan = run.metrics.get("planning") or {}
+        n = plan.get("num_samples")
+        if n is None:
+            continue
+        parts = [f"{int(n)} sample(s) scored"]
+        if plan.get("num_skipped"):
+            parts.append(f"{int(plan['num_skipped'])} skipped (incomplete 3 s GT future)")
+        if plan.get("num_missing"):
+            parts.append(f"{int(plan['num_missing'])} without a prediction")
+        if plan.get("collision_variant"):
+            parts.append(f"collision: {plan['collision_variant']}")
+        seen.setdefault("planning: " + "; ".join(parts), []).append(run.label)
+    return grouped(seen)
+
+
+def planning_table(runs: list[Run]) -> pd.DataFrame:
+    """Table I: L2 (m) and collision rate (%) at 1/2/3 s and their average, one row per protocol
+    plus the constant-velocity baseline (module doc)."""
+    miss, rows, notes, l2_only = Missing(), [], [], []
+    runs = with_sections(runs, notes, "planning")
+    for run in runs:
+        rows += [_metric_row(run, miss, (), None)] if run.missing else _rows_of(run, miss, l2_only)
+    if l2_only:
+        notes.append(f"{CV_LABEL}: metrics.json gives its L2 only, so its collision columns show '-' "
+                     f"(runs: {', '.join(l2_only)})")
+    if any(r["Method"].endswith(CV_LABEL) for r in rows):
+        notes.append(f"{CV_LABEL}: the last two past ego positions extrapolated at constant velocity "
+                     "(no network, hence no backbone)")
+    df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS,
+                title="Table I: open-loop planning",
+                caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three.",
+                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS}, runs=runs, sections=("planning",),
+                notes=notes + _sample_notes(runs) + miss.notes())
+    df.attrs["inputs"] = planner_input_lines(runs)
+    return df
