@@ -67,15 +67,26 @@ def protocols(runs: Iterable[Run], *sections: str, with_runs: bool = True) -> li
     return [f"{p} (runs: {', '.join(names)})" if with_runs else p for p, names in seen.items()]
 
 
-def data_lines(runs: Iterable[Run], with_runs: bool = True) -> list[str]:
-    """Distinct (version, split, dataroot) of the runs: the split/dataset line under each table."""
+def corruption_text(c: dict | None) -> str:
+    """metrics.json run.corruption as a phrase: 'clean' or 'motion_blur s3 (frames bursts:2:4, cameras all)'."""
+    if not c:
+        return "clean"
+    where = ", ".join(f"{k} {c[k]}" for k in ("frames", "cameras") if c.get(k) not in (None, ""))
+    return f"{c.get('type')} s{c.get('severity')}" + (f" ({where})" if where else "")
+
+
+def data_lines(runs: Iterable[Run], with_runs: bool = True, corruption: bool = True) -> list[str]:
+    """Distinct (version, split, dataroot[, corruption]) of the runs: the dataset line under each table.
+    With `corruption`, a run evaluated under a corruption schedule says so (its numbers are not clean)."""
     seen: dict[str, list[str]] = defaultdict(list)
     for run in runs:
-        info = run.info
-        if run.missing or not (info.get("version") or info.get("split")):
+        if run.missing or not (run.version or run.split):
             continue
         root = run.dataroot or "embedded synthetic set"
-        seen[f"{info.get('version') or '?'} / split {info.get('split') or '?'} at {root}"].append(run.label)
+        text = f"{run.version or '?'} / split {run.split or '?'} at {root}"
+        if corruption and run.corruption:
+            text += f", corrupted: {corruption_text(run.corruption)}"
+        seen[text].append(run.label)
     return [f"{d} (runs: {', '.join(names)})" if with_runs else d for d, names in seen.items()]
 
 

@@ -186,10 +186,12 @@ def bev_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]
             notes.append(f"run '{run.label}': dataroot '{run.dataroot}' unreadable, so boxes (global frame) and GT "
                          "are not drawn in the BEV figure; map, motion and plans are")
         path = draw_bev(run, token, view, fig_dir / f"bev_{slug(run.label)}.png")
-        gt = " GT boxes dashed black;" if view is not None and view.gt else ""
+        gt = f" {len(view.gt)} GT boxes dashed black;" if view is not None and view.gt else ""
+        n_det = len(submission_boxes(read_submission(run.predictions / "detection.json").get(token, []), MIN_SCORE))
+        dets = f"filled boxes: the {n_det} detections with score ≥ {MIN_SCORE};" if view is not None else ""
         figures.append((f"BEV view: {run.label}", path,
                         f"Sample {token}, ego frame (forward up). Shaded: predicted BEV segmentation; lines: "
-                        f"predicted vector map; filled boxes: detections with score ≥ {MIN_SCORE};{gt} orange: agent "
-                        "futures (6 modes, best bold); ego plans for the three commands, the given command bold."))
+                        f"predicted vector map (score ≥ {MIN_SCORE}); {dets}{gt} orange: agent futures (6 modes, "
+                        "best bold); ego plans for the three commands, the given command bold."))
     return figures, notes
 

@@ -45,7 +45,9 @@ def draw_cameras(images: dict[str, np.ndarray], cams: dict[str, Camera], boxes: 
     """2 x 3 camera panels (front row, back row as nuScenes shows them); predicted boxes in class
     colours, GT boxes thin dashed white."""
     h0, w0 = next(iter(images.values())).shape[:2]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 12 * 2 * h0 / (3 * w0) + 0.6))
+    # constrained layout leaves room for each panel's title (with tight_layout the back row's titles
+    # ran into the front row's images)
+    fig, axes = plt.subplots(2, 3, figsize=(12, 12 * 2 * h0 / (3 * w0) + 1.0), layout="constrained")
     for row, names in zip(axes, LAYOUT):
         for ax, name in zip(row, names):
             ax.axis("off")
@@ -66,7 +68,6 @@ def draw_cameras(images: dict[str, np.ndarray], cams: dict[str, Camera], boxes: 
             ax.set_xlim(0, img.shape[1])
             ax.set_ylim(img.shape[0], 0)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     return save(fig, path)
 
 

@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 
 from rctad.reports.robustness import METRICS, condition_runs, grid_labels, metric_of  # noqa: E402
 from rctad.reports.runs import Run, RunSet, read_reliability  # noqa: E402
@@ -74,12 +75,19 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
         return [], ["the grids hold no corrupted run: no metric-against-severity figures"]
     figures = []
     for metric, (_, _, _, name, _) in METRICS.items():
+        if all(metric_of(r, metric) is None for d in by_grid for r in d.values()):
+            notes.append(f"no grid run has {name}: its metric-against-severity figure is not drawn")
+            continue
         ncols = min(4, len(corruptions))
         nrows = int(np.ceil(len(corruptions) / ncols))
         fig, axes = plt.subplots(nrows, ncols, figsize=(3.3 * ncols, 2.7 * nrows + 0.6), squeeze=False,
                                  layout="constrained")
+        top = _axis_top(metric, by_grid)
         for i, (ax, corr) in enumerate(zip(axes.flat, corruptions)):
             _severity_panel(ax, corr, metric, by_grid, labels)
+            # every metric here is >= 0: a zero-based scale shared by the panels keeps changes in proportion;
+            # the small margin below 0 keeps lines at 0 (e.g. a collision rate of 0 %) off the axis spine
+            ax.set_ylim(-0.04 * top, top)
             if i >= len(corruptions) - ncols:
                 ax.set_xlabel("severity")
         for ax in list(axes.flat)[len(corruptions):]:
@@ -91,23 +99,36 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
         path = save(fig, fig_dir / f"robustness_{metric}.png")
         figures.append((f"{name} against corruption severity", path,
                         f"{unit} per corruption and severity; solid: corrupted runs, dashed: the same grid's clean "
-                        f"run; one colour per grid ({', '.join(labels)})."))
+                        f"run; one colour per grid ({', '.join(labels)}). The y axis starts at 0 and is shared by "
+                        "the panels; only the severities the grids hold are marked."))
     return figures, notes
 
 
+def _axis_top(metric: str, by_grid: list[dict]) -> float:
+    """Upper y limit shared by a figure's panels: 10 % above the largest value (1 when all are 0);
+    NDS is capped at 100 %."""
+    values = [v for d in by_grid for r in d.values() if (v := metric_of(r, metric)) is not None]
+    top = max(values, default=0.0) * 1.1 or 1.0
+    return min(top, 100.0) if metric == "NDS" else top
+
+
 def _severity_panel(ax, corr: str, metric: str, by_grid: list[dict], labels: list[str]) -> None:
+    severities: set[int] = set()
     for i, (d, lab) in enumerate(zip(by_grid, labels)):
         colour = GRID_COLOURS[i % len(GRID_COLOURS)]
         pts = sorted((s, metric_of(r, metric)) for (c, s), r in d.items() if c == corr)
         pts = [(s, v) for s, v in pts if v is not None]
         if pts:
-            ax.plot(*zip(*pts), marker="o", color=colour, label=lab)
+            # later grids drawn thinner and hollow so that equal values of two grids stay visible
+            ax.plot(*zip(*pts), marker="o", color=colour, label=lab, linewidth=2.2 - 0.8 * min(i, 1),
+                    markersize=7 - 2 * min(i, 1), markerfacecolor=colour if i == 0 else "white", zorder=3 + i)
+            severities.update(s for s, _ in pts)
         clean = metric_of(d.get(("clean", 0)), metric)
         if clean is not None:
-            ax.axhline(clean, color=colour, linestyle="--", linewidth=1, label=f"{lab} clean")
+            ax.axhline(clean, color=colour, linestyle=(i * 3, (5, 3)), linewidth=1.2, label=f"{lab} clean")
     ax.set_title(corr, fontsize=10)
-    ax.set_xticks(range(1, 6))
-    ax.set_xlim(0.7, 5.3)
+    ax.set_xticks(sorted(severities) or range(1, 6))
+    ax.set_xlim(0.5, 5.5)
     ax.grid(alpha=0.3)
 
 
@@ -146,35 +167,69 @@ def reliability_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], li
     for name, members in _trace_sets(runset):
         traces = [(lab, run, read_reliability(run, notes)) for lab, run in members]
         traces = [t for t in traces if t[2] is not None and len(t[2])]
-        if not traces:
-            continue
-        scene = _pick_scene(traces[0][2])
-        fig, (ax, ax_it) = plt.subplots(2, 1, figsize=(8, 4.2), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-        base = traces[0][2][traces[0][2]["scene"].astype(str) == scene].sort_values("frame")
-        _shade(ax, base)
-        _shade(ax_it, base)
-        _cues(ax, base)
-        for i, (lab, run, df) in enumerate(traces):
-            colour = GRID_COLOURS[i % len(GRID_COLOURS)]
-            s = df[df["scene"].astype(str) == scene].sort_values("frame")
-            ax.plot(s["frame"], s["R"], color=colour, linewidth=2, marker=".", label=f"R_t ({lab})")
-            if "iters" in s:
-                width = 0.8 / len(traces)
-                ax_it.bar(s["frame"] + (i - (len(traces) - 1) / 2) * width, s["iters"], width=width, color=colour)
-        _taus(ax, traces)
-        ax.set_ylim(0, 1.02)
-        ax.set_ylabel("reliability")
-        ax.set_title(f"{name}: scene {scene}", fontsize=10)
-        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
-        ax_it.set_ylabel("meta-update\niterations", fontsize=8)
-        ax_it.set_xlabel("frame in scene")
-        path = save(fig, fig_dir / f"reliability_{slug(name)}.png")
-        figures.append((f"Reliability R_t over a scene: {name}", path,
-                        "Grey bands: frames the corruption schedule touched. Thick lines: R_t (Eq. 2); dashed: τ; "
-                        "thin: the five cues of the first run (1 − H for entropy). Bars: Alg. 1 meta-update iterations."))
+        unscored = [lab for lab, _, df in traces if not np.isfinite(pd.to_numeric(df["R"], errors="coerce")).any()]
+        if unscored:
+            notes.append(f"{name}: no R_t in {', '.join(unscored)} (RCA off: reliability.csv has empty R), "
+                         "left out of the R_t figure")
+        traces = [t for t in traces if t[0] not in unscored]
+        if traces:
+            figures.append(_reliability_figure(name, traces, fig_dir))
     if not figures:
-        notes.append("no run with a reliability.csv: no R_t figure")
+        notes.append("no run with a scored reliability.csv (RCA on): no R_t figure")
     return figures, notes
+
+
+def _scene_frames(df, scene: str):
+    """One scene's rows in time order (`timestamp` where the csv has it, else `frame`)."""
+    rows = df[df["scene"].astype(str) == scene]
+    key = "timestamp" if "timestamp" in rows and rows["timestamp"].notna().all() else "frame"
+    return rows.sort_values(key)
+
+
+def _duration(rows) -> str:
+    """', 3.5 s' from the first to the last timestamp (microseconds), or '' without timestamps."""
+    if "timestamp" not in rows or rows["timestamp"].isna().any() or len(rows) < 2:
+        return ""
+    ts = pd.to_numeric(rows["timestamp"], errors="coerce")
+    return f", {(ts.max() - ts.min()) / 1e6:.1f} s" if ts.notna().all() else ""
+
+
+def _reliability_figure(name: str, traces: list, fig_dir: Path) -> Figure:
+    """R_t (Eq. 2) of each trace over the first trace's most mixed scene, with the cues and iterations."""
+    scene = _pick_scene(traces[0][2])
+    fig, (ax, ax_it) = plt.subplots(2, 1, figsize=(8, 4.4), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    base = _scene_frames(traces[0][2], scene)
+    _shade(ax, base)
+    _shade(ax_it, base)
+    _cues(ax, base)
+    width = 0.8 / len(traces)
+    for i, (lab, run, df) in enumerate(traces):
+        colour = GRID_COLOURS[i % len(GRID_COLOURS)]
+        s = _scene_frames(df, scene)
+        ax.plot(s["frame"], s["R"], color=colour, linewidth=2, marker=".", label=f"R_t ({lab})")
+        if "iters" in s:
+            fallback = (s["route"].astype(str) == "fallback").to_numpy() if "route" in s else np.zeros(len(s), bool)
+            x = s["frame"].to_numpy() + (i - (len(traces) - 1) / 2) * width
+            iters = pd.to_numeric(s["iters"], errors="coerce").fillna(0).to_numpy()
+            ax_it.bar(x[~fallback], iters[~fallback], width=width, color=colour)
+            ax_it.bar(x[fallback], iters[fallback], width=width, color="white", edgecolor=colour, hatch="///")
+    _taus(ax, traces)
+    ax.set_ylim(0, 1.02)
+    ax.set_ylabel("reliability")
+    ax.set_title(f"{name}: scene {scene} ({len(base)} key frames{_duration(base)})", fontsize=10)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
+    top = max([float(pd.to_numeric(t[2]["iters"], errors="coerce").max()) for t in traces if "iters" in t[2]] + [1.0])
+    ax_it.set_ylim(0, top + 0.5)
+    ax_it.set_yticks(range(0, int(top) + 1))
+    ax_it.set_ylabel("meta-update\niterations", fontsize=8)
+    ax_it.set_xlabel("key frame in scene (2 Hz)")
+    ax_it.set_xticks(base["frame"].to_numpy())
+    path = save(fig, fig_dir / f"reliability_{slug(name)}.png")
+    return (f"Reliability R_t over a scene: {name}", path,
+            "Grey bands: frames the corruption schedule touched. Thick lines: R_t (Eq. 2) of the incoming frame, "
+            "before any repair; dashed: τ; dotted: the five cues of the first run (1 − H for entropy). Bars: "
+            "Alg. 1 meta-update iterations; hatched: the frame was not restored within K_r and fell back to "
+            "the warped best history.")
 
 
 def _taus(ax, traces) -> None:

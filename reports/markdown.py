@@ -9,6 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from rctad.errors import UserError
+from rctad.reports.cells import corruption_text
 from rctad.reports.paper import paper_label, paper_table
 from rctad.reports.render import markdown_table
 from rctad.reports.robustness import robustness_tables
@@ -53,12 +54,13 @@ def _run_rows(runs: list[Run], kind: str) -> list[dict]:
         info = r.info
         corr = r.corruption
         rows.append({
-            "Run": r.label, "Kind": kind if not r.missing else f"{kind} (missing)", "Path": str(r.path),
+            "Run": r.label, "Kind": f"{kind} (missing)" if r.missing else ("bench" if r.is_bench else kind),
+            "Path": str(r.path),
             "Preset": info.get("preset"), "Checkpoint": info.get("checkpoint"),
-            "Data": f"{info.get('version')} / {info.get('split')}" if info.get("version") or info.get("split") else None,
+            "Data": f"{r.version or '-'} / {r.split or '-'}" if info.get("version") or r.split else None,
             "Dataroot": r.dataroot or ("embedded synthetic set" if info.get("version") else None),
             "Device": info.get("device"), "Seed": info.get("seed"),
-            "Corruption": (f"{corr.get('type')} s{corr.get('severity')}" if corr else ("clean" if not r.missing else None)),
+            "Corruption": None if r.missing or r.is_bench else corruption_text(corr),
             "Written": _when(r) if not r.missing else None})
     return rows
 

@@ -78,7 +78,10 @@ def severity_table(grids: list[Grid]) -> pd.DataFrame:
         if lacking:
             notes.append(f"grid '{lab}' has no run for {', '.join(lacking)}: shown as '-'")
     if len(grids) == 1:
-        notes.append("only one grid given: run the grid again with RCA off (`rctad ablate --no-rca`) to compare")
+        other = "false" if grids[0].rca is not False else "true"
+        notes.append(f"only one grid given: evaluate the same checkpoint again with `--set rca.enabled={other}` and "
+                     "the same --corrupt / --severity / --frames into another grid, and pass both, to compare")
+    notes += schedule_notes(grids, labels)
     runs = [r for g in grids for r in g.runs]
     df = pd.DataFrame(rows, columns=columns, dtype=object)
     df = df.where(pd.notna(df), None)
@@ -86,8 +89,21 @@ def severity_table(grids: list[Grid]) -> pd.DataFrame:
                     caption="NDS ↑ in %, L2 Avg ↓ in m, collision Avg ↓ in %; columns per grid, with and without RCA.",
                     formats=formats, notes=notes,
                     protocols=protocols(runs, "detection", "planning", with_runs=False),
-                    data=data_lines(runs, with_runs=False))
+                    data=data_lines(runs, with_runs=False, corruption=False))
     return df
+
+
+def schedule_notes(grids: list[Grid], labels: list[str]) -> list[str]:
+    """The corruption schedule of each grid (grid.json `spec`): which frames and cameras were corrupted."""
+    seen: dict[str, list[str]] = {}
+    for grid, lab in zip(grids, labels):
+        spec = grid.spec.get("spec") if isinstance(grid.spec.get("spec"), dict) else {}
+        if not spec:
+            continue
+        text = (f"corruption schedule: frames {spec.get('frames', '?')}, cameras {spec.get('cameras', '?')}"
+                + (f", CE baseline {spec['baseline']}" if spec.get("baseline") else ""))
+        seen.setdefault(text, []).append(lab)
+    return [f"{t} (grids: {', '.join(n)})" for t, n in seen.items()]
 
 
 def _from_json(robustness: dict | None, metric: str, key: str, corruption: str | None = None) -> float | None:
@@ -113,13 +129,36 @@ def _computed_rr(runs: dict[tuple[str, int], Run], corruption: str, metric: str)
 
 
 def _computed_auroc(runs: dict[tuple[str, int], Run], corruption: str, notes: list[str]) -> float | None:
-    """AUROC of 1 - R_t against the schedule's corrupted flag, pooled over the corruption's severities."""
+    """AUROC of 1 - R_t against the schedule's corrupted flag, pooled over the corruption's severities;
+    frames without a score (RCA off writes an empty R) are left out, None when no frame has one."""
     frames = [read_reliability(r, notes) for (c, _), r in runs.items() if c == corruption]
     frames = [f for f in frames if f is not None]
     if not frames:
         return None
     df = pd.concat(frames)
-    return reliability_auroc(df["R"].to_numpy(dtype=float), df["corrupted"].to_numpy())
+    r = pd.to_numeric(df["R"], errors="coerce").to_numpy(dtype=float)
+    scored = np.isfinite(r)
+    if not scored.any():
+        return None
+    return reliability_auroc(r[scored], df["corrupted"].to_numpy(dtype=bool)[scored])
+
+
+def _undefined_notes(rows: list[dict], runs: dict[tuple[str, int], Run]) -> list[str]:
+    """Why an RR is '-' although the grid has the metric: a ratio that would divide by zero."""
+    notes = []
+    for m in METRICS:
+        clean = _raw(runs.get(("clean", 0)), m)
+        gaps = [r["Corruption"] for r in rows[:-1] if r[f"RR {m}"] is None]
+        if not gaps or (clean is None and all(_raw(x, m) is None for x in runs.values())):
+            continue
+        if HIGHER_IS_BETTER[m] and clean == 0:
+            why = f"the clean {m} is 0 and RR divides by it"
+        elif not HIGHER_IS_BETTER[m]:
+            why = f"RR = clean / corrupted {m} and the corrupted value is 0 (or missing)"
+        else:
+            why = f"the clean or corrupted {m} is missing"
+        notes.append(f"RR {m} '-' for {', '.join(gaps)}: {why}")
+    return notes
 
 
 def resilience_table(grid: Grid) -> pd.DataFrame:
@@ -149,6 +188,9 @@ def resilience_table(grid: Grid) -> pd.DataFrame:
     if computed:
         notes.append(f"{' and '.join(sorted(computed))} computed by the report from the grid's runs "
                      "(robustness.json lacks them)")
+    notes += _undefined_notes(rows, runs)
+    if grid.rca is False:
+        notes.append("AUROC '-': RCA is off in this grid, so no R_t is scored (reliability.csv has empty R)")
     if rob and rob.get("baseline"):
         notes.append(f"CE baseline: {rob['baseline']}")
     elif all(r[f"CE {m}"] is None for r in rows for m in METRICS):
@@ -163,7 +205,7 @@ def resilience_table(grid: Grid) -> pd.DataFrame:
                     formats={c: ".3f" for c in columns[1:]}, notes=notes,
                     protocols=[f"robustness: {(rob or {}).get('protocol') or PROTOCOL}"]
                     + protocols(grid.runs, "detection", "planning", with_runs=False),
-                    data=data_lines(grid.runs, with_runs=False))
+                    data=data_lines(grid.runs, with_runs=False, corruption=False))
     return df
 
 

@@ -19,6 +19,7 @@ from typing import Any
 from rctad.config import RCAConfig
 
 DEFAULT_RCA = RCAConfig()   # the paper's tau and alphas: what Tables VII-IX call the default
+TASK_SECTIONS = ("detection", "tracking", "planning", "motion", "segmentation", "mapping")
 
 
 
@@ -127,6 +128,18 @@ class Run:
     @property
     def version(self) -> str | None:
         return self.info.get("version") or dig(self.config, "data", "version")
+
+    @property
+    def split(self) -> str | None:
+        """run.split; a `rctad bench` run records none but times frames of its config's val split."""
+        if self.info.get("split"):
+            return str(self.info["split"])
+        return dig(self.config, "data", "val_split") if self.is_bench else None
+
+    @property
+    def is_bench(self) -> bool:
+        """A `rctad bench` directory: runtime numbers and no task metrics."""
+        return bool(self.metrics.get("runtime")) and not any(self.metrics.get(s) for s in TASK_SECTIONS)
 
     @property
     def predictions(self) -> Path:

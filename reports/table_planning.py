@@ -31,9 +31,11 @@ COLLISION_COLUMNS = [_col("Collision", h) for h in HORIZONS]
 
 def with_sections(runs: list[Run], notes: list[str], *sections: str) -> list[Run]:
     """The runs that hold at least one of `sections` (a missing run is kept: it shows "-");
-    the others are left out of the table with one note."""
+    the others are left out of the table with one note, except where the absence is by design (a
+    `rctad bench` run has no task metrics, an eval run no runtime)."""
     keep = [r for r in runs if r.missing or any(r.metrics.get(s) for s in sections)]
-    left = [r.label for r in runs if r not in keep]
+    by_design = (lambda r: not r.is_bench) if sections == ("runtime",) else (lambda r: r.is_bench)
+    left = [r.label for r in runs if r not in keep and not by_design(r)]
     if left:
         notes.append(f"left out (no {' / '.join(sections)} metrics): {', '.join(left)}")
     return keep
@@ -120,8 +122,8 @@ def planning_table(runs: list[Run]) -> pd.DataFrame:
         notes.append(f"{CV_LABEL}: metrics.json gives its L2 only, so its collision columns show '-' "
                      f"(runs: {', '.join(l2_only)})")
     if any(r["Method"].endswith(CV_LABEL) for r in rows):
-        notes.append(f"{CV_LABEL}: the last two past ego positions extrapolated at constant velocity "
-                     "(no network, hence no backbone)")
+        notes.append(f"{CV_LABEL}: the ego displacement over the last 0.5 s (from the past ego positions) "
+                     "repeated over the horizon; no network, hence no backbone")
     df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS,
                 title="Table I: open-loop planning",
                 caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three.",

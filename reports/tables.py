@@ -255,10 +255,13 @@ def runtime_table(runs: list[Run]) -> pd.DataFrame:
             how.setdefault(f"{rt.get('warmup', '?')} warm-up + {rt['iters']} timed frames, memory = "
                            f"{rt.get('memory_kind', 'peak')}", []).append(r.label)
     cols = ["Memory (GB)", "Latency (ms)", "GFLOPs", "Params (M)", "FPS", "Device"]
-    return finish(rows, ["Method", "Backbone"] + cols, title="Table X: runtime and memory",
-                  caption="Batch size 1, six images = one frame; peak memory ↓, latency ↓, FPS ↑.",
-                  formats={"Memory (GB)": ".2f", "Latency (ms)": ".1f", "GFLOPs": ".1f", "Params (M)": ".2f",
-                           "FPS": ".1f"}, runs=runs, sections=("runtime",), notes=notes + grouped(how) + miss.notes())
+    df = finish(rows, ["Method", "Backbone"] + cols, title="Table X: runtime and memory",
+                caption="Batch size 1, six images = one frame; peak memory ↓, latency ↓, FPS ↑.",
+                formats={"Memory (GB)": ".2f", "Latency (ms)": ".1f", "GFLOPs": ".1f", "Params (M)": ".2f",
+                         "FPS": ".1f"}, runs=runs, sections=("runtime",), notes=notes + miss.notes())
+    if how:  # rctad bench records no protocol string: its warm-up, frame count and memory kind say how
+        df.attrs["protocols"] = [f"runtime: batch size 1, {text}" for text in grouped(how)]
+    return df
 
 
 PAPER_TABLES = {"I": planning_table, "II": motion_table, "III": detection_table, "IV": segmentation_table,

@@ -168,7 +168,8 @@ def test_missing_run_and_metric_give_dash_and_note(report):
     assert row_of(det, "partial")[6] == "-"                          # Bus AP dropped
     assert "run 'partial' has no detection.per_class_AP.bus in metrics.json" in section(md, "Table III: 3D detection")
     assert row_of(measured(section(md, "Table I: open-loop planning")), "partial", "VAD/ST-P3 (averaged)")[5] == "-"
-    assert "left out (no tracking metrics): partial, bench" in section(md, "Table V: multi-object tracking")
+    tracking = section(md, "Table V: multi-object tracking")
+    assert "left out (no tracking metrics): partial" in tracking and "bench" not in tracking  # bench: by design
     assert "run 'not_a_run' is missing" in section(md, "Table I: open-loop planning")
     sev = measured(section(md, "Robustness: corruption x severity"))
     low5 = next(r for r in sev if r[:2] == ["low_light", "5"])
@@ -266,3 +267,81 @@ def test_cli_report_command(tmp_path, runs):
     result = CliRunner().invoke(app, ["report", str(runs["main"]), "--out", str(out), "--no-paper"])
     assert result.exit_code == 0, result.output
     assert result.output.strip() == str(out) and PAPER not in out.read_text()
+
+
+def test_constant_velocity_row_has_its_own_collision_or_dashes(report, runs, tmp_path):
+    _, md = report
+    m = json.loads((runs["main"] / "metrics.json").read_text())
+    cv = row_of(measured(section(md, "Table I: open-loop planning")), "main: constant-velocity baseline")
+    assert cv[1] == "-"                                                     # no network, no backbone
+    assert cv[3:7] == [f"{m['planning']['baseline_cv']['L2'][h]:.2f}" for h in ("1s", "2s", "3s", "avg")]
+    assert cv[7:11] == [f"{m['planning']['baseline_cv']['collision'][h]:.2f}" for h in ("1s", "2s", "3s", "avg")]
+    assert cv[7:11] != cv[3:7]
+    l2_only = rf.write_run(tmp_path / "l2only", "l2only", 5, predictions=False,
+                           drop=("planning.baseline_cv.collision",))
+    block = section(write_report([l2_only], tmp_path / "r.md", include_paper=False).read_text(),
+                    "Table I: open-loop planning")
+    row = row_of(measured(block), "l2only: constant-velocity baseline")
+    assert row[3] != "-" and row[7:11] == ["-"] * 4
+    assert "gives its L2 only, so its collision columns show '-' (runs: l2only)" in block
+
+
+def test_planner_inputs_sentence_shown_once_verbatim(report, tmp_path):
+    _, md = report
+    block = section(md, "Table I: open-loop planning")
+    assert block.count(rf.PLANNER_INPUTS) == 1 and f"Planner inputs: {rf.PLANNER_INPUTS}" in block
+    assert "ego status is not a planner input" not in block and md.count(rf.PLANNER_INPUTS) == 1
+    assert "planning: 10 sample(s) scored; 2 skipped" in block
+    old = rf.write_run(tmp_path / "old", "old", 6, predictions=False, drop=("planning.planner_inputs",))
+    block = section(write_report([old], tmp_path / "r.md").read_text(), "Table I: open-loop planning")
+    assert "Planner inputs: ego status is not a planner input" in block
+
+
+def test_grid_without_rca_has_no_auroc_and_says_why(report):
+    _, md = report
+    block = section(md, "Robustness summary: grid 'grid_no_rca' (no RCA)")
+    assert all(r[7] == "-" for r in measured(block))
+    assert "RCA is off in this grid, so no R_t is scored" in block and "AUROC computed" not in block
+    figs = md.split("## Figures")[1]
+    assert "no R_t in no RCA, s5 (RCA off" in figs and "R_t (no RCA" not in figs
+    assert "corruption schedule: frames bursts:2:4, cameras all (grids: RCA, no RCA)" in md
+
+
+def test_undefined_resilience_rate_is_explained(tmp_path):
+    grid = rf.write_grid(tmp_path / "g", "G", corruptions=("motion_blur",), severities=(1,), robustness=False)
+    clean = json.loads((grid / "clean" / "metrics.json").read_text())
+    clean["detection"]["NDS"] = 0.0
+    (grid / "clean" / "metrics.json").write_text(json.dumps(clean))
+    block = section(write_report([grid], tmp_path / "r.md").read_text(), "Robustness summary: grid 'g' (RCA)")
+    assert row_of(measured(block), "motion_blur")[1] == "-"
+    assert "RR NDS '-' for motion_blur: the clean NDS is 0 and RR divides by it" in block
+    assert "`--set rca.enabled=false`" in write_report([grid], tmp_path / "r2.md").read_text()
+
+
+def test_corrupted_runs_say_so_in_the_data_line_and_bench_is_a_bench(tmp_path, runs):
+    corr = {"type": "motion_blur", "severity": 3, "frames": "bursts:2:4", "cameras": "all", "seed": 0}
+    run = rf.write_run(tmp_path / "c", "c", 7, corruption=corr, predictions=False)
+    md = write_report([run, runs["bench"]], tmp_path / "r.md", include_paper=False).read_text()
+    assert "corrupted: motion_blur s3 (frames bursts:2:4, cameras all) (runs: c [motion_blur s3])" in \
+        section(md, "Table III: 3D detection")
+    bench = row_of(rows(md.split("## Summary")[1]), "bench")
+    assert bench[1] == "bench" and bench[9] == "-"
+    table_x = section(md, "Table X: runtime and memory")
+    assert "Protocol: runtime: batch size 1, 3 warm-up + 10 timed frames" in table_x
+    assert "left out" not in table_x and "left out" not in section(md, "Table I: open-loop planning")
+
+
+def test_severity_axes_start_at_zero_and_traces_follow_timestamps():
+    import pandas as pd
+
+    from rctad.reports.figures import _axis_top, _scene_frames
+
+    class FakeRun:
+        def __init__(self, nds):
+            self.missing, self.metrics = False, {"detection": {"NDS": nds}, "planning": {"collision": {"avg": 0.0}}}
+
+    grids = [{("clean", 0): FakeRun(0.5), ("fog", 1): FakeRun(0.2)}]
+    assert _axis_top("NDS", grids) == pytest.approx(55.0) and _axis_top("collision", grids) == 1.0
+    assert _axis_top("NDS", [{("clean", 0): FakeRun(0.99)}]) == 100.0
+    df = pd.DataFrame({"scene": ["s", "s", "s"], "frame": [2, 0, 1], "timestamp": [30, 10, 20]})
+    assert list(_scene_frames(df, "s")["frame"]) == [0, 1, 2]
