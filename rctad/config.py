@@ -147,7 +147,13 @@ class Config:
 
 
 _PRESETS: dict[str, dict[str, Any]] = {
-    "tiny": {},
+    # tiny: trained from scratch on 2 CPU cores (no ImageNet file here): a higher lr, the backbone at
+    # the full lr, one stream per step, and a budget that ends `rctad train` within 10 minutes
+    # (measured: ~1.0-1.4 s per step at 6 x 128x352 on 2 busy cores; see README "Learning budget").
+    "tiny": {
+        "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
+        "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 480.0,
+    },
     "t": {
         "data.image_hw": (256, 704), "data.bev_hw": (100, 100),
         "model.backbone_depth": 50, "model.embed": 256, "model.fpn_levels": 2,

@@ -29,11 +29,13 @@ class DemoPlan:
     bench_iters: int
 
 
-FULL = DemoPlan(stage1_steps=300, stage2_steps=200, time_budget_s=480.0,
-                corruptions="motion_blur,patch,low_light,camera_crash", severities=(1, 3, 5),
+# Budget arithmetic (2 CPU cores): training <= 6 min; one evaluation of the 80 mini_val samples
+# ~35-55 s; 10 grid runs + 3 ablation runs (two more are reused from the grids) ~8 min.
+FULL = DemoPlan(stage1_steps=260, stage2_steps=130, time_budget_s=360.0,
+                corruptions="motion_blur,low_light", severities=(2, 4),
                 taus=(0.65, 0.75, 0.85), frames="bursts:4:10", bench_iters=10)
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0,
-                 corruptions="motion_blur", severities=(3,), taus=(0.75, 0.85), frames="bursts:2:4", bench_iters=2)
+                 corruptions="motion_blur", severities=(2, 4), taus=(0.75, 0.85), frames="bursts:2:4", bench_iters=2)
 
 
 def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: str | None = None,
@@ -67,8 +69,17 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     log("[3/5] the same grid with RCA off")
     evaluate_grid(dataclasses.replace(base, out=out / "grid_no_rca", name="RCT-AD (no RCA)", overrides=["rca.enabled=false"]),
                   spec, on_condition=lambda t: log(f"      {t}"))
-    log("[4/5] ablations: no FILO, no RCA, tau sweep")
-    run_ablation(dataclasses.replace(base, out=out / "ablate"), [no_filo(), no_rca(), *tau_sweep(list(plan.taus))],
+    # The ablations run under the grid's strongest condition of its first corruption (RCA only acts
+    # on unreliable frames); the no-RCA and tau = 0.85 rows are the grid runs of that condition.
+    name, severity = plan.corruptions.split(",")[0], max(plan.severities)
+    tag = f"{name}-s{severity}"
+    log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep")
+    from rctad.evaluation.grid import schedule_for
+    ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=schedule_for(spec, name, severity, base.seed),
+                                      corruption_info={"type": name, "severity": severity, "frames": plan.frames,
+                                                       "cameras": spec.cameras, "seed": base.seed})
+    reuse = {"no_rca": out / "grid_no_rca" / tag, f"tau_{0.85:.2f}": out / "grid_rca" / tag}
+    run_ablation(ablate_base, [no_filo(), no_rca(), *tau_sweep(list(plan.taus))], reuse=reuse,
                  on_variant=lambda v: log(f"      {v.name}"))
     run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device)
     log("[5/5] writing the report")

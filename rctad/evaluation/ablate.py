@@ -10,6 +10,15 @@ from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
 
 
+def _copy_run(src: Path, dst: Path) -> dict:
+    import json
+    import shutil
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(src, dst)
+    return json.loads((dst / "metrics.json").read_text())
+
+
 def _overrides(variant: Variant) -> list[str]:
     out = []
     for key, value in variant.overrides.items():
@@ -19,10 +28,12 @@ def _overrides(variant: Variant) -> list[str]:
 
 
 def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = False, train_fn=None,
-                 on_variant=None) -> dict:
+                 on_variant=None, reuse: dict[str, Path] | None = None) -> dict:
     """Evaluate every variant into `base.out/<variant>`; learned variants are retrained first when
     `retrain` (with `train_fn(overrides, run_dir) -> checkpoint`), else evaluated on the shared
-    checkpoint and marked "inference-time removal"."""
+    checkpoint and marked "inference-time removal". `reuse` maps a variant name to a run directory
+    already evaluated with exactly that variant's settings (same checkpoint, switches, corruption and
+    seed): it is copied instead of evaluated again, and the summary says so."""
     out = Path(base.out)
     rows = []
     for v in variants:
@@ -36,7 +47,10 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
                 how = "inference-time removal (not retrained)"
         req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{out.name}/{v.name}",
                                   overrides=list(base.overrides) + _overrides(v))
-        metrics = evaluate(req)
+        if reuse and v.name in reuse:
+            metrics, how = _copy_run(Path(reuse[v.name]), out / v.name), f"{how}; reused {reuse[v.name]}"
+        else:
+            metrics = evaluate(req)
         rows.append({"variant": v.name, "table": v.table, "description": v.description, "how": how,
                      "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
                      "dir": v.name,

@@ -7,6 +7,7 @@ so RCA, the tracker and the planner do their per-frame work.
 """
 from __future__ import annotations
 
+import contextlib
 import itertools
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from rctad.utils.io import atomic_write_json, atomic_write_text
 def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmup: int = 3,
               device: str = "auto", overrides: list[str] | None = None, flops: bool = True) -> dict:
     from rctad.evaluation.runner import load_model_for_eval
-    from rctad.evaluation.runtime import profile
+    from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
     from rctad.train.distributed import init_distributed
 
@@ -31,13 +32,19 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     frames = [_to(b, info.device) for b in itertools.islice(stream, max(1, warmup + iters))]
     state = {"s": model.init_state(1), "i": 0}
 
-    @torch.no_grad()
     def step():
         batch = frames[state["i"] % len(frames)]
         state["i"] += 1
-        _, state["s"] = model(batch, state["s"])
+        with torch.no_grad() if torch.is_grad_enabled() and not counting["on"] else contextlib.nullcontext():
+            _, state["s"] = model(batch, state["s"])
 
-    result = profile(step, model, info.device, warmup=warmup, iters=iters, flops=flops)
+    counting = {"on": True}  # FLOPs of one frame (the scene's first) are counted with grad mode on
+    total = count_flops(step) if flops else None
+    gflops = None if total is None else total / 1e9
+    counting["on"] = False
+    state["s"], state["i"] = model.init_state(1), 0
+    result = profile(step, model, info.device, warmup=warmup, iters=iters, flops=False)
+    result.GFLOPs = gflops
     metrics = {"run": {"name": Path(out).name, "checkpoint": str(checkpoint), "preset": cfg.preset,
                        "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
                        "device": result.device, "batch_size": 1},

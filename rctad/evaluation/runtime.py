@@ -56,10 +56,13 @@ def synchronize(device: torch.device | str) -> None:
 
 
 def count_flops(step: Callable[[], object]) -> float | None:
-    """FLOPs of one `step()` (None when the counter fails on an op it cannot trace)."""
+    """FLOPs of one `step()` (None when the counter fails on an op it cannot trace).
+
+    Grad mode stays on while counting: FlopCounterMode's module tracker asserts on a view of a
+    parameter made under no_grad (it requires grad but has no grad_fn), as BEV queries are."""
     from torch.utils.flop_counter import FlopCounterMode
     try:
-        with FlopCounterMode(display=False) as counter, torch.no_grad():
+        with FlopCounterMode(display=False) as counter, torch.enable_grad():
             step()
     except (RuntimeError, NotImplementedError, TypeError):
         return None

@@ -1,0 +1,32 @@
+"""`rctad demo --quick` end to end on a small synthetic set: train, grids with RCA on and off,
+ablations, bench, and a report whose tables and figures exist."""
+import os
+import subprocess
+import sys
+
+from conftest import small_overrides
+
+
+def test_demo_quick_runs_end_to_end(small_dataroot, tmp_path):
+    sets = []
+    for s in small_overrides(small_dataroot):
+        if s.startswith("data.dataroot="):
+            continue
+        sets += ["--set", s]
+    out = tmp_path / "demo"
+    res = subprocess.run([sys.executable, "-m", "rctad", "demo", "--quick", "--dataroot", str(small_dataroot), *sets,
+                          "--out", str(out)], env={**os.environ, "OMP_NUM_THREADS": "1"},
+                         capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    report = out / "report.md"
+    assert f"report: {report}" in res.stdout
+    text = report.read_text()
+    for title in ("Table I", "Table II", "Table III", "Table IV", "Table V", "Table VI", "Table VII",
+                  "Table VIII", "Table IX", "Table X"):
+        assert title in text, title
+    assert "reported in the paper" in text
+    for d in ("train/final.pt", "grid_rca/grid.json", "grid_rca/robustness.json", "grid_no_rca/robustness.json",
+              "ablate/ablation.json", "bench/metrics.json"):
+        assert (out / d).is_file(), d
+    figures = list((out / "report_figures").glob("*.png"))
+    assert figures and all(f.stat().st_size > 1000 for f in figures)
