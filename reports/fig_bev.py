@@ -25,7 +25,7 @@ SEG_COLOURS = {"drivable_area": (0.85, 0.85, 0.85), "walkway": (0.93, 0.87, 0.78
 PLAN_COLOURS = {"turn_right": "tab:red", "turn_left": "tab:blue", "go_straight": "tab:green"}
 CLASS_COLOURS = {"car": "tab:blue", "truck": "navy", "bus": "teal", "trailer": "slateblue",
                  "construction_vehicle": "olive", "pedestrian": "tab:red", "motorcycle": "tab:pink",
-                 "bicycle": "magenta", "barrier": "dimgray", "traffic_cone": "tab:orange"}
+                 "bicycle": "magenta", "barrier": "dimgray", "traffic_cone": "saddlebrown"}  # none orange: motion is
 MAX_RUNS = 2
 
 
@@ -97,16 +97,22 @@ def _draw_map(ax, run: Run, token: str) -> None:
         seen.add(name)
 
 
-def _draw_boxes(ax, boxes: list[tuple[np.ndarray, str]], gt: bool) -> None:
+def _draw_boxes(ax, boxes: list[tuple[np.ndarray, str]], gt: bool) -> list[Patch]:
+    """Footprints in the ego frame; GT dashed black, predictions filled in class colours. Returns
+    legend proxies, one per predicted class drawn (one "predicted boxes" entry would show one colour)."""
     for i, (fp, name) in enumerate(boxes):
         colour = "black" if gt else CLASS_COLOURS.get(name, "gray")
         ax.add_patch(Polygon(to_screen(fp), closed=True, fill=not gt, alpha=0.9 if gt else 0.45,
                              facecolor=colour, edgecolor=colour, linestyle="--" if gt else "-",
-                             linewidth=1.0, zorder=4 if gt else 3,
-                             label=("GT boxes" if gt else "predicted boxes") if i == 0 else None))
+                             linewidth=1.0, zorder=4 if gt else 3, label="GT boxes" if gt and i == 0 else None))
         if not gt:  # heading: centre to the middle of the front edge
             front = to_screen([(fp[0] + fp[3]) / 2, fp.mean(axis=0)])
             ax.plot(front[:, 0], front[:, 1], color=colour, linewidth=1, zorder=3)
+    if gt:
+        return []
+    names = sorted({name for _, name in boxes})
+    return [Patch(facecolor=CLASS_COLOURS.get(n, "gray"), alpha=0.45, label=f"pred: {n.replace('_', ' ')}")
+            for n in names]
 
 
 def _draw_motion(ax, run: Run, token: str) -> None:
@@ -147,7 +153,7 @@ def draw_bev(run: Run, token: str, view: SampleView | None, path: Path) -> Path:
     _draw_map(ax, run, token)
     if view is not None:
         boxes = submission_boxes(read_submission(run.predictions / "detection.json").get(token, []), MIN_SCORE)
-        _draw_boxes(ax, _ego_boxes(boxes, view.ego_to_global), gt=False)
+        proxies = _draw_boxes(ax, _ego_boxes(boxes, view.ego_to_global), gt=False) + proxies
         _draw_boxes(ax, _ego_boxes(view.gt, view.ego_to_global), gt=True)
     _draw_motion(ax, run, token)
     _draw_ego(ax, run, token)

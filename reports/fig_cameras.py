@@ -8,6 +8,7 @@ from pathlib import Path
 
 import cv2
 import matplotlib.pyplot as plt
+from matplotlib.lines import Line2D
 import numpy as np
 
 from rctad.geometry import apply_transform, box_corners, invert_transform, project_to_image
@@ -68,6 +69,13 @@ def draw_cameras(images: dict[str, np.ndarray], cams: dict[str, Camera], boxes: 
             ax.set_xlim(0, img.shape[1])
             ax.set_ylim(img.shape[0], 0)
     fig.suptitle(title, fontsize=10)
+    handles = [Line2D([], [], color="white", linestyle="--", linewidth=0.8, label="GT")] if gt else []
+    handles += [Line2D([], [], color=CLASS_COLOURS.get(n, "yellow"), linewidth=1.5, label=n.replace("_", " "))
+                for n in sorted({b.name for b in boxes})]
+    if handles:  # on a grey strip so that the white GT entry shows
+        leg = fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 11), fontsize=8,
+                         frameon=True)
+        leg.get_frame().set_facecolor("0.55")
     return save(fig, path)
 
 

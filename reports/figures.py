@@ -75,9 +75,12 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
         return [], ["the grids hold no corrupted run: no metric-against-severity figures"]
     figures = []
     for metric, (_, _, _, name, _) in METRICS.items():
-        if all(metric_of(r, metric) is None for d in by_grid for r in d.values()):
+        values = [metric_of(r, metric) for d in by_grid for r in d.values()]
+        if all(v is None for v in values):
             notes.append(f"no grid run has {name}: its metric-against-severity figure is not drawn")
             continue
+        if all(v in (None, 0.0) for v in values):
+            notes.append(f"{name} is 0 in every grid run: its figure is flat at 0")
         ncols = min(4, len(corruptions))
         nrows = int(np.ceil(len(corruptions) / ncols))
         fig, axes = plt.subplots(nrows, ncols, figsize=(3.3 * ncols, 2.7 * nrows + 0.6), squeeze=False,
@@ -100,7 +103,7 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
         figures.append((f"{name} against corruption severity", path,
                         f"{unit} per corruption and severity; solid: corrupted runs, dashed: the same grid's clean "
                         f"run; one colour per grid ({', '.join(labels)}). The y axis starts at 0 and is shared by "
-                        "the panels; only the severities the grids hold are marked."))
+                        "the panels; ticks mark the severities each panel holds."))
     return figures, notes
 
 
@@ -127,8 +130,9 @@ def _severity_panel(ax, corr: str, metric: str, by_grid: list[dict], labels: lis
         if clean is not None:
             ax.axhline(clean, color=colour, linestyle=(i * 3, (5, 3)), linewidth=1.2, label=f"{lab} clean")
     ax.set_title(corr, fontsize=10)
-    ax.set_xticks(sorted(severities) or range(1, 6))
-    ax.set_xlim(0.5, 5.5)
+    held = sorted({s for d in by_grid for c, s in d if c != "clean"}) or [1, 5]   # the same x range in every panel
+    ax.set_xticks(sorted(severities) or held)
+    ax.set_xlim(held[0] - 0.5, held[-1] + 0.5)
     ax.grid(alpha=0.3)
 
 

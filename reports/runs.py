@@ -45,6 +45,10 @@ class Run:
 
     @property
     def name(self) -> str:
+        """run.name; an ablation variant is named `<ablation>/<variant dir>` (what `rctad ablate` writes,
+        and right too for a variant whose run was reused from another directory)."""
+        if self.ablation and self.group:
+            return f"{self.group}/{self.path.name}"
         return dig(self.metrics, "run", "name") or self.path.name
 
     @property

@@ -145,6 +145,8 @@ def variant_rows(runs: list[Run], table_id: str, fits, notes: list[str]) -> list
         if ref is not None:
             rows.append(ref)
             notes.append(f"reference row (default configuration): '{ref.label}'")
+    notes += [f"variant '{r.label}': {r.ablation['how']}" for r in rows
+              if r.ablation.get("how") and r.ablation["how"] != "inference-time switch"]
     return rows
 
 
@@ -156,8 +158,6 @@ def components_table(runs: list[Run]) -> pd.DataFrame:
     miss, rows, notes = Missing(), [], []
     runs = variant_rows(runs, "VI", lambda r: _is_default_tau(r) and _is_default_alphas(r) and r.filo is not False, notes)
     runs = with_sections(runs, notes, "detection", "segmentation", "motion")
-    notes += [f"variant '{r.label}': {r.ablation['how']}" for r in runs
-              if r.ablation.get("how") and r.ablation["how"] != "inference-time switch"]
     for run in runs:
         head_on = run.det_seg_head is not False
         row = {**head(run), "RCA": tick(run.rca), "Planner": tick(run.planner),
