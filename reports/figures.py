@@ -102,7 +102,8 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
         path = save(fig, fig_dir / f"robustness_{metric}.png")
         figures.append((f"{name} against corruption severity", path,
                         f"{unit} per corruption and severity; solid: corrupted runs, dashed: the same grid's clean "
-                        f"run; one colour per grid ({', '.join(labels)}). The y axis starts at 0 and is shared by "
+                        f"run; one colour per grid ({', '.join(labels)}; later grids thinner with hollow markers, so "
+                        "equal values stay visible). The y axis starts at 0 and is shared by "
                         "the panels; ticks mark the severities each panel holds."))
     return figures, notes
 
@@ -217,6 +218,10 @@ def _reliability_figure(name: str, traces: list, fig_dir: Path) -> Figure:
             iters = pd.to_numeric(s["iters"], errors="coerce").fillna(0).to_numpy()
             ax_it.bar(x[~fallback], iters[~fallback], width=width, color=colour)
             ax_it.bar(x[fallback], iters[fallback], width=width, color="white", edgecolor=colour, hatch="///")
+            if "route" in s:  # frames with no bar (0 iterations) say which route they took
+                for xi, n, route in zip(x, iters, s["route"].astype(str)):
+                    if n == 0 and route in ("first", "reliable"):
+                        ax_it.text(xi, 0.15, route, ha="center", va="bottom", fontsize=6, color=colour, rotation=90)
     _taus(ax, traces)
     ax.set_ylim(0, 1.02)
     ax.set_ylabel("reliability")
@@ -233,7 +238,7 @@ def _reliability_figure(name: str, traces: list, fig_dir: Path) -> Figure:
             "Grey bands: frames the corruption schedule touched. Thick lines: R_t (Eq. 2) of the incoming frame, "
             "before any repair; dashed: τ; dotted: the five cues of the first run (1 − H for entropy). Bars: "
             "Alg. 1 meta-update iterations; hatched: the frame was not restored within K_r and fell back to "
-            "the warped best history.")
+            "the warped best history; frames without a bar are labelled with their route (first / reliable).")
 
 
 def _taus(ax, traces) -> None:

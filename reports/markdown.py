@@ -130,8 +130,11 @@ def _robustness_section(runset: RunSet) -> str:
     tables = robustness_tables(runset.grids)
     if not tables:
         return "## Robustness\n\nNo corruption grid given (a directory with grid.json): no robustness tables."
+    from rctad.reports.routing import routing_table
+
+    routing = routing_table(runset.grids)
     lines = ["## Robustness", ""]
-    for df in tables:
+    for df in tables + ([routing] if routing is not None else []):
         lines += _table_block(df) + [""]
     return "\n".join(lines)
 

@@ -345,3 +345,15 @@ def test_severity_axes_start_at_zero_and_traces_follow_timestamps():
     assert _axis_top("NDS", [{("clean", 0): FakeRun(0.99)}]) == 100.0
     df = pd.DataFrame({"scene": ["s", "s", "s"], "frame": [2, 0, 1], "timestamp": [30, 10, 20]})
     assert list(_scene_frames(df, "s")["frame"]) == [0, 1, 2]
+
+
+def test_routing_table_reads_the_reliability_block(report, runs):
+    _, md = report
+    block = section(md, "RCA routing per condition")
+    table = measured(block)
+    m = json.loads((runs["grid_rca"] / "motion_blur-s3" / "metrics.json").read_text())
+    row = next(r for r in table if r[:3] == ["RCA", "motion_blur", "3"])
+    assert row[3] == f"{m['reliability']['mean_R']:.3f}" and row[5:9] == ["0", "8", "4", "0"]
+    assert row[9] == f"{m['reliability']['auroc']:.3f}"
+    assert all(r[0] == "RCA" for r in table)                     # the no-RCA grid is left out, with a note
+    assert "grid 'no RCA' left out: RCA off" in block
