@@ -10,10 +10,19 @@ from rctad.geometry import BevGrid
 DEFAULT_DATAROOT = Path("data") / "nuscenes-synth"
 
 
+EMBEDDED = {"version": "v1.0-mini", "train_split": "mini_train", "val_split": "mini_val"}
+
+
 def ensure_dataroot(data_cfg: DataConfig, *, announce: bool = False) -> Path:
-    """The configured dataroot, or the embedded synthetic set (written first if it is absent)."""
+    """The configured dataroot, or the embedded synthetic set (written first if it is absent).
+
+    The embedded set is mini-sized in the v1.0-mini layout with the mini scene names, so without a
+    dataroot the version and splits are those of mini whatever the preset says (a preset's
+    v1.0-trainval names the real dataset)."""
     if data_cfg.dataroot:
         return Path(data_cfg.dataroot).expanduser()
+    for key, value in EMBEDDED.items():
+        setattr(data_cfg, key, value)
     root = DEFAULT_DATAROOT
     if not (root / data_cfg.version / "scene.json").is_file():
         from rctad.synth import write_dataset

@@ -44,7 +44,7 @@ def test_run_directory_has_every_file_and_protocol(eval_run):
     assert m["planning"]["protocol"].startswith("VAD") and "uniad" in m["planning"]
     assert m["planning"]["planner_inputs"]
     rows = (eval_run / "reliability.csv").read_text().splitlines()
-    assert rows[0].startswith("scene,frame,sample_token") and len(rows) == 1 + 8  # 8 val samples
+    assert rows[0].startswith("scene,frame,timestamp,sample_token") and len(rows) == 1 + 8  # 8 val samples
 
 
 def test_score_recomputes_the_same_metrics(eval_run, small_dataroot, tmp_path):

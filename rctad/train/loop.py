@@ -65,6 +65,7 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
     from rctad.model import build_model
 
     run_dir = Path(run_dir)
+    start = _resume_point(run_dir, cfg, resume)  # refuse a wrong checkpoint before any data work
     info = init_distributed(device)
     try:
         torch.manual_seed(cfg.train.seed)
@@ -73,7 +74,6 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
         model = build_model(copy.deepcopy(cfg)).to(info.device)
         # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
         result = TrainResult(run_dir=run_dir)
-        start = _resume_point(run_dir, cfg, resume)
         if info.is_main:
             run_dir.mkdir(parents=True, exist_ok=True)
             atomic_write_text(run_dir / "config.toml", to_toml(cfg))
