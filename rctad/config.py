@@ -89,6 +89,7 @@ class RCAConfig:
     decay_beta: float = 0.5         # w = exp(-beta * age)
     topk_conf: int = 10             # Conf_t: mean of the top-k detection scores
     straight_through: bool = True   # training only: a fallback frame passes the gradient to f_t (value unchanged)
+    route_in_stage1: bool = False   # stage-1 training routes every frame as reliable (RCA.warming_up)
 
 
 @dataclass

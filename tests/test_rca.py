@@ -303,3 +303,21 @@ def test_slots_never_mix_and_reset_clears():
     a.reset()
     _, tr = run(rca, a, seq_a[0])
     assert tr["route"] == "first" and len(b.bank) > 0
+
+
+def test_stage1_training_routes_every_frame_as_reliable_and_eval_runs_algorithm_1():
+    rca, cfg = make_rca(**{"rca.max_iters": 2, "rca.tau": 0.999, "train.stage": 1})
+    rca.train()
+    slot = RcaSlot.create(cfg)
+    run(rca, slot, clean_bev())
+    bad = torch.zeros(C, *HW)
+    _, tr = run(rca, slot, bad)
+    assert tr["route"] == "warmup" and tr["iters"] == 0 and tr["R"] < cfg.rca.tau
+    assert torch.equal(slot.bank.frames[-1].feature, bad) and len(slot.buffer) == 0  # f_t itself, no push
+    rca.eval()
+    _, tr = run(rca, slot, bad)
+    assert tr["route"] == "fallback"
+    cfg.train.stage, cfg.rca.route_in_stage1 = 1, True
+    rca.train()
+    _, tr = run(rca, slot, bad)
+    assert tr["route"] == "fallback", "route_in_stage1 turns the warm-up off"

@@ -192,6 +192,15 @@ class RCA(nn.Module):
         fused = reliability_fusion(torch.cat(members), torch.tensor(weights, device=f_acc.device))
         return self.channel_attention(fused[None], f_acc[None])[0]           # Eq. 8
 
+    @property
+    def warming_up(self) -> bool:
+        """Stage-1 training routes every frame as reliable (`rca.route_in_stage1` off): the cues come
+        from the model's own heads, which are untrained then, so R_t says nothing yet and a repair or
+        fallback would train the heads on history instead of the frame their targets belong to. The
+        cues are still computed and traced, the bank is filled and Eq. 7-8 train. Stage 2 and
+        evaluation run Algorithm 1 in full."""
+        return self.training and self.cfg.train.stage == 1 and not self.cfg.rca.route_in_stage1
+
     # ---- Algorithm 1 ----------------------------------------------------------------------------
     def forward(self, f_t: torch.Tensor, slot: RcaSlot, ctx: FrameContext) -> tuple[torch.Tensor, dict]:
         """Algorithm 1 on one slot: f_t (C, H, W) -> (F_final (C, H, W), trace)."""
@@ -207,6 +216,8 @@ class RCA(nn.Module):
             f_acc, r_acc, route = f_t, r_t, "first"
         elif r_t >= self.cfg.rca.tau:                                         # step 2: reliable, M_t = M_{t-1}
             f_acc, r_acc, route = f_t, r_t, "reliable"
+        elif self.warming_up:                                                 # stage-1 training: no repair yet
+            f_acc, r_acc, route = f_t, r_t, "warmup"
         else:                                                                 # step 3
             f_acc, r_acc, route, trace["iters"] = self.meta_update(f_t, r_t, slot, ctx)
             if route == "fallback" and self.training and self.cfg.rca.straight_through:
