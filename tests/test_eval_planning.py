@@ -64,7 +64,8 @@ def test_yaw_central_differences_and_static_rule():
 def test_ego_box_is_shifted_forward_along_yaw():
     poly = P.ego_footprints(np.stack([np.arange(1, 7) * 2.0, np.zeros(6)], axis=1))[0]
     minx, miny, maxx, maxy = poly.bounds
-    assert (minx + maxx) / 2 == pytest.approx(2.5) and maxx - minx == pytest.approx(P.EGO_LENGTH)
+    # waypoint x = 2 m; SparseDrive: 0.5 m ahead of the lidar, which sits 0.943 m ahead of the rear axle
+    assert (minx + maxx) / 2 == pytest.approx(2.0 + 0.5 + 0.943) and maxx - minx == pytest.approx(P.EGO_LENGTH)
     assert maxy - miny == pytest.approx(P.EGO_WIDTH)
 
 

@@ -14,8 +14,10 @@ ST-P3 / VAD / SparseDrive / UniAD:
   from central differences of the trajectory with the origin (the current ego position) prepended, the
   last step from a backward difference; when the trajectory moves less than 0.5 m from its first to
   its last waypoint every yaw is "straight ahead". SparseDrive's lidar frame has +y forward, so it
-  writes that yaw as pi/2; in our ego frame (+x forward) it is 0. The box centre is shifted 0.5 m
-  forward along the yaw. A step collides when that footprint intersects (shapely) the footprint of any
+  writes that yaw as pi/2; in our ego frame (+x forward) it is 0. SparseDrive's trajectories are
+  LIDAR_TOP positions and its box centre lies 0.5 m ahead of the lidar; ours are ego (rear-axle)
+  positions, so the centre is shifted 0.5 m + the lidar's forward offset on the nuScenes rig
+  (0.943 m; `rctad synth` uses the same rig) along the yaw: the same box on the car. A step collides when that footprint intersects (shapely) the footprint of any
   GT box with lidar/radar points among the future sample's boxes at that step; a step where the GT
   trajectory itself collides is not counted. Collision rates are reported in percent.
 * Constant-velocity baseline: from the past only (`ego_history`): the displacement of the last half
@@ -36,7 +38,8 @@ from rctad.geometry import box_footprint
 
 EGO_LENGTH = 4.084
 EGO_WIDTH = 1.85
-EGO_CENTER_OFFSET = 0.5
+LIDAR_FORWARD_OFFSET = 0.943  # LIDAR_TOP x in the nuScenes ego frame (rear axle), metres
+EGO_CENTER_OFFSET = 0.5 + LIDAR_FORWARD_OFFSET  # SparseDrive's 0.5 m ahead of the lidar
 STATIC_MOVE_THRESHOLD = 0.5
 HORIZONS = {"1s": 2, "2s": 4, "3s": 6}  # name -> step count (2 Hz)
 PROTOCOL_AVERAGED = "VAD/ST-P3 (averaged)"
