@@ -87,7 +87,8 @@ def wrap_angle(a):
 def box_corners(center, wlh, yaw) -> np.ndarray:
     """8 corners (8, 3) of a box; its x-axis runs along the length l (nuScenes convention).
 
-    Order: the four bottom corners counter-clockwise from front-left, then the four top ones.
+    Order: the four bottom corners front-left, front-right, rear-right, rear-left (clockwise seen
+    from above), then the four top ones in the same order.
     """
     w, l, h = wlh
     x = np.array([l, l, -l, -l, l, l, -l, -l]) / 2
