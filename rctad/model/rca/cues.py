@@ -23,8 +23,12 @@ Rules (one function each; `None` means the cue is unavailable and Eq. 2 renormal
     contrast   ramp(std of luma, 0, STD_OK).
   Calibration (tests/test_rca.py::test_clarity_calibration): on procedurally drawn street-like frames,
   clean frames score > 0.85; Gaussian blur sigma 4, motion blur 15 px, Gaussian noise sigma 0.18,
-  brightness +0.5, low light x0.2, contrast x0.1 and black cameras score < 0.85. A later step measures
-  the distributions on the synthetic nuScenes set.
+  brightness +0.5, low light x0.2, contrast x0.1 and black cameras score < 0.85. On the synthetic
+  nuScenes set (mini_val, tiny-preset input 6 x 128x352, 20 frames each, `rctad synth` defaults) the
+  blur effect of clean cameras spans 0.38-0.65 (5th-95th percentile, median 0.48) and of motion blur
+  severity 2 0.57-0.78 (median 0.67), which set B_LO / B_HI; frame means of P_t measured there:
+  clean 0.85, motion blur s2 0.49 / s4 0.29, Gaussian blur s4 0.30, Gaussian noise s2 0.16, low light
+  s4 0.70, camera crash 0.0; brightness (0.90) and patches (0.99) are left to the other cues.
 """
 from __future__ import annotations
 
@@ -35,7 +39,7 @@ import torch.nn.functional as F
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-B_LO, B_HI = 0.45, 0.70          # blur effect: <= B_LO sharp (term 1), >= B_HI blurred (term 0)
+B_LO, B_HI = 0.55, 0.78          # blur effect: <= B_LO sharp (term 1), >= B_HI blurred (term 0)
 SIGMA0 = 0.05                    # noise std (of [0, 1] luma) at which the noise term is 0.5
 M_LO, M_HI, M_RAMP = 0.04, 0.90, 0.10   # mean luma: 0 below M_LO / above M_HI, 1 inside the ramps
 CLIP_MAX = 0.30                  # fraction of clipped pixels at which the clipping term reaches 0
