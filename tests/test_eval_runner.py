@@ -95,3 +95,12 @@ def test_two_process_evaluation_equals_one_process(small_checkpoint, small_datar
 def test_bad_eval_input_is_one_line(args, needle, tmp_path):
     res = _cli(args)
     assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, res.stderr
+
+
+def test_training_calibrates_rca_cues_on_clean_frames(small_checkpoint):
+    import math
+    from rctad.train.checkpoint import load_checkpoint
+    ref = load_checkpoint(small_checkpoint)["model"]["rca.cue_reference"].tolist()
+    assert len(ref) == 5 and all(math.isfinite(v) and 0 <= v <= 1 for v in ref), ref
+    summary = json.loads((small_checkpoint.parent / "summary.json").read_text())
+    assert summary["rca_cue_reference"]["clarity"] == pytest.approx(ref[4], rel=1e-6)

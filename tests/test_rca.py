@@ -321,3 +321,14 @@ def test_stage1_training_routes_every_frame_as_reliable_and_eval_runs_algorithm_
     rca.train()
     _, tr = run(rca, slot, bad)
     assert tr["route"] == "fallback", "route_in_stage1 turns the warm-up off"
+
+
+def test_cue_calibration_scales_each_cue_to_its_clean_reference():
+    from rctad.model.rca.cues import calibrate_cues
+    keys = ("iou", "conf", "entropy", "stability", "clarity")
+    raw = {"iou": 0.4, "conf": 0.6, "entropy": 0.5, "stability": None, "clarity": 0.9}
+    out = calibrate_cues(raw, [0.5, 0.6, 0.3, 0.8, float("nan")], keys)
+    assert out["iou"] == pytest.approx(0.8) and out["conf"] == pytest.approx(1.0)
+    assert out["entropy"] == pytest.approx(1 - 0.5 / 0.7)       # goodness 0.5 against a clean 0.7
+    assert out["stability"] is None and out["clarity"] == 0.9     # missing cue, uncalibrated cue
+    assert calibrate_cues({"iou": 0.9}, [0.5], ("iou",))["iou"] == 1.0  # clipped to [0, 1]

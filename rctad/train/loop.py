@@ -23,7 +23,9 @@ from torch.nn.parallel import DistributedDataParallel
 
 from rctad.config import Config, to_toml
 from rctad.errors import UserError
+from rctad.model.rca.module import CUE_KEYS
 from rctad.train import checkpoint as ckpt_io
+from rctad.train.calibrate import calibrate_reliability
 from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown
 from rctad.train.optim import build_optimizer, build_scheduler
 from rctad.train.progress import TrainProgress
@@ -50,6 +52,7 @@ class TrainResult:
     final_checkpoint: Path | None = None
     wall_s: float = 0.0
     last_losses: dict[str, float] = field(default_factory=dict)
+    cue_reference: list[float] | None = None   # RCA cue medians on clean training frames (after the last stage)
 
 
 def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: int | None = None,
@@ -92,6 +95,8 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
                                 share, show_progress, fail_at_step)
             result.stages.append(status)
             start = None
+            # RCA's cues relative to this model's clean frames (rctad/train/calibrate.py)
+            result.cue_reference = calibrate_reliability(model, cfg, dataroot, rank=info.rank, world=info.world)
             if info.is_main and s == 1 and len(stages) > 1:
                 _save(run_dir / "stage1.pt", model, None, None, None, stream, cfg, status)
         if info.is_main:
@@ -286,5 +291,6 @@ def _write_summary(result: TrainResult) -> None:
         "final_checkpoint": str(result.final_checkpoint) if result.final_checkpoint else None,
         "stages": [s.__dict__ for s in result.stages],
         "last_losses": result.last_losses,
+        "rca_cue_reference": None if result.cue_reference is None else dict(zip(CUE_KEYS, result.cue_reference)),
     }
     atomic_write_text(result.run_dir / "summary.json", json.dumps(summary, indent=2))

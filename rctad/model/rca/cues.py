@@ -190,3 +190,24 @@ def clarity_cue(images: torch.Tensor) -> float:
     """P_t: (cams, 3, H, W) ImageNet-normalised images of one frame -> mean camera clarity in [0, 1]."""
     with torch.no_grad():
         return float(clarity_per_camera(images).mean().clamp(0.0, 1.0))
+
+
+def calibrate_cues(cues: dict, reference: list[float], keys: tuple[str, ...]) -> dict:
+    """Each cue relative to its clean-frame reference, so that a typical clean frame of *this* model
+    scores 1 on every cue and a degraded one less (the paper calibrates on the validation set).
+
+    For the higher-is-better cues c (IoU, Conf, S, P): min(1, c / c_ref). For the entropy H the
+    goodness 1 - H is scaled the same way: H' = 1 - min(1, (1 - H) / (1 - H_ref)). A NaN reference
+    (not calibrated) or a missing cue leaves the cue as it is. `reference` is the median of each raw
+    cue over clean training frames (`rctad.train.calibrate`)."""
+    out = dict(cues)
+    for key, ref in zip(keys, reference):
+        value = cues.get(key)
+        if value is None or not math.isfinite(ref):
+            continue
+        if key == "entropy":
+            good_ref = 1.0 - ref
+            out[key] = 1.0 - min(1.0, (1.0 - float(value)) / good_ref) if good_ref > 1e-6 else float(value)
+        else:
+            out[key] = min(1.0, float(value) / ref) if ref > 1e-6 else float(value)
+    return out

@@ -89,6 +89,9 @@ class RCA(nn.Module):
         res = max(self.grid.resolution)
         self.match_radius = max(2.0, 1.5 * res)
         self.register_buffer("cell_xy", cell_centers(self.grid), persistent=False)
+        # Clean-frame reference of each cue (CUE_KEYS order), set by `rctad.train.calibrate` after
+        # each training stage; NaN: not calibrated, the cues enter Eq. 2 as computed.
+        self.register_buffer("cue_reference", torch.full((len(CUE_KEYS),), float("nan")))
 
     # ---- step 1 ---------------------------------------------------------------------------------
     @staticmethod
@@ -134,9 +137,10 @@ class RCA(nn.Module):
                 stability = C.stability_cue(ctx.track_xy.to(det_xy.device), det_xy, self.match_radius)
             if ctx.clarity is None:
                 ctx.clarity = C.clarity_cue(ctx.images)
-            return {"iou": iou,
-                    "conf": C.conf_cue(heat, None if det is None else det[0], self.cfg.rca.topk_conf),
-                    "entropy": C.entropy_cue(seg), "stability": stability, "clarity": ctx.clarity}
+            raw = {"iou": iou,
+                   "conf": C.conf_cue(heat, None if det is None else det[0], self.cfg.rca.topk_conf),
+                   "entropy": C.entropy_cue(seg), "stability": stability, "clarity": ctx.clarity}
+            return C.calibrate_cues(raw, self.cue_reference.tolist(), CUE_KEYS)
 
     def score(self, cues: dict) -> float:
         """Eq. 2 on a cue dict."""
