@@ -100,7 +100,9 @@ def test_bad_eval_input_is_one_line(args, needle, tmp_path):
 def test_training_calibrates_rca_cues_on_clean_frames(small_checkpoint):
     import math
     from rctad.train.checkpoint import load_checkpoint
-    ref = load_checkpoint(small_checkpoint)["model"]["rca.cue_reference"].tolist()
+    weights = load_checkpoint(small_checkpoint)["model"]
+    ref, floor = weights["rca.cue_reference"].tolist(), weights["rca.cue_floor"].tolist()
     assert len(ref) == 5 and all(math.isfinite(v) and 0 <= v <= 1 for v in ref), ref
+    assert floor[4] == pytest.approx(0.0) and ref[4] > 0.5, "black cameras have no clarity, clean ones do"
     summary = json.loads((small_checkpoint.parent / "summary.json").read_text())
-    assert summary["rca_cue_reference"]["clarity"] == pytest.approx(ref[4], rel=1e-6)
+    assert summary["rca_cue_calibration"]["reference"]["clarity"] == pytest.approx(ref[4], rel=1e-6)

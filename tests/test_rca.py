@@ -332,3 +332,6 @@ def test_cue_calibration_scales_each_cue_to_its_clean_reference():
     assert out["entropy"] == pytest.approx(1 - 0.5 / 0.7)       # goodness 0.5 against a clean 0.7
     assert out["stability"] is None and out["clarity"] == 0.9     # missing cue, uncalibrated cue
     assert calibrate_cues({"iou": 0.9}, [0.5], ("iou",))["iou"] == 1.0  # clipped to [0, 1]
+    two = calibrate_cues({"iou": 0.5, "entropy": 0.6}, [0.8, 0.2], ("iou", "entropy"), floor=[0.2, 0.9])
+    assert two["iou"] == pytest.approx((0.5 - 0.2) / (0.8 - 0.2))          # floor -> 0, reference -> 1
+    assert two["entropy"] == pytest.approx(1 - (0.4 - 0.1) / (0.8 - 0.1))   # goodness 1 - H, same map

@@ -1,11 +1,14 @@
-"""Calibration of RCA's cues after a training stage: the median of each raw Eq. 2 cue over clean
-training frames becomes the model's reference (`RCA.cue_reference`, saved with the weights), so
-that a clean frame scores near 1 and R_t >= tau, and a degraded frame below (`cues.calibrate_cues`).
+"""Calibration of RCA's cues after a training stage (two points per cue, `cues.calibrate_cues`):
+- the reference: the median of each raw Eq. 2 cue over clean training frames (`RCA.cue_reference`);
+- the floor: the median over the same frames with every camera black (`camera_crash`), i.e. what the
+  cue reads when the images carry no signal (`RCA.cue_floor`).
+Both are buffers saved with the weights. A clean frame then scores near 1 on every cue (R_t >= tau)
+and a frame without signal near 0, with degraded frames in between.
 
-It plays the first `frames` key frames of the training split in scene order (no shuffle, no
-corruption), in eval mode, with the state carried as in evaluation; it does not touch the training
-stream's position or the RNG. Under DDP every rank measures its own scenes and the references are
-averaged over ranks, so every rank holds the same buffer.
+It plays the first `frames` key frames of the training split in scene order (no shuffle), in eval
+mode, with the state carried as in evaluation; it does not touch the training stream's position or
+the RNG (the black frames need none). Under DDP every rank measures its own scenes and the values are
+averaged over ranks, so every rank holds the same buffers.
 """
 from __future__ import annotations
 
@@ -18,20 +21,33 @@ from rctad.model.rca.module import CUE_KEYS
 
 
 @torch.no_grad()
-def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1, frames: int = 48) -> list[float] | None:
-    """Measure and set the cue reference; returns it (None when the model has no RCA)."""
-    from rctad.pipeline import build_eval_stream, split_records
-    from rctad.train.distributed import DistInfo, all_reduce_mean
+def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1, frames: int = 48) -> dict | None:
+    """Measure and set the cue reference and floor; returns both (None when the model has no RCA)."""
+    from rctad.corruptions.schedule import Schedule
 
     rca = getattr(model, "rca", None)
     if rca is None:
         return None
     was_training = model.training
     rca.cue_reference.fill_(float("nan"))                      # measure the raw cues
-    records = split_records(cfg, dataroot, cfg.data.train_split)
-    stream = build_eval_stream(cfg, dataroot, records, batch_size=1, rank=rank, world=world)
-    device = rca.cue_reference.device
+    rca.cue_floor.fill_(float("nan"))
     model.eval()
+    ref = _median_cues(model, cfg, dataroot, None, rank, world, frames)
+    floor = _median_cues(model, cfg, dataroot, Schedule.parse(type="camera_crash", severity="5"), rank, world, frames)
+    model.train(was_training)
+    rca.cue_reference.copy_(ref.to(rca.cue_reference.dtype))
+    rca.cue_floor.copy_(floor.to(rca.cue_floor.dtype))
+    return {"reference": dict(zip(CUE_KEYS, ref.tolist())), "floor": dict(zip(CUE_KEYS, floor.tolist()))}
+
+
+def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: int) -> torch.Tensor:
+    """(5,) median of each raw cue over the first `frames` training frames (averaged over ranks)."""
+    from rctad.pipeline import build_eval_stream, split_records
+    from rctad.train.distributed import DistInfo, all_reduce_mean
+
+    device = model.rca.cue_reference.device
+    records = split_records(cfg, dataroot, cfg.data.train_split)
+    stream = build_eval_stream(cfg, dataroot, records, batch_size=1, corruption=schedule, rank=rank, world=world)
     state = model.init_state(1)
     values: dict[str, list[float]] = {k: [] for k in CUE_KEYS}
     for batch in itertools.islice(iter(stream), frames):
@@ -42,10 +58,8 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
             v = trace.get(k)
             if v is not None and math.isfinite(float(v)):
                 values[k].append(float(v))
-    model.train(was_training)
-    ref = torch.tensor([float(torch.tensor(v).median()) if v else float("nan") for v in values.values()],
+    med = torch.tensor([float(torch.tensor(v).median()) if v else float("nan") for v in values.values()],
                        dtype=torch.float64, device=device)
     if world > 1:
-        ref = all_reduce_mean(ref, DistInfo(rank=rank, world=world, device=device))
-    rca.cue_reference.copy_(ref.to(rca.cue_reference.dtype))
-    return ref.tolist()
+        med = all_reduce_mean(med, DistInfo(rank=rank, world=world, device=device))
+    return med

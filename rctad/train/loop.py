@@ -23,7 +23,6 @@ from torch.nn.parallel import DistributedDataParallel
 
 from rctad.config import Config, to_toml
 from rctad.errors import UserError
-from rctad.model.rca.module import CUE_KEYS
 from rctad.train import checkpoint as ckpt_io
 from rctad.train.calibrate import calibrate_reliability
 from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown
@@ -52,7 +51,7 @@ class TrainResult:
     final_checkpoint: Path | None = None
     wall_s: float = 0.0
     last_losses: dict[str, float] = field(default_factory=dict)
-    cue_reference: list[float] | None = None   # RCA cue medians on clean training frames (after the last stage)
+    cue_reference: dict | None = None   # RCA cue calibration (reference and floor) after the last stage
 
 
 def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: int | None = None,
@@ -291,6 +290,6 @@ def _write_summary(result: TrainResult) -> None:
         "final_checkpoint": str(result.final_checkpoint) if result.final_checkpoint else None,
         "stages": [s.__dict__ for s in result.stages],
         "last_losses": result.last_losses,
-        "rca_cue_reference": None if result.cue_reference is None else dict(zip(CUE_KEYS, result.cue_reference)),
+        "rca_cue_calibration": result.cue_reference,
     }
     atomic_write_text(result.run_dir / "summary.json", json.dumps(summary, indent=2))

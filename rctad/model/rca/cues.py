@@ -192,22 +192,29 @@ def clarity_cue(images: torch.Tensor) -> float:
         return float(clarity_per_camera(images).mean().clamp(0.0, 1.0))
 
 
-def calibrate_cues(cues: dict, reference: list[float], keys: tuple[str, ...]) -> dict:
-    """Each cue relative to its clean-frame reference, so that a typical clean frame of *this* model
-    scores 1 on every cue and a degraded one less (the paper calibrates on the validation set).
+def calibrate_cues(cues: dict, reference: list[float], keys: tuple[str, ...],
+                   floor: list[float] | None = None) -> dict:
+    """Each cue mapped by this model's two calibration points, so that a typical clean frame scores 1
+    on every cue and a frame with no usable signal 0 (the paper calibrates on the validation set).
 
-    For the higher-is-better cues c (IoU, Conf, S, P): min(1, c / c_ref). For the entropy H the
-    goodness 1 - H is scaled the same way: H' = 1 - min(1, (1 - H) / (1 - H_ref)). A NaN reference
-    (not calibrated) or a missing cue leaves the cue as it is. `reference` is the median of each raw
-    cue over clean training frames (`rctad.train.calibrate`)."""
+    With g the goodness of a cue (the cue itself; 1 - H for the entropy), g_ref its median over clean
+    training frames and g_0 its median over the same frames with every camera black (the floor):
+    g' = clip((g - g_0) / (g_ref - g_0), 0, 1), and H' = 1 - g'. Without a floor (or when it is not
+    below the reference) g_0 = 0, i.e. g' = min(1, g / g_ref). A NaN reference (not calibrated) or a
+    missing cue leaves the cue as it is. See `rctad.train.calibrate`."""
     out = dict(cues)
-    for key, ref in zip(keys, reference):
+    floor = floor or [float("nan")] * len(keys)
+    for key, ref, low in zip(keys, reference, floor):
         value = cues.get(key)
         if value is None or not math.isfinite(ref):
             continue
-        if key == "entropy":
-            good_ref = 1.0 - ref
-            out[key] = 1.0 - min(1.0, (1.0 - float(value)) / good_ref) if good_ref > 1e-6 else float(value)
-        else:
-            out[key] = min(1.0, float(value) / ref) if ref > 1e-6 else float(value)
+        flip = key == "entropy"
+        g, g_ref = (1.0 - float(value), 1.0 - ref) if flip else (float(value), ref)
+        g_0 = (1.0 - low if flip else low) if math.isfinite(low) else 0.0
+        if g_0 >= g_ref - 1e-6:
+            g_0 = 0.0
+        if g_ref - g_0 <= 1e-6:
+            continue
+        g_new = min(1.0, max(0.0, (g - g_0) / (g_ref - g_0)))
+        out[key] = 1.0 - g_new if flip else g_new
     return out

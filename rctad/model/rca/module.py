@@ -89,9 +89,10 @@ class RCA(nn.Module):
         res = max(self.grid.resolution)
         self.match_radius = max(2.0, 1.5 * res)
         self.register_buffer("cell_xy", cell_centers(self.grid), persistent=False)
-        # Clean-frame reference of each cue (CUE_KEYS order), set by `rctad.train.calibrate` after
-        # each training stage; NaN: not calibrated, the cues enter Eq. 2 as computed.
+        # Clean-frame reference and no-signal floor of each cue (CUE_KEYS order), set by
+        # `rctad.train.calibrate` after each training stage; NaN: not calibrated, cues enter Eq. 2 as computed.
         self.register_buffer("cue_reference", torch.full((len(CUE_KEYS),), float("nan")))
+        self.register_buffer("cue_floor", torch.full((len(CUE_KEYS),), float("nan")))
 
     # ---- step 1 ---------------------------------------------------------------------------------
     @staticmethod
@@ -140,7 +141,7 @@ class RCA(nn.Module):
             raw = {"iou": iou,
                    "conf": C.conf_cue(heat, None if det is None else det[0], self.cfg.rca.topk_conf),
                    "entropy": C.entropy_cue(seg), "stability": stability, "clarity": ctx.clarity}
-            return C.calibrate_cues(raw, self.cue_reference.tolist(), CUE_KEYS)
+            return C.calibrate_cues(raw, self.cue_reference.tolist(), CUE_KEYS, self.cue_floor.tolist())
 
     def score(self, cues: dict) -> float:
         """Eq. 2 on a cue dict."""
