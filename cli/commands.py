@@ -1,15 +1,7 @@
-"""Every command module registers itself on the app here, in the order `rctad --help` lists them."""
-import importlib
-
+"""Every command module registers itself on the app here, in the order `rctad --help` lists them.
+Each module imports its heavy dependencies inside its commands, so start-up stays fast."""
+from rctad.cli import ablate, bench, corrupt, demo, evaluate, report, show, synth, train
 from rctad.cli.app import app
 
-COMMAND_MODULES = ("synth", "show", "corrupt", "train", "evaluate", "bench", "ablate", "report", "demo")
-
-for name in COMMAND_MODULES:
-    try:
-        module = importlib.import_module(f"rctad.cli.{name}")
-    except ModuleNotFoundError as err:
-        if err.name != f"rctad.cli.{name}":
-            raise
-        continue  # a command whose module is not written yet
+for module in (synth, show, corrupt, train, evaluate, bench, ablate, report, demo):
     module.register(app)
