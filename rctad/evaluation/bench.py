@@ -22,14 +22,14 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     from rctad.evaluation.runner import load_model_for_eval
     from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
-    from rctad.train.distributed import init_distributed
+    from rctad.train.distributed import init_distributed, to_device
 
     info = init_distributed(device)
     model, cfg = load_model_for_eval(Path(checkpoint), list(overrides or []), info.device)
     dataroot = ensure_dataroot(cfg.data, announce=True)
     records = split_records(cfg, dataroot, cfg.data.val_split)
     stream = build_eval_stream(cfg, dataroot, records, batch_size=1, corruption=None, seed=0, rank=0, world=1)
-    frames = [_to(b, info.device) for b in itertools.islice(stream, max(1, warmup + iters))]
+    frames = [to_device(b, info.device) for b in itertools.islice(stream, max(1, warmup + iters))]
     state = {"s": model.init_state(1), "i": 0}
 
     def step():
@@ -54,6 +54,3 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     atomic_write_json(out / "metrics.json", metrics)
     return metrics
 
-
-def _to(batch: dict, device: torch.device) -> dict:
-    return {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}

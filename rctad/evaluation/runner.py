@@ -21,6 +21,7 @@ import torch
 from rctad.config import Config, as_overrides, build_config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
+from rctad.train.distributed import to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
@@ -122,7 +123,7 @@ def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
     preds: list[SamplePrediction] = []
     frame_of: dict[int, int] = {}
     for batch in stream:
-        batch = _to(batch, device)
+        batch = to_device(batch, device)
         out, state = model(batch, state)
         for b in range(len(batch["sample_token"])):
             if not bool(batch["valid"][b]):
@@ -130,12 +131,6 @@ def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
             frame_of[b] = 0 if bool(batch["is_first"][b]) else frame_of.get(b, 0) + 1
             preds.append(decode_sample(out, batch, b, frame_of[b]))
     return preds
-
-
-def _to(batch: dict, device: torch.device) -> dict:
-    if device.type == "cpu":
-        return batch
-    return {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
 
 
 def _gather(preds: list[SamplePrediction], info) -> list[SamplePrediction]:

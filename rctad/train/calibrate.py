@@ -43,7 +43,7 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
 def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: int) -> torch.Tensor:
     """(5,) median of each raw cue over the first `frames` training frames (averaged over ranks)."""
     from rctad.pipeline import build_eval_stream, split_records
-    from rctad.train.distributed import DistInfo, all_reduce_mean
+    from rctad.train.distributed import DistInfo, all_reduce_mean, to_device
 
     device = model.rca.cue_reference.device
     records = split_records(cfg, dataroot, cfg.data.train_split)
@@ -51,7 +51,7 @@ def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: 
     state = model.init_state(1)
     values: dict[str, list[float]] = {k: [] for k in CUE_KEYS}
     for batch in itertools.islice(iter(stream), frames):
-        batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+        batch = to_device(batch, device)
         out, state = model(batch, state)
         trace = out["reliability"][0]
         for k in CUE_KEYS:

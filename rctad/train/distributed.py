@@ -55,3 +55,16 @@ def barrier(info: DistInfo) -> None:
 def shutdown(info: DistInfo) -> None:
     if info.world > 1 and dist.is_initialized():
         dist.destroy_process_group()
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    """A batch (tensors, nested dicts and lists of them) on `device`; unchanged on the CPU."""
+    def move(x):
+        if torch.is_tensor(x):
+            return x.to(device, non_blocking=True)
+        if isinstance(x, dict):
+            return {k: move(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [move(v) for v in x]
+        return x
+    return move(batch) if device.type != "cpu" else batch

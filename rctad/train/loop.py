@@ -25,7 +25,7 @@ from rctad.config import Config, to_toml
 from rctad.errors import UserError
 from rctad.train import checkpoint as ckpt_io
 from rctad.train.calibrate import calibrate_reliability
-from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown
+from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown, to_device
 from rctad.train.optim import build_optimizer, build_scheduler
 from rctad.train.progress import TrainProgress
 from rctad.train.state_io import from_plain, to_plain
@@ -152,7 +152,7 @@ def _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler, cfg
     optimizer.zero_grad(set_to_none=True)
     sums: dict[str, float] = {}
     for micro in range(cfg.train.accumulate):
-        batch = _to_device(next(stream), info.device)
+        batch = to_device(next(stream), info.device)
         sync = micro == cfg.train.accumulate - 1
         ctx = ddp.no_sync() if (not sync and isinstance(ddp, DistributedDataParallel)) else contextlib.nullcontext()
         with ctx:
@@ -232,18 +232,6 @@ def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
     if steps <= 0:
         raise UserError(f"stage {stage} has no steps: set train.stage{stage}_steps or pass --max-steps")
     return steps
-
-
-def _to_device(batch: dict, device: torch.device) -> dict:
-    def move(x):
-        if torch.is_tensor(x):
-            return x.to(device, non_blocking=True)
-        if isinstance(x, dict):
-            return {k: move(v) for k, v in x.items()}
-        if isinstance(x, list):
-            return [move(v) for v in x]
-        return x
-    return move(batch) if device.type != "cpu" else batch
 
 
 def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus, state=None) -> Path:
