@@ -62,7 +62,7 @@ class ModelConfig:
     norm_eval: bool = False         # BatchNorm uses running statistics while training (frozen BN)
     embed: int = 128                # C: BEV and query embedding width
     fpn_levels: int = 1             # how many FPN outputs the BEV encoder samples
-    bev_heights: tuple[float, ...] = (-1.0, 0.5, 2.0)  # pillar reference heights (m, ego z)
+    bev_heights: tuple[float, ...] = (0.0, 0.9, 1.8)  # pillar reference heights (m, ego z: ground, mid, roof)
     encoder_layers: int = 1
     encoder_points: int = 4         # deformable sampling offsets per reference point
     num_queries: int = 100          # detection queries (seeded from the heatmap top-k)
@@ -97,6 +97,7 @@ class PlannerConfig:
     enabled: bool = True            # Table VI: Temporal Trajectory Planner on/off
     temporal_lstm: bool = True      # Eq. 9 LSTM on/off (off: a linear projection)
     gnn_layers: int = 1
+    cv_prior: bool = True           # ego plans = constant-velocity extrapolation of the history + learned residual
     num_motion_states: int = 3      # Psi_stat classes: stopped, cruising, changing speed (rule in planning_loss.py)
 
 
@@ -104,6 +105,7 @@ class PlannerConfig:
 class LossConfig:
     det: float = 1.0
     det_heatmap: float = 1.0
+    det_2d: float = 0.0             # perspective (image-plane) heatmap auxiliary, not in the paper (perspective_head.py)
     seg: float = 1.0
     map: float = 0.5
     motion: float = 0.5
@@ -153,6 +155,7 @@ _PRESETS: dict[str, dict[str, Any]] = {
     # (measured: ~1.0-1.4 s per step at 6 x 128x352 on 2 busy cores; see README "Learning budget").
     "tiny": {
         "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
+        "loss.det_2d": 1.0,
         "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 480.0,
     },
     "t": {

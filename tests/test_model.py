@@ -104,12 +104,12 @@ BASE = _param_names(tiny_cfg())
 
 
 @pytest.mark.parametrize("key, value, prefix", [
-    ("rca.enabled", False, "rca."), ("model.det_seg_head", False, "det_seg."),
+    ("rca.enabled", False, "rca."), ("model.det_seg_head", False, ("det_seg.", "perspective.")),
     ("planner.temporal_lstm", False, "planner."), ("planner.enabled", False, "planner."),
 ])
 def test_switch_changes_only_its_own_parameters(key, value, prefix):
     names = _param_names(tiny_cfg(**{key: value}))
-    assert {n for n in BASE ^ names if not n.startswith(prefix)} == set()
+    assert {n for n in BASE ^ names if not n.startswith(prefix)} == set()   # prefix: str or tuple
     assert BASE != names
 
 

@@ -140,3 +140,34 @@ def test_planner_without_agents_uses_map_and_bev():
     map2 = dict(map_out, map_feats=map_out["map_feats"] + 1.0)
     out2 = planner(bev, hist, hmask, [PlannerSlot(), PlannerSlot()], None, map2)
     assert not torch.allclose(out["plan"], out2["plan"])
+
+
+def test_constant_velocity_prior_is_the_evaluation_baseline():
+    import numpy as np
+    from rctad.evaluation.planning import constant_velocity_plan
+    from rctad.model.planner.planner import constant_velocity_prior
+    hist = torch.tensor([[[-3.1, 0.2], [-2.0, 0.1], [-0.9, 0.05]], [[0.0, 0.0], [0.0, 0.0], [-1.0, 0.0]]])
+    mask = torch.tensor([[True, True, True], [False, False, False]])
+    prior = constant_velocity_prior(hist, mask, 6)
+    for b in range(2):
+        ref = constant_velocity_plan(hist[b].numpy(), mask[b].numpy(), 6)
+        assert np.allclose(prior[b].numpy(), ref, atol=1e-6)
+
+
+def test_untrained_planner_starts_near_constant_velocity():
+    """With planner.cv_prior the residual heads start small: every plan lies within 1 m of the prior."""
+    from rctad.model.planner.planner import constant_velocity_prior
+    torch.manual_seed(0)
+    cfg = tiny_cfg()
+    planner = TemporalTrajectoryPlanner(cfg).eval()
+    hist = torch.tensor([[[-6.0, 0.0], [-4.0, 0.0], [-2.0, 0.0]]])
+    mask = torch.ones(1, 3, dtype=torch.bool)
+    bev = torch.randn(1, cfg.model.embed, *cfg.data.bev_hw)
+    with torch.no_grad():
+        out = planner(bev, hist, mask, [PlannerSlot()], None, None)
+    prior = constant_velocity_prior(hist, mask, cfg.data.plan_steps)
+    assert (out["plan_all"] - prior[:, None, None]).norm(dim=-1).max() < 1.0
+    off = TemporalTrajectoryPlanner(tiny_cfg(**{"planner.cv_prior": False})).eval()
+    with torch.no_grad():
+        absolute = off(bev, hist, mask, [PlannerSlot()], None, None)["plan_all"]
+    assert (absolute - prior[:, None, None]).norm(dim=-1).max() > 3.0   # 12 m ahead at 3 s, plans near 0

@@ -202,6 +202,10 @@ class BevEncoder(nn.Module):
                 + self.level_embed[k][None, None, :, None, None] for k, f in enumerate(levels)]
 
     def forward(self, images: torch.Tensor, intrinsics: torch.Tensor, cam_to_ego: torch.Tensor) -> torch.Tensor:
+        return self.encode(images, intrinsics, cam_to_ego)[0]
+
+    def encode(self, images: torch.Tensor, intrinsics: torch.Tensor, cam_to_ego: torch.Tensor):
+        """-> (BEV (B, C, Hb, Wb), the FPN image features, per level (B, N, C, H_l, W_l))."""
         b, n, _, h, w = images.shape
         feats = self.image_features(images)
         z = self.ref_points.shape[1]
@@ -213,4 +217,4 @@ class BevEncoder(nn.Module):
         pos = self.bev_pos.unsqueeze(0)
         for layer in self.layers:
             query = layer(query, pos, feats, uv, valid)
-        return query.transpose(1, 2).reshape(b, self.dim, *self.hw)
+        return query.transpose(1, 2).reshape(b, self.dim, *self.hw), feats

@@ -10,6 +10,7 @@ from rctad.model.bev_encoder import BevEncoder
 from rctad.model.det_head import DetSegHead
 from rctad.model.map_head import MapHead
 from rctad.model.perception_loss import perception_loss
+from rctad.model.perspective_head import PerspectiveHead, perspective_term
 
 
 class Perception(nn.Module):
@@ -19,12 +20,15 @@ class Perception(nn.Module):
         self.encoder = BevEncoder(cfg)
         self.det_seg = DetSegHead(cfg)
         self.map_head = MapHead(cfg)
+        self.perspective = PerspectiveHead(cfg.model.embed) if cfg.loss.det_2d > 0 else None
 
     def forward(self, batch: dict, track_queries=None, track_mask=None, track_boxes=None) -> dict:
         """batch in the docs/interfaces.md format (images, intrinsics, cam_to_ego used) -> dict with
         bev (B, C, Hb, Wb) and the outputs of DetSegHead and MapHead."""
-        bev = self.encoder(batch["images"], batch["intrinsics"], batch["cam_to_ego"])  # (B, C, Hb, Wb)
+        bev, feats = self.encoder.encode(batch["images"], batch["intrinsics"], batch["cam_to_ego"])  # (B, C, Hb, Wb)
         out = {"bev": bev}
+        if self.perspective is not None and self.training:
+            out["heatmap_2d"] = self.perspective(feats[0])                             # (B, N, 10, h, w)
         out.update(self.det_seg(bev, track_queries, track_mask, track_boxes))
         out.update(self.map_head(bev))
         return out
@@ -33,4 +37,8 @@ class Perception(nn.Module):
         valid = batch.get("valid")
         if valid is None:
             valid = torch.ones(len(batch["targets"]), dtype=torch.bool)
-        return perception_loss(out, batch["targets"], batch["seg"], self.cfg, valid=valid)
+        losses = perception_loss(out, batch["targets"], batch["seg"], self.cfg, valid=valid)
+        if "heatmap_2d" in out:
+            losses["det_2d"] = perspective_term(out, batch, self.cfg, valid)
+            losses["total"] = losses["total"] + losses["det_2d"]
+        return losses

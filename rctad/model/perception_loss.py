@@ -1,5 +1,7 @@
 """Perception losses: the L_det, L_seg and L_map terms of Eq. 15, each weighted from cfg.loss.
 
+Detection terms learn from the boxes of `det_targets.trainable_boxes` (inside the BEV square, seen by
+at least one lidar or radar point); segmentation and map targets are the rasterised/vector GT as is.
 - det: per decoder layer (deep supervision, averaged over layers) Hungarian matching (matcher.py), then a
   sigmoid focal class loss over all valid queries and a weighted L1 on the matched box codes (velocity
   only where `vel_valid`), normalised by the number of GT boxes.
@@ -19,6 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from rctad.model.det_head import NUM_CLASSES, encode_boxes
+from rctad.model.det_targets import trainable_boxes
 from rctad.model.loss_norm import global_count
 from rctad.model.matcher import (BOX_COST, CLS_COST, CODE_WEIGHTS, PTS_COST, match_detections, match_polylines,
                                  polyline_orders)
@@ -178,10 +181,11 @@ def perception_loss(out: dict, targets: list[dict], seg_gt: torch.Tensor, cfg,
     if valid is None:
         valid = torch.ones(len(targets), dtype=torch.bool)
     valid = valid.to(dev).bool()
-    parts = detection_loss(out, targets, valid, cfg)
-    heat_gt, centres = heatmap_targets(targets, cfg, dev)
+    det_gt = [trainable_boxes(t, cfg.data.bev_range) for t in targets]     # in range and seen (det_targets.py)
+    parts = detection_loss(out, det_gt, valid, cfg)
+    heat_gt, centres = heatmap_targets(det_gt, cfg, dev)
     parts["heatmap"] = heatmap_focal(out["heatmap"][valid], heat_gt[valid])
-    parts["dense_box"] = dense_box_loss(out["dense_boxes"], targets, centres, valid, cfg)
+    parts["dense_box"] = dense_box_loss(out["dense_boxes"], det_gt, centres, valid, cfg)
     parts["seg_bce_dice"] = segmentation_loss(out["seg_logits"], seg_gt.to(dev), valid)
     if "map_logits" in out:
         parts.update(map_loss(out, targets, valid, cfg))

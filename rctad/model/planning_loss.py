@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from rctad.model.loss_norm import global_count
+from rctad.model.det_targets import trainable_boxes
 from rctad.model.matcher import match_detections
 
 DT = 0.5
@@ -103,20 +104,22 @@ def motion_loss(out: dict, batch: dict, cfg) -> dict:
                         device=out["motion"].device)
     logits, traj, states, gts, masks = [], [], [], [], []
     for b, t in enumerate(batch["targets"]):
-        if not bool(batch["valid"][b]) or t["labels"].numel() == 0:
+        det_gt = trainable_boxes(t, cfg.data.bev_range)                  # the boxes L_det learns from
+        if not bool(batch["valid"][b]) or det_gt["labels"].numel() == 0:
             continue
-        gt_boxes = t["boxes"].to(out["det_boxes"])
+        gt_boxes = det_gt["boxes"].to(out["det_boxes"])
         with torch.no_grad():
             q, g = match_detections(out["det_logits"][b], out["det_boxes"][b], out["query_valid"][b], gt_boxes,
-                                    t["labels"].to(gt_boxes.device).long(), cell)
+                                    det_gt["labels"].to(gt_boxes.device).long(), cell)
         q, g = q.to(gt_boxes.device), g.to(gt_boxes.device)
-        fut_mask = t["agent_future_mask"].to(gt_boxes.device).bool()[g]
+        g_all = det_gt["index"].to(gt_boxes.device)[g]                   # row in the sample's full box list
+        fut_mask = t["agent_future_mask"].to(gt_boxes.device).bool()[g_all]
         has = fut_mask.any(1)
-        q, g, fut_mask = q[has], g[has], fut_mask[has]
+        q, g, g_all, fut_mask = q[has], g[has], g_all[has], fut_mask[has]
         logits.append(out["motion_logits"][b, q])
         traj.append(out["motion"][b, q])
         states.append(out["motion_state_logits"][b, q])
-        gts.append(t["agent_future"].to(gt_boxes)[g] - gt_boxes[g, None, :2])
+        gts.append(t["agent_future"].to(gt_boxes)[g_all] - gt_boxes[g, None, :2])
         masks.append(fut_mask)
     if not traj:  # no GT agent here: empty (0, ...) inputs, so that the normalisers are still reduced
         horizon = out["motion"].shape[-2]
@@ -141,20 +144,20 @@ def memory_loss(out: dict, batch: dict) -> torch.Tensor:
     return ((1.0 - cos) * m).sum() / global_count(m.sum())
 
 
-EQ15_TERMS = ("det", "det_heatmap", "seg", "map", "plan", "motion", "mem")
+EQ15_TERMS = ("det", "det_heatmap", "det_2d", "seg", "map", "plan", "motion", "mem")
 
 
 def total_loss(perception: dict, trajectory: dict, cfg) -> dict:
     """Eq. 15: lambda_det L_det + lambda_seg L_seg + lambda_plan L_plan + lambda_map L_map + lambda_mem L_mem.
 
-    perception: the weighted det (+ det_heatmap, its dense auxiliary), seg, map of `perception_loss`;
+    perception: the weighted det (+ det_heatmap and det_2d, its dense BEV and image auxiliaries), seg, map of `perception_loss`;
     trajectory: the unweighted plan (ego, Eq. 12), motion (agents, WTA) and mem. The trajectory term of
     Eq. 15 is lambda_plan L_plan + lambda_motion L_motion. Absent terms (switched off, stage 1) are left out.
     Returns every weighted term and `total`.
     """
     lw = cfg.loss
     weights = {"plan": lw.plan, "motion": lw.motion, "mem": lw.mem}
-    out = {k: perception[k] for k in ("det", "det_heatmap", "seg", "map") if k in perception}
+    out = {k: perception[k] for k in ("det", "det_heatmap", "det_2d", "seg", "map") if k in perception}
     out.update({k: weights[k] * v for k, v in trajectory.items() if k in weights})
     out["total"] = sum(out[k] for k in EQ15_TERMS if k in out)
     return out

@@ -3,7 +3,8 @@
 forward(batch, state):
   1 reset the slots whose scene starts (`is_first`); ego motion since each slot's previous frame;
     tracker propagation (constant velocity + ego motion);
-  2 BEV encoder (Eq. 1) on the six images;
+  2 BEV encoder (Eq. 1) on the six images (while training with loss.det_2d > 0, also the perspective
+    auxiliary heatmaps of its image features, perspective_head.py);
   3 RCA (Algorithm 1, Eq. 2-8) per slot, its cues from the cheap heads (heatmap, Eq. 14 segmentation)
     run on the candidate BEV without gradient;
   4 Detection and Segmentation Head on the final BEV with the tracked instances as motion-guided track
@@ -25,6 +26,7 @@ from rctad.model.bev_encoder import BevEncoder
 from rctad.model.det_head import DetSegHead
 from rctad.model.map_head import MapHead
 from rctad.model.perception_loss import map_loss, perception_loss
+from rctad.model.perspective_head import PerspectiveHead, perspective_term
 from rctad.model.planner.planner import TemporalTrajectoryPlanner
 from rctad.model.planning_loss import memory_loss, motion_loss, planning_loss, total_loss
 from rctad.model.rca.module import RCA, CUE_KEYS, FrameContext
@@ -58,6 +60,8 @@ class RCTAD(nn.Module):
         self.det_seg = DetSegHead(cfg) if cfg.model.det_seg_head else None
         self.map_head = MapHead(cfg)
         self.planner = TemporalTrajectoryPlanner(cfg)
+        use_2d = cfg.loss.det_2d > 0 and cfg.model.det_seg_head
+        self.perspective = PerspectiveHead(cfg.model.embed) if use_2d else None   # training-only auxiliary
 
     @property
     def _cue_fn(self):
@@ -199,9 +203,11 @@ class RCTAD(nn.Module):
         if len(state) != batch["images"].shape[0]:
             raise ValueError(f"state has {len(state)} slots but the batch {batch['images'].shape[0]}")
         deltas = self._begin(batch, state)
-        bev = self.encoder(batch["images"], batch["intrinsics"], batch["cam_to_ego"])    # (B, C, Hb, Wb)
+        bev, feats = self.encoder.encode(batch["images"], batch["intrinsics"], batch["cam_to_ego"])  # (B, C, Hb, Wb)
         final, traces = self._rca(bev, batch, state)                                     # (B, C, Hb, Wb)
         out = self._perceive(final, state)
+        if self.perspective is not None and self.training:
+            out["heatmap_2d"] = self.perspective(feats[0])                               # (B, N, 10, h, w)
         agents = None
         if self.det_seg is not None:
             out["track_ids"] = self._track(out, traces, state)
@@ -227,6 +233,8 @@ class RCTAD(nn.Module):
         else:
             parts = map_loss(out, batch["targets"], batch["valid"], cfg)
             perception = {**parts, "map": cfg.loss.map * (parts["map_cls"] + parts["map_pts"])}
+        if "heatmap_2d" in out:
+            perception["det_2d"] = perspective_term(out, batch, cfg, batch["valid"])
         trajectory = {"mem": memory_loss(out, batch)}
         if cfg.train.stage != 1:
             plan = planning_loss(out, batch, cfg)

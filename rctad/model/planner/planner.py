@@ -7,6 +7,9 @@ Nodes and their per-mode inputs Q_t^m (frame t):
 - ego: a learned token + the encoding of the past ego positions (`ego_history`, an input; GT future
   ego status never is) + the BEV around the ego and the whole BEV (pooled), + one mode embedding per
   (command, mode), 3 x plan_modes modes; history = planning history 3 frames.
+Ego trajectories are residuals on a constant-velocity extrapolation of the same ego history
+(`constant_velocity_prior`, the rule of the evaluation's baseline), so an untrained planner starts at
+that baseline and learning only has to explain the deviation (`planner.cv_prior=False`: absolute).
 Switches: `planner.temporal_lstm=False` replaces Eq. 9 by a linear projection of the current input;
 `planner.enabled=False` removes Eq. 9 and Eq. 10 (the Eq. 11 heads decode the inputs directly);
 no agents (Detection and Segmentation Head off) -> the ego reasons over the map and the BEV only.
@@ -35,6 +38,14 @@ class PlannerSlot:
 
     def reset(self) -> None:
         self.agents, self.ego = {}, None
+
+
+def constant_velocity_prior(ego_history: torch.Tensor, ego_mask: torch.Tensor, steps: int) -> torch.Tensor:
+    """(B, Tp, 2) past ego positions in the current ego frame (oldest first), (B, Tp) bool -> (B, steps, 2):
+    the last observed 0.5 s displacement repeated (zero where the previous frame is missing)."""
+    velocity = -ego_history[:, -1].float() * ego_mask[:, -1].float().unsqueeze(-1)   # (B, 2) per step
+    k = torch.arange(1, steps + 1, device=ego_history.device, dtype=velocity.dtype)
+    return velocity[:, None, :] * k[None, :, None]
 
 
 def _mlp(i: int, o: int) -> nn.Sequential:
@@ -66,6 +77,10 @@ class TemporalTrajectoryPlanner(nn.Module):
             self.map_enc = nn.Linear(d, d)
         self.agent_heads = TrajectoryHeads(d, cfg.data.motion_steps, p.num_motion_states)
         self.ego_heads = TrajectoryHeads(d, cfg.data.plan_steps, p.num_motion_states)
+        if p.cv_prior:  # residuals start small: the first plans lie around the constant-velocity prior
+            with torch.no_grad():
+                self.ego_heads.reg[-1].weight.mul_(0.1)
+                self.ego_heads.reg[-1].bias.zero_()
 
     # ---- inputs Q_t^m ---------------------------------------------------------------------------
     def agent_inputs(self, feats: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -119,7 +134,11 @@ class TemporalTrajectoryPlanner(nn.Module):
             z_ag, z_ego = self.interact(h_ag, h_ego, agents, map_out)                 # Eq. 10
         else:
             z_ag, z_ego = x_ag, x_ego
-        out = self.decode_ego(self.ego_heads(z_ego))                                  # Eq. 11
+        ego = self.ego_heads(z_ego)                                                   # Eq. 11
+        if self.cfg.planner.cv_prior:
+            prior = constant_velocity_prior(ego_history, ego_mask, self.cfg.data.plan_steps)  # (B, T, 2)
+            ego["traj"] = ego["traj"] + prior[:, None].to(ego["traj"].dtype)
+        out = self.decode_ego(ego)
         if agents is not None:
             a = self.agent_heads(z_ag)
             out.update(motion=a["traj"], motion_logits=a["logits"], motion_scores=a["logits"].softmax(-1),
