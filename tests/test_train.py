@@ -87,6 +87,20 @@ def test_non_finite_loss_stops_with_the_step_named_and_keeps_the_checkpoint(smal
     assert load_checkpoint(tmp_path / "run" / "last.pt")["step"] == 2
 
 
+def test_snapshots_keep_the_weights_of_each_step(small_dataroot, tmp_path):
+    """train.snapshot_every: weights-only snapshots (for benchmarks/learning_curve.py) of the live model."""
+    from rctad.train.loop import snapshot_path, train
+
+    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, [
+        "train.stage=1", "train.stage1_steps=4", "train.snapshot_every=2"]))
+    train(cfg, tmp_path / "run", show_progress=False)
+    two, four = (load_checkpoint(snapshot_path(tmp_path / "run", 1, k)) for k in (2, 4))
+    assert (two["step"], four["step"]) == (2, 4) and "optimizer" not in two
+    assert sorted(p.name for p in (tmp_path / "run" / "snapshots").iterdir()) == [
+        "stage1_step000002.pt", "stage1_step000004.pt"]
+    assert any(not torch.equal(two["model"][k], four["model"][k]) for k in two["model"])
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--set", "train.lrr=1"], "unknown config key 'train.lrr'"),
     (["--preset", "huge"], "unknown preset 'huge'"),

@@ -1,7 +1,9 @@
 """Detection and Segmentation Head (paper Section III-D, Eq. 13 and Eq. 14).
 
 Detection: a CenterPoint-style dense branch (class heatmap + per-cell box regression, an auxiliary
-target that converges fast) whose top-k cells seed the query decoder (two-stage query selection).
+target that converges fast) whose top-k cells seed the query decoder (two-stage query selection); each
+query starts from the dense branch's class logits and box at its seed and every decoder layer refines
+them as residuals (`DetSegHead.dense_prior`, as two-stage Deformable DETR refines its proposals).
 Tracked instances of the previous frame enter as extra queries carrying their motion embedding m
 (Eq. 13: q' = Attn(q + phi(m))), so a track query can keep its id. Each decoder layer runs
 self-attention over all queries, deformable cross-attention into the BEV around each query's
@@ -154,8 +156,10 @@ class DetSegHead(nn.Module):
                                     for _ in range(m.decoder_layers))
         self.cls_heads = nn.ModuleList(nn.Linear(dim, NUM_CLASSES) for _ in range(m.decoder_layers))
         self.reg_heads = nn.ModuleList(mlp(dim, dim, BOX_CODE) for _ in range(m.decoder_layers))
-        for head in self.cls_heads:
-            nn.init.constant_(head.bias, -math.log((1 - 0.01) / 0.01))
+        for cls_head, reg_head in zip(self.cls_heads, self.reg_heads):
+            nn.init.zeros_(cls_head.bias)           # residuals on the dense prior (`dense_prior`)
+            nn.init.normal_(reg_head[-1].weight, std=1e-3)    # near zero: the first boxes are the dense ones
+            nn.init.zeros_(reg_head[-1].bias)
         self.seg_head = segmentation_head(dim)
         cell = torch.tensor([2 * self.range / self.hw[0], 2 * self.range / self.hw[1]])
         self.register_buffer("cell_size", cell, persistent=False)
@@ -182,17 +186,31 @@ class DetSegHead(nn.Module):
         content = content + self.class_embed(label.flatten(1).gather(1, idx))
         return content, self.cell_centres(idx), idx
 
-    def track_content(self, bev, track_boxes):
-        """Bilinear BEV feature at each propagated track centre: (B, K, 9) -> (B, K, C)."""
-        grid = torch.stack([track_boxes[..., 1], track_boxes[..., 0]], -1) / self.range  # (B, K, 2)
-        s = F.grid_sample(bev.float(), grid.unsqueeze(2).float(), mode="bilinear", padding_mode="zeros",
+    def sample_at(self, bev, xy, padding: str = "zeros"):
+        """Bilinear value of a BEV map (B, C, Hb, Wb) at ego points xy (B, K, 2) -> (B, K, C)."""
+        grid = torch.stack([xy[..., 1], xy[..., 0]], -1) / self.range             # (B, K, 2)
+        s = F.grid_sample(bev.float(), grid.unsqueeze(2).float(), mode="bilinear", padding_mode=padding,
                           align_corners=False)                               # (B, C, K, 1)
         return s.squeeze(-1).transpose(1, 2)
+
+    def dense_prior(self, heat, dense, idx, track_boxes):
+        """Where each query starts (two-stage query selection, refined by the decoder as residuals):
+        class logits = the dense heatmap at its reference (its seed cell; a track's propagated centre),
+        box code = the dense box code of its seed cell, or a track's own propagated box.
+        -> logits (B, Q, 10), code (B, Q, 10), both detached."""
+        heat, dense = heat.detach(), dense.detach()
+        flat_h, flat_d = heat.flatten(2).transpose(1, 2), dense.flatten(2).transpose(1, 2)   # (B, HbWb, 10)
+        det_logits = flat_h.gather(1, idx.unsqueeze(-1).expand(-1, -1, NUM_CLASSES))
+        det_code = flat_d.gather(1, idx.unsqueeze(-1).expand(-1, -1, BOX_CODE))
+        trk_logits = self.sample_at(heat, track_boxes[..., :2], "border").to(heat.dtype)
+        trk_code = encode_boxes(track_boxes, track_boxes[..., :2], self.cell_size).to(dense.dtype)
+        return torch.cat([det_logits, trk_logits], 1), torch.cat([det_code, trk_code], 1)
 
     def forward(self, bev, track_queries=None, track_mask=None, track_boxes=None) -> dict:
         b, c = bev.shape[:2]
         heat = self.heatmap(bev)                                             # (B, 10, Hb, Wb)
-        content, ref_det, _ = self.select_queries(bev, heat)
+        dense = self.dense_reg(bev)                                          # (B, 10, Hb, Wb)
+        content, ref_det, idx = self.select_queries(bev, heat)
         if track_queries is None:
             track_queries = bev.new_zeros(b, 0, c)
         k = track_queries.shape[1]
@@ -204,23 +222,25 @@ class DetSegHead(nn.Module):
         ref = torch.cat([ref_det, track_boxes[..., :2]], 1).detach()        # (B, Q, 2)
         valid = torch.cat([torch.ones_like(ref_det[..., 0], dtype=torch.bool), track_mask.bool()], 1)
         pos = self.position_embedding(ref)
-        q = self.fusion(content, self.track_content(bev, track_boxes), track_queries.to(bev.dtype), pos, ~valid)
+        prior_logits, base = self.dense_prior(heat, dense, idx, track_boxes)  # (B, Q, 10) each
+        q = self.fusion(content, self.sample_at(bev, track_boxes), track_queries.to(bev.dtype), pos, ~valid)
         logits_l, boxes_l, codes_l, refs_l = [], [], [], []
         for layer, cls_head, reg_head in zip(self.layers, self.cls_heads, self.reg_heads):
             q = layer(q, pos, ref, bev, ~valid)
-            code = reg_head(q)                                               # (B, Q, 10)
+            code = base + reg_head(q)                                        # (B, Q, 10)
             boxes = decode_boxes(code, ref, self.cell_size)
-            logits = cls_head(q).masked_fill(~valid.unsqueeze(-1), INVALID_LOGIT)
+            logits = (prior_logits + cls_head(q)).masked_fill(~valid.unsqueeze(-1), INVALID_LOGIT)
             logits_l.append(logits)
             boxes_l.append(boxes)
             codes_l.append(code)
             refs_l.append(ref)
             ref = boxes[..., :2].detach()
+            base = torch.cat([torch.zeros_like(code[..., :2]), code[..., 2:]], -1).detach()  # next layer: from here
             pos = self.position_embedding(ref)
         slot = torch.arange(k, device=bev.device).expand(b, k)
         track_slot = torch.cat([torch.full_like(ref_det[..., 0], -1, dtype=torch.long), slot], 1)
         return dict(det_logits=logits_l[-1], det_boxes=boxes_l[-1], query_feats=q, query_valid=valid,
                     track_slot=track_slot, det_logits_layers=torch.stack(logits_l),
                     det_boxes_layers=torch.stack(boxes_l), det_codes_layers=torch.stack(codes_l),
-                    det_refs_layers=torch.stack(refs_l), heatmap=heat, dense_boxes=self.dense_reg(bev),
+                    det_refs_layers=torch.stack(refs_l), heatmap=heat, dense_boxes=dense,
                     seg_logits=self.seg_head(bev))

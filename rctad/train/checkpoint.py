@@ -18,7 +18,7 @@ import torch
 from rctad.errors import UserError
 from rctad.utils.io import atomic_write_bytes
 
-FORMAT_VERSION = 1  # bump when the layout of a checkpoint or the model's parameters change
+FORMAT_VERSION = 2  # bump when the layout of a checkpoint or the model's parameters change
 
 
 def atomic_save(obj: Any, path: str | Path) -> Path:

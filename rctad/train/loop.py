@@ -6,7 +6,8 @@ arrive in scene order as B parallel streams per rank; the model's temporal state
 tracker, planner LSTM) is carried between steps, detached, and reset at scene starts.
 
 Files in the run directory (rank 0 only): `config.toml`, `metrics.jsonl` (one line per logged
-step), `last.pt` (the resume point), `stage1.pt`, `final.pt`, `summary.json`.
+step), `last.pt` (the resume point), `stage1.pt`, `final.pt`, `summary.json`, and with
+`train.snapshot_every` weights-only `snapshots/stage{s}_step{N}.pt`.
 """
 from __future__ import annotations
 
@@ -141,6 +142,8 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
             progress.update(status.step, losses, scheduler.get_last_lr()[0])
             if info.is_main and (status.step % cfg.train.ckpt_every == 0 or status.step == total):
                 _save(run_dir / "last.pt", model, optimizer, scheduler, scaler, stream, cfg, status, state)
+            if info.is_main and cfg.train.snapshot_every > 0 and status.step % cfg.train.snapshot_every == 0:
+                _save(snapshot_path(run_dir, stage, status.step), model, None, None, None, stream, cfg, status)
     if status.stopped_by and info.is_main:
         _save(run_dir / "last.pt", model, optimizer, scheduler, scaler, stream, cfg, status, state)
     return status
@@ -232,6 +235,11 @@ def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
     if steps <= 0:
         raise UserError(f"stage {stage} has no steps: set train.stage{stage}_steps or pass --max-steps")
     return steps
+
+
+def snapshot_path(run_dir: Path, stage: int, step: int) -> Path:
+    """Where `train.snapshot_every` keeps the weights of a step (for learning curves)."""
+    return Path(run_dir) / "snapshots" / f"stage{stage}_step{step:06d}.pt"
 
 
 def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus, state=None) -> Path:

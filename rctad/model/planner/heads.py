@@ -17,7 +17,8 @@ class TrajectoryHeads(nn.Module):
     def __init__(self, dim: int, steps: int, states: int):
         super().__init__()
         self.steps = steps
-        self.cls = _mlp(dim, 1)          # Psi_cls
+        self.cls = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(inplace=True),
+                                 nn.Linear(dim, 1, bias=False))  # Psi_cls; softmax over modes: a bias is moot
         self.reg = _mlp(dim, steps * 2)  # Psi_reg
         self.stat = _mlp(dim, states)    # Psi_stat
 
