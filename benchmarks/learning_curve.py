@@ -3,7 +3,8 @@
     python benchmarks/learning_curve.py --out runs/curve --stage1 3000 --stage2 600 --every 500 \
         [--preset tiny] [--set key=value ...] [--dataroot D --version V]
 
-One `rctad train` run (the same loop, schedule over the whole planned length) keeps a weights-only
+One `rctad train` run (the same loop, schedule over the whole planned length; `train wall` counts from
+the call, data set-up and the end-of-stage cue calibration included) keeps a weights-only
 snapshot every `--every` steps (`train.snapshot_every`) and at the end of each stage. Each snapshot is
 then cue-calibrated on the training split exactly as the end of a stage does (rctad/train/calibrate.py)
 and scored with `rctad eval` on the val split: detection mAP / NDS (devkit DetectionEval), BEV
@@ -34,8 +35,9 @@ def calibrated_copy(snapshot: Path, cfg, dataroot) -> Path:
     ckpt = load_checkpoint(snapshot)
     model = build_model(cfg)
     model.load_state_dict(ckpt["model"])
+    model.to("cuda" if torch.cuda.is_available() else "cpu")
     calibrate_reliability(model, cfg, dataroot)
-    ckpt["model"] = model.state_dict()
+    ckpt["model"] = {k: v.cpu() for k, v in model.state_dict().items()}
     return atomic_save(ckpt, snapshot.with_name(snapshot.stem + "_cal.pt"))
 
 
@@ -77,13 +79,12 @@ def main() -> None:
     if args.version:
         sets.append(f"data.version={args.version}")
     cfg = build_config(args.preset, overrides=sets)
-    t0 = time.monotonic()
+    started = time.time()                    # metrics.jsonl stamps its lines with time.time()
     train(cfg, out, show_progress=False)
-    train_wall = time.monotonic() - t0
+    train_wall = time.time() - started
     dataroot = ensure_dataroot(cfg.data)
     torch.set_grad_enabled(True)
     log = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    started = log[0]["time"] if log else 0.0
     rows = []
     for stage, steps in ((1, args.stage1), (2, args.stage2)):
         marks = sorted(set(range(args.every, steps + 1, args.every)) | ({steps} if steps else set()))

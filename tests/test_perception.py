@@ -421,3 +421,39 @@ def test_perspective_head_trains_only():
     assert model.perspective.net[0].weight.grad.abs().sum() > 0
     assert "heatmap_2d" not in model.eval()(batch)
     assert Perception(tiny_cfg(**{"loss.det_2d": 0.0})).perspective is None
+
+
+def test_decoder_starts_from_the_dense_branch():
+    """DetSegHead.dense_prior_*: with the residual heads silent, the first layer's class logits are the
+    heatmap at the seed cells and its box codes the dense codes there (a track's own box for a track)."""
+    torch.manual_seed(0)
+    cfg = tiny_cfg()
+    head = DetSegHead(cfg).eval()
+    with torch.no_grad():
+        for lin in [*head.cls_heads, *(r[-1] for r in head.reg_heads)]:
+            lin.weight.zero_()
+            lin.bias.zero_()
+        bev = torch.randn(1, cfg.model.embed, 16, 16)
+        queries, mask, boxes = track_inputs(cfg, 1)
+        out = head(bev, queries, mask, boxes)
+        heat, dense = head.heatmap(bev), head.dense_reg(bev)
+        _, _, idx = head.select_queries(bev, heat)
+    qd = idx.shape[1]
+    seeds = heat.flatten(2)[0][:, idx[0]].T                                   # (Qd, 10)
+    assert torch.allclose(out["det_logits_layers"][0, 0, :qd], seeds, atol=1e-5)
+    assert torch.allclose(out["det_codes_layers"][0, 0, :qd], dense.flatten(2)[0][:, idx[0]].T, atol=1e-5)
+    track_code = encode_boxes(boxes[0, :2], boxes[0, :2, :2], head.cell_size)
+    assert torch.allclose(out["det_codes_layers"][0, 0, qd:qd + 2], track_code, atol=1e-5)
+
+
+def test_perspective_targets_use_the_feature_cell_of_the_pixel():
+    """Pixel 47 (the last of stride-8 cell 5) peaks in cell 5, pixel 48 in cell 6 (cell j covers 8j..8j+7)."""
+    from rctad.model.perspective_head import perspective_targets
+    cfg = tiny_cfg()
+    box = {"boxes": torch.tensor([[12.0, 0.0, 1.5, 2.0, 4.5, 1.6, 0.0, 0.0, 0.0]]), "labels": torch.tensor([0]),
+           "num_pts": torch.tensor([5])}
+    for u, cell in ((47.0, 5), (48.0, 6)):
+        k, t = rig(1, HW)
+        k[0, 0, 0, 2], k[0, 0, 1, 2] = u, 23.0                                  # CAM_FRONT principal point
+        heat = perspective_targets([box], k, t, HW, (HW[0] // 8, HW[1] // 8), cfg.data.bev_range)
+        assert (heat[0, 0, 0] == 1).nonzero().tolist() == [[2, cell]]

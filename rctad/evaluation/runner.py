@@ -26,6 +26,7 @@ from rctad.utils.io import atomic_write_json, atomic_write_text
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
                   "in the current ego frame; no CAN-bus ego status and nothing from the future")
+CV_PRIOR_NOTE = "; the ego plans are residuals on the constant-velocity extrapolation of those past positions"
 RELIABILITY_COLUMNS = ("scene", "frame", "timestamp", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
                        "R", "route", "iters", "corruption", "corrupted")
 
@@ -62,10 +63,10 @@ def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.de
 
 def load_weights_for_variant(model, weights: dict, checkpoint: Path) -> None:
     """Load trained weights into a model whose inference-time switches may have removed modules
-    (RCA off, Det&Seg head off): the removed modules' weights are the only keys allowed to be left
+    (RCA off, Det&Seg head off, and with it the training-only perspective head): the removed modules' weights are the only keys allowed to be left
     over, and every weight the variant needs must be in the checkpoint."""
     missing, unexpected = model.load_state_dict(weights, strict=False)
-    removed = [name for name in ("rca", "det_seg") if getattr(model, name, 0) is None]
+    removed = [name for name in ("rca", "det_seg", "perspective") if getattr(model, name, 0) is None]
     stray = [k for k in unexpected if k.split(".", 1)[0] not in removed]
     if missing or stray:
         what = f"missing {missing[:3]}" if missing else f"unexpected {stray[:3]}"
@@ -100,7 +101,7 @@ def evaluate(req: EvalRequest) -> dict:
     metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
                                 planning_protocol=resolve_protocol(req.planning_protocol))
     if metrics.get("planning"):
-        metrics["planning"]["planner_inputs"] = PLANNER_INPUTS
+        metrics["planning"]["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
     metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
     metrics["reliability"] = reliability_summary(predictions)
     atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, req.corruption_info))

@@ -38,8 +38,12 @@ class RuntimeResult:
         return dict(self.__dict__)
 
 
+TRAINING_ONLY = ("perspective.",)  # modules that never run at inference (rctad/model/perspective_head.py)
+
+
 def count_parameters(module: torch.nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())
+    """Parameters that inference uses (training-only auxiliary heads left out)."""
+    return sum(p.numel() for n, p in module.named_parameters() if not n.startswith(TRAINING_ONLY))
 
 
 def device_name(device: torch.device | str) -> str:

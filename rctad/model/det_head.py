@@ -3,7 +3,8 @@
 Detection: a CenterPoint-style dense branch (class heatmap + per-cell box regression, an auxiliary
 target that converges fast) whose top-k cells seed the query decoder (two-stage query selection); each
 query starts from the dense branch's class logits and box at its seed and every decoder layer refines
-them as residuals (`DetSegHead.dense_prior`, as two-stage Deformable DETR refines its proposals).
+them as residuals (`dense_prior_code`, `dense_prior_logits`, as two-stage Deformable DETR refines its
+proposals).
 Tracked instances of the previous frame enter as extra queries carrying their motion embedding m
 (Eq. 13: q' = Attn(q + phi(m))), so a track query can keep its id. Each decoder layer runs
 self-attention over all queries, deformable cross-attention into the BEV around each query's
@@ -193,18 +194,19 @@ class DetSegHead(nn.Module):
                           align_corners=False)                               # (B, C, K, 1)
         return s.squeeze(-1).transpose(1, 2)
 
-    def dense_prior(self, heat, dense, idx, track_boxes):
-        """Where each query starts (two-stage query selection, refined by the decoder as residuals):
-        class logits = the dense heatmap at its reference (its seed cell; a track's propagated centre),
-        box code = the dense box code of its seed cell, or a track's own propagated box.
-        -> logits (B, Q, 10), code (B, Q, 10), both detached."""
-        heat, dense = heat.detach(), dense.detach()
-        flat_h, flat_d = heat.flatten(2).transpose(1, 2), dense.flatten(2).transpose(1, 2)   # (B, HbWb, 10)
-        det_logits = flat_h.gather(1, idx.unsqueeze(-1).expand(-1, -1, NUM_CLASSES))
-        det_code = flat_d.gather(1, idx.unsqueeze(-1).expand(-1, -1, BOX_CODE))
-        trk_logits = self.sample_at(heat, track_boxes[..., :2], "border").to(heat.dtype)
-        trk_code = encode_boxes(track_boxes, track_boxes[..., :2], self.cell_size).to(dense.dtype)
-        return torch.cat([det_logits, trk_logits], 1), torch.cat([det_code, trk_code], 1)
+    def dense_prior_code(self, dense, idx, track_boxes):
+        """The box code each query starts from (two-stage query selection; the decoder refines it as
+        residuals): the dense box code of its seed cell, or a track's own propagated box.
+        dense (B, 10, Hb, Wb), idx (B, Qd), track_boxes (B, K, 9) -> (B, Qd + K, 10) fp32, detached."""
+        flat = dense.detach().float().flatten(2).transpose(1, 2)                 # (B, HbWb, 10)
+        det_code = flat.gather(1, idx.unsqueeze(-1).expand(-1, -1, BOX_CODE))
+        trk_code = encode_boxes(track_boxes.float(), track_boxes[..., :2].float(), self.cell_size.float())
+        return torch.cat([det_code, trk_code], 1)
+
+    def dense_prior_logits(self, heat, ref):
+        """The class logits a query starts from in each layer: the dense heatmap (detached) at its current
+        reference, (B, 10, Hb, Wb), (B, Q, 2) -> (B, Q, 10) fp32 (a seed cell's centre reads that cell)."""
+        return self.sample_at(heat.detach(), ref, "border")
 
     def forward(self, bev, track_queries=None, track_mask=None, track_boxes=None) -> dict:
         b, c = bev.shape[:2]
@@ -222,14 +224,15 @@ class DetSegHead(nn.Module):
         ref = torch.cat([ref_det, track_boxes[..., :2]], 1).detach()        # (B, Q, 2)
         valid = torch.cat([torch.ones_like(ref_det[..., 0], dtype=torch.bool), track_mask.bool()], 1)
         pos = self.position_embedding(ref)
-        prior_logits, base = self.dense_prior(heat, dense, idx, track_boxes)  # (B, Q, 10) each
+        base = self.dense_prior_code(dense, idx, track_boxes)               # (B, Q, 10)
         q = self.fusion(content, self.sample_at(bev, track_boxes), track_queries.to(bev.dtype), pos, ~valid)
         logits_l, boxes_l, codes_l, refs_l = [], [], [], []
         for layer, cls_head, reg_head in zip(self.layers, self.cls_heads, self.reg_heads):
             q = layer(q, pos, ref, bev, ~valid)
-            code = base + reg_head(q)                                        # (B, Q, 10)
+            code = base + reg_head(q).float()                                # (B, Q, 10) fp32
             boxes = decode_boxes(code, ref, self.cell_size)
-            logits = (prior_logits + cls_head(q)).masked_fill(~valid.unsqueeze(-1), INVALID_LOGIT)
+            logits = self.dense_prior_logits(heat, ref) + cls_head(q).float()
+            logits = logits.masked_fill(~valid.unsqueeze(-1), INVALID_LOGIT)
             logits_l.append(logits)
             boxes_l.append(boxes)
             codes_l.append(code)

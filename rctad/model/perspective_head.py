@@ -47,22 +47,23 @@ def perspective_targets(targets: list[dict], intrinsics: torch.Tensor, cam_to_eg
     heat = torch.zeros(b, n, NUM_CLASSES, h, w, device=intrinsics.device)
     rows = torch.arange(h, device=heat.device, dtype=torch.float32)[:, None]
     cols = torch.arange(w, device=heat.device, dtype=torch.float32)[None, :]
-    stride = image_hw[1] / w
     for i, t in enumerate(targets):
         gt = trainable_boxes(t, bev_range)
         if gt["labels"].numel() == 0:
             continue
         centres = gt["boxes"][:, :3].to(heat.device).float()                      # (K, 3) ego
         uv, ok = reference_points_to_pixels(centres, intrinsics[i:i + 1], cam_to_ego[i:i + 1], image_hw)
+        # grid_sample (align_corners=False) coordinates -> feature cells, whose centres are integers
+        cell_col = ((uv[0, ..., 0] + 1) * w / 2 - 0.5).round().clamp(0, w - 1)    # (N, K)
+        cell_row = ((uv[0, ..., 1] + 1) * h / 2 - 0.5).round().clamp(0, h - 1)
         depth = (centres[None] - cam_to_ego[i, :, None, :3, 3]).norm(dim=-1)      # (N, K) metres
         diag = gt["boxes"][:, 3:5].to(heat.device).float().norm(dim=-1)          # (K,)
-        focal = intrinsics[i, :, 0, 0]                                            # (N,)
-        for c, k in ok[0].nonzero().tolist():
-            col = ((uv[0, c, k, 0] + 1) * image_hw[1] / 2 - 0.5) / stride
-            row = ((uv[0, c, k, 1] + 1) * image_hw[0] / 2 - 0.5) / stride
-            r = max(1, round(0.5 * float(focal[c] * diag[k] / depth[c, k]) / stride))
-            sigma = (2 * r + 1) / 6.0
-            g = torch.exp(-((rows - row.round()) ** 2 + (cols - col.round()) ** 2) / (2 * sigma ** 2))
+        radius = 0.5 * intrinsics[i, :, 0, 0, None] * diag[None] / depth * (w / image_hw[1])  # (N, K) cells
+        pairs = ok[0].nonzero().tolist()
+        for (c, k), r, row, col in zip(pairs, radius[ok[0]].tolist(), cell_row[ok[0]].tolist(),
+                                       cell_col[ok[0]].tolist()):
+            sigma = (2 * max(1, round(r)) + 1) / 6.0
+            g = torch.exp(-((rows - row) ** 2 + (cols - col) ** 2) / (2 * sigma ** 2))
             lab = int(gt["labels"][k])
             heat[i, c, lab] = torch.maximum(heat[i, c, lab], g)
     return heat
