@@ -1,7 +1,7 @@
 """What it takes to learn: train once, evaluate the weights every N steps on the val split.
 
     python benchmarks/learning_curve.py --out runs/curve --stage1 3000 --stage2 600 --every 500 \
-        [--preset tiny] [--set key=value ...] [--dataroot D --version V]
+        [--preset tiny] [--set key=value ...] [--dataroot D --version V] [--score-only]
 
 One `rctad train` run (the same loop, schedule over the whole planned length; `train wall` counts from
 the call, data set-up and the end-of-stage cue calibration included) keeps a weights-only
@@ -70,6 +70,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], dest="sets")
     ap.add_argument("--dataroot", default="")
     ap.add_argument("--version", default="")
+    ap.add_argument("--score-only", action="store_true", help="re-score the snapshots of an existing --out")
     args = ap.parse_args()
     out = Path(args.out)
     sets = [f"train.stage1_steps={args.stage1}", f"train.stage2_steps={args.stage2}",
@@ -80,11 +81,16 @@ def main() -> None:
         sets.append(f"data.version={args.version}")
     cfg = build_config(args.preset, overrides=sets)
     started = time.time()                    # metrics.jsonl stamps its lines with time.time()
-    train(cfg, out, show_progress=False)
+    if args.score_only:
+        started = json.loads((out / "metrics.jsonl").read_text().splitlines()[0])["time"]
+    else:
+        train(cfg, out, show_progress=False)
     train_wall = time.time() - started
     dataroot = ensure_dataroot(cfg.data)
     torch.set_grad_enabled(True)
     log = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    if args.score_only:
+        train_wall = log[-1]["time"] - started
     rows = []
     for stage, steps in ((1, args.stage1), (2, args.stage2)):
         marks = sorted(set(range(args.every, steps + 1, args.every)) | ({steps} if steps else set()))

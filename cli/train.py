@@ -24,13 +24,14 @@ def train(
     max_steps: Optional[int] = typer.Option(None, "--max-steps", help="Cap on optimiser steps per stage."),
     time_budget: Optional[float] = typer.Option(None, "--time-budget", help="Wall-clock budget in seconds for the whole run."),
     pretrained: Optional[str] = typer.Option(None, "--pretrained", help="Local torchvision-format ResNet weights (.pth)."),
+    init_from: Optional[str] = typer.Option(None, "--init-from", help="Start from these weights, e.g. <run>/stage1.pt with --stage 2."),
     device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
 ) -> None:
     """Train RCT-AD (stage 1 perception, then stage 2 end to end). Under torchrun each rank plays its own scenes."""
     from rctad.train.loop import train as run_training
 
     cfg = options.make_config(preset, config, overrides, dataroot, version,
-                              **{"train.stage": stage, "model.pretrained": pretrained})
+                              **{"train.stage": stage, "model.pretrained": pretrained, "train.init_from": init_from})
     result = run_training(cfg, out, resume=resume, max_steps=max_steps, time_budget_s=time_budget, device=device)
     if result.final_checkpoint is not None:
         stages = ", ".join(f"stage {s.stage}: {s.step}/{s.total} steps" + (f" (stopped by {s.stopped_by})" if s.stopped_by else "") for s in result.stages)

@@ -131,6 +131,7 @@ class TrainConfig:
     time_budget_s: float = 0.0      # 0: no budget
     amp: bool = True                # on CUDA only (bf16 where supported)
     ckpt_every: int = 100
+    init_from: str = ""             # weights to start from (e.g. a stage1.pt for `--stage 2`); not a resume
     snapshot_every: int = 0         # >0: also keep the weights every N steps as snapshots/stage{s}_step{N}.pt
     log_every: int = 10
     seed: int = 0

@@ -335,3 +335,5 @@ def test_cue_calibration_scales_each_cue_to_its_clean_reference():
     two = calibrate_cues({"iou": 0.5, "entropy": 0.6}, [0.8, 0.2], ("iou", "entropy"), floor=[0.2, 0.9])
     assert two["iou"] == pytest.approx((0.5 - 0.2) / (0.8 - 0.2))          # floor -> 0, reference -> 1
     assert two["entropy"] == pytest.approx(1 - (0.4 - 0.1) / (0.8 - 0.1))   # goodness 1 - H, same map
+    dead = calibrate_cues({"stability": 0.0, "entropy": 0.7}, [0.0, 0.7], ("stability", "entropy"), floor=[0.0, 0.7])
+    assert dead == {"stability": 1.0, "entropy": 0.0}      # no signal on clean frames: neutral, never a penalty

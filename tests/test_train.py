@@ -118,3 +118,20 @@ def test_resume_refuses_a_checkpoint_of_another_preset(small_dataroot, tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
     again = _cli(["train", "--preset", "t", "--out", str(run), "--resume"])
     assert again.returncode == 2 and "of preset 'tiny'" in again.stderr
+
+
+def test_init_from_loads_the_weights_and_refuses_another_model(small_dataroot, small_checkpoint):
+    """train.init_from (`rctad train --stage 2 --init-from <run>/stage1.pt`): the weights, or one clear error."""
+    from rctad.errors import UserError
+    from rctad.model import build_model
+    from rctad.train.loop import init_weights
+
+    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, [f"train.init_from={small_checkpoint}"]))
+    model = build_model(cfg)
+    init_weights(model, cfg)
+    saved = load_checkpoint(small_checkpoint)["model"]
+    assert all(torch.equal(v, saved[k]) for k, v in model.state_dict().items())
+    other = build_config("tiny", overrides=small_overrides(small_dataroot, [
+        f"train.init_from={small_checkpoint}", "model.embed=32", "model.heads=4"]))
+    with pytest.raises(UserError, match="does not fit this model"):
+        init_weights(build_model(other), other)

@@ -75,6 +75,8 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
         dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
         stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
         model = build_model(copy.deepcopy(cfg)).to(info.device)
+        if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
+            init_weights(model, cfg)
         # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
         result = TrainResult(run_dir=run_dir)
         if info.is_main:
@@ -235,6 +237,20 @@ def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
     if steps <= 0:
         raise UserError(f"stage {stage} has no steps: set train.stage{stage}_steps or pass --max-steps")
     return steps
+
+
+def init_weights(model, cfg: Config) -> None:
+    """Load `train.init_from` (an rctad checkpoint of this preset, e.g. a stage1.pt) into the model."""
+    ckpt = ckpt_io.load_checkpoint(cfg.train.init_from, preset=cfg.preset)
+    try:
+        missing, unexpected = model.load_state_dict(ckpt["model"], strict=False)
+    except RuntimeError as err:                  # shapes differ: another embed width, grid, ...
+        raise UserError(f"train.init_from '{cfg.train.init_from}' does not fit this model "
+                        f"({str(err).splitlines()[-1].strip()[:120]}); pass a checkpoint of the same model size") from None
+    if missing or unexpected:
+        what = f"missing {missing[:3]}" if missing else f"unexpected {unexpected[:3]}"
+        raise UserError(f"train.init_from '{cfg.train.init_from}' does not fit this model ({what}); "
+                        f"pass a checkpoint trained with the same model switches")
 
 
 def snapshot_path(run_dir: Path, stage: int, step: int) -> Path:

@@ -200,8 +200,10 @@ def calibrate_cues(cues: dict, reference: list[float], keys: tuple[str, ...],
     With g the goodness of a cue (the cue itself; 1 - H for the entropy), g_ref its median over clean
     training frames and g_0 its median over the same frames with every camera black (the floor):
     g' = clip((g - g_0) / (g_ref - g_0), 0, 1), and H' = 1 - g'. Without a floor (or when it is not
-    below the reference) g_0 = 0, i.e. g' = min(1, g / g_ref). A NaN reference (not calibrated) or a
-    missing cue leaves the cue as it is. See `rctad.train.calibrate`."""
+    below the reference) g_0 = 0, i.e. g' = min(1, g / g_ref). A cue whose clean reference is no better
+    than its floor (g_ref <= g_0, e.g. S_t of a model that tracks nothing yet, g_ref = 0) has no
+    evidence to give and scores its neutral value 1 (it must not push every clean frame below tau).
+    A NaN reference (not calibrated) or a missing cue leaves the cue as it is. See `rctad.train.calibrate`."""
     out = dict(cues)
     floor = floor or [float("nan")] * len(keys)
     for key, ref, low in zip(keys, reference, floor):
@@ -213,7 +215,8 @@ def calibrate_cues(cues: dict, reference: list[float], keys: tuple[str, ...],
         g_0 = (1.0 - low if flip else low) if math.isfinite(low) else 0.0
         if g_0 >= g_ref - 1e-6:
             g_0 = 0.0
-        if g_ref - g_0 <= 1e-6:
+        if g_ref - g_0 <= 1e-6:   # no signal on this model's clean frames (e.g. S_t with no tracks yet):
+            out[key] = 0.0 if flip else 1.0   # the cue carries no evidence, so it is neutral (good)
             continue
         g_new = min(1.0, max(0.0, (g - g_0) / (g_ref - g_0)))
         out[key] = 1.0 - g_new if flip else g_new
