@@ -75,6 +75,15 @@ def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> 
     return {"det_cls": cls_loss + zero, "det_box": box_loss + zero}
 
 
+def draw_gaussian(plane: torch.Tensor, row: float, col: float, radius: float, rows: torch.Tensor,
+                  cols: torch.Tensor) -> None:
+    """CenterNet peak, in place: plane (H, W) = max(plane, exp(-d^2 / 2 sigma^2)) around (row, col), with
+    r = max(HEAT_MIN_RADIUS, round(radius)) cells and sigma = (2r + 1) / 6; rows (H, 1), cols (1, W)."""
+    sigma = (2 * max(HEAT_MIN_RADIUS, round(radius)) + 1) / 6.0
+    g = torch.exp(-((rows - row) ** 2 + (cols - col) ** 2) / (2 * sigma ** 2))
+    torch.maximum(plane, g, out=plane)
+
+
 def heatmap_targets(targets: list[dict], cfg, device) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
     """Gaussian class heatmaps (B, 10, Hb, Wb) and per sample (flat cell idx, box index) of each centre.
 
@@ -95,10 +104,8 @@ def heatmap_targets(targets: list[dict], cfg, device) -> tuple[torch.Tensor, lis
         cell_rc = rc[idx].floor().long()
         for k, (i, j) in zip(idx.tolist(), cell_rc.tolist()):
             diag = 0.5 * math.hypot(float(boxes[k, 3]), float(boxes[k, 4])) / float(cell.min())
-            sigma = (2 * max(HEAT_MIN_RADIUS, round(diag)) + 1) / 6.0
-            g = torch.exp(-((rows - i) ** 2 + (cols - j) ** 2) / (2 * sigma ** 2))
             lab = int(t["labels"][k])
-            heat[b, lab] = torch.maximum(heat[b, lab], g)
+            draw_gaussian(heat[b, lab], i, j, diag, rows, cols)
         centres.append((cell_rc[:, 0] * wb + cell_rc[:, 1], idx))
     return heat, centres
 

@@ -22,7 +22,7 @@ from torch import nn
 from rctad.model.bev_encoder import reference_points_to_pixels
 from rctad.model.det_head import NUM_CLASSES
 from rctad.model.det_targets import trainable_boxes
-from rctad.model.perception_loss import heatmap_focal
+from rctad.model.perception_loss import draw_gaussian, heatmap_focal
 
 
 class PerspectiveHead(nn.Module):
@@ -62,10 +62,7 @@ def perspective_targets(targets: list[dict], intrinsics: torch.Tensor, cam_to_eg
         pairs = ok[0].nonzero().tolist()
         for (c, k), r, row, col in zip(pairs, radius[ok[0]].tolist(), cell_row[ok[0]].tolist(),
                                        cell_col[ok[0]].tolist()):
-            sigma = (2 * max(1, round(r)) + 1) / 6.0
-            g = torch.exp(-((rows - row) ** 2 + (cols - col) ** 2) / (2 * sigma ** 2))
-            lab = int(gt["labels"][k])
-            heat[i, c, lab] = torch.maximum(heat[i, c, lab], g)
+            draw_gaussian(heat[i, c, int(gt["labels"][k])], row, col, r, rows, cols)
     return heat
 
 
