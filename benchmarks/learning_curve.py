@@ -6,7 +6,8 @@
 One `rctad train` run (the same loop, schedule over the whole planned length; `train wall` counts from
 the call, data set-up and the end-of-stage cue calibration included) keeps a weights-only
 snapshot every `--every` steps (`train.snapshot_every`) and at the end of each stage. Each snapshot is
-then cue-calibrated on the training split exactly as the end of a stage does (rctad/train/calibrate.py)
+then settled on the training split exactly as the end of a stage does (BatchNorm statistics recomputed,
+RCA cues calibrated: `rctad.train.loop.settle_statistics`)
 and scored with `rctad eval` on the val split: detection mAP / NDS (devkit DetectionEval), BEV
 segmentation mIoU and planning L2 (VAD protocol) beside the constant-velocity baseline. Prints one
 markdown table and writes it, with every number, to <out>/curve.md and <out>/curve.json.
@@ -24,19 +25,18 @@ from rctad.config import build_config
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.model import build_model
 from rctad.pipeline import ensure_dataroot
-from rctad.train.calibrate import calibrate_reliability
 from rctad.train.checkpoint import atomic_save, load_checkpoint
-from rctad.train.loop import snapshot_path, train
+from rctad.train.loop import settle_statistics, snapshot_path, train
 from rctad.utils.io import atomic_write_text
 
 
 def calibrated_copy(snapshot: Path, cfg, dataroot) -> Path:
-    """The snapshot with its RCA cues calibrated on this model (what the end of a stage does)."""
+    """The snapshot with its BatchNorm statistics and RCA cues settled (what the end of a stage does)."""
     ckpt = load_checkpoint(snapshot)
     model = build_model(cfg)
     model.load_state_dict(ckpt["model"])
     model.to("cuda" if torch.cuda.is_available() else "cpu")
-    calibrate_reliability(model, cfg, dataroot)
+    settle_statistics(model, cfg, dataroot)
     ckpt["model"] = {k: v.cpu() for k, v in model.state_dict().items()}
     return atomic_save(ckpt, snapshot.with_name(snapshot.stem + "_cal.pt"))
 

@@ -57,3 +57,20 @@ def plan_epoch(groups: list[list[int]], batch_size: int, epoch: int, *, seed: in
     per_rank = [_rank_slots(groups, order, batch_size, r, world) for r in range(world)]
     steps = max((len(s) for slots in per_rank for s in slots), default=0)
     return StreamPlan(slots=tuple(tuple(s) for s in per_rank[rank]), steps=steps)
+
+
+def spread_subset(records: list[SampleRecord], frames: int, *, min_run: int = 8) -> list[SampleRecord]:
+    """About `frames` records spread over the split: the first key frames of evenly spaced scenes.
+
+    Each chosen scene contributes a run from its start (at least `min_run` frames where the scene has
+    them), so temporal state warms up as in evaluation; the scenes are spaced evenly through the split
+    so the subset does not describe the first scene alone. `frames <= 0` or a split no larger than
+    `frames` gives every record.
+    """
+    if frames <= 0 or len(records) <= frames:
+        return list(records)
+    groups = scene_groups(records)
+    n_scenes = max(1, min(len(groups), -(-frames // min_run)))
+    chosen = np.linspace(0, len(groups) - 1, n_scenes).round().astype(int)
+    per_scene = -(-frames // n_scenes)
+    return [records[i] for g in dict.fromkeys(chosen.tolist()) for i in groups[g][:per_scene]]

@@ -5,8 +5,8 @@
 Both are buffers saved with the weights. A clean frame then scores near 1 on every cue (R_t >= tau)
 and a frame without signal near 0, with degraded frames in between.
 
-It plays the first `frames` key frames of the training split in scene order (no shuffle), in eval
-mode, with the state carried as in evaluation; it does not touch the training stream's position or
+It plays `frames` key frames of the training split spread over its scenes (`spread_subset`), in
+scene order (no shuffle), in eval mode, with the state carried as in evaluation; it does not touch the training stream's position or
 the RNG (the black frames need none). Under DDP every rank measures its own scenes and the values are
 averaged over ranks, so every rank holds the same buffers.
 """
@@ -41,12 +41,13 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
 
 
 def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: int) -> torch.Tensor:
-    """(5,) median of each raw cue over the first `frames` training frames (averaged over ranks)."""
+    """(5,) median of each raw cue over `frames` training frames (averaged over ranks)."""
+    from rctad.data.streams import spread_subset
     from rctad.pipeline import build_eval_stream, split_records
     from rctad.train.distributed import DistInfo, all_reduce_mean, to_device
 
     device = model.rca.cue_reference.device
-    records = split_records(cfg, dataroot, cfg.data.train_split)
+    records = spread_subset(split_records(cfg, dataroot, cfg.data.train_split), frames, min_run=16)
     stream = build_eval_stream(cfg, dataroot, records, batch_size=1, corruption=schedule, rank=rank, world=world)
     state = model.init_state(1)
     values: dict[str, list[float]] = {k: [] for k in CUE_KEYS}

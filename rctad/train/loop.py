@@ -26,6 +26,7 @@ from rctad.config import Config, to_toml
 from rctad.errors import UserError
 from rctad.train import checkpoint as ckpt_io
 from rctad.train.calibrate import calibrate_reliability
+from rctad.train.precise_bn import recompute_batchnorm_stats
 from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown, to_device
 from rctad.train.optim import build_optimizer, build_scheduler
 from rctad.train.progress import TrainProgress
@@ -97,8 +98,7 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
                                 share, show_progress, fail_at_step)
             result.stages.append(status)
             start = None
-            # RCA's cues relative to this model's clean frames (rctad/train/calibrate.py)
-            result.cue_reference = calibrate_reliability(model, cfg, dataroot, rank=info.rank, world=info.world)
+            result.cue_reference = settle_statistics(model, cfg, dataroot, rank=info.rank, world=info.world)
             if info.is_main and s == 1 and len(stages) > 1:
                 _save(run_dir / "stage1.pt", model, None, None, None, stream, cfg, status)
         if info.is_main:
@@ -110,6 +110,14 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
         return result
     finally:
         shutdown(info)
+
+
+def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int = 1) -> dict | None:
+    """What the end of a stage measures on the training split with the final weights: BatchNorm
+    statistics of the split, not of its last scene (rctad/train/precise_bn.py), then RCA's cue
+    reference and floor under those statistics (rctad/train/calibrate.py). Returns the cue calibration."""
+    recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world)
+    return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world)
 
 
 def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path, info: DistInfo,

@@ -1,0 +1,79 @@
+"""Precise BatchNorm statistics after a training stage (Wu & Johnson 2021, "Rethinking 'Batch' in
+BatchNorm", Sec. 3.1: recompute the population statistics with the final weights instead of using
+the exponential moving averages kept during training).
+
+Why RCT-AD needs it: training streams scenes in order (rctad/data/streams.py), so consecutive steps
+see the same scene and BatchNorm's moving averages (momentum 0.1, about the last 10 steps) describe
+the scene that happened to be last, not the training split. Evaluation then normalises every val
+scene with one training scene's statistics. Measured on the tiny preset after 3000 stage-1 steps
+(mini_val, RCA off): mIoU 0.131 and mAP 0.058 with the moving averages, 0.307 and 0.152 after
+recomputing them over the training split with the same weights (README "Learning budget").
+
+The pass plays `frames` training key frames spread over the split (`spread_subset`) in scene order
+with the state carried as in evaluation, no gradients, every module in eval mode except the
+BatchNorm layers, which accumulate a cumulative (equal-weight) average. Under DDP every rank
+measures its own scenes and the statistics are averaged over ranks. Layers frozen by
+`model.norm_eval` keep their (ImageNet) statistics.
+"""
+from __future__ import annotations
+
+import itertools
+
+import torch
+from torch import nn
+
+BatchNorm = nn.modules.batchnorm._BatchNorm
+
+
+@torch.no_grad()
+def recompute_batchnorm_stats(model: nn.Module, cfg, dataroot, *, rank: int = 0, world: int = 1,
+                              frames: int = 64) -> int:
+    """Replace every trainable BatchNorm's running mean/var by its average over `frames` training
+    frames; returns the number of frames played (0 when there is nothing to recompute)."""
+    if cfg.model.norm_eval or frames <= 0:
+        return 0
+    norms = [m for m in model.modules() if isinstance(m, BatchNorm) and m.track_running_stats]
+    if not norms:
+        return 0
+    was_training = model.training
+    momenta = [m.momentum for m in norms]
+    model.eval()
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None          # cumulative moving average: every frame weighs the same
+        m.train()
+    played = _play(model, cfg, dataroot, rank, world, frames)
+    for m, momentum in zip(norms, momenta):
+        m.momentum = momentum
+    if world > 1:
+        _average_over_ranks(norms, played, rank, world)
+    model.train(was_training)
+    return played
+
+
+def _play(model, cfg, dataroot, rank: int, world: int, frames: int) -> int:
+    from rctad.data.streams import spread_subset
+    from rctad.pipeline import build_eval_stream, split_records
+    from rctad.train.distributed import to_device
+
+    device = next(model.parameters()).device
+    records = spread_subset(split_records(cfg, dataroot, cfg.data.train_split), frames)
+    stream = build_eval_stream(cfg, dataroot, records, batch_size=1, rank=rank, world=world)
+    state = model.init_state(1)
+    played = 0
+    for batch in itertools.islice(iter(stream), frames):
+        _, state = model(to_device(batch, device), state)
+        played += 1
+    return played
+
+
+def _average_over_ranks(norms: list[nn.Module], played: int, rank: int, world: int) -> None:
+    """Frame-weighted mean over ranks (a rank without frames contributes nothing)."""
+    from rctad.train.distributed import DistInfo, all_reduce_mean
+
+    info = DistInfo(rank=rank, world=world, device=norms[0].running_mean.device)
+    n = torch.tensor([float(played)], dtype=torch.float64, device=info.device)
+    total = all_reduce_mean(n, info)                                   # mean frames per rank
+    for m in norms:
+        for buf in (m.running_mean, m.running_var):
+            buf.copy_((all_reduce_mean(buf.double() * n, info) / total.clamp_min(1e-12)).to(buf.dtype))
