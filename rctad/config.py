@@ -158,7 +158,7 @@ _PRESETS: dict[str, dict[str, Any]] = {
     "tiny": {
         "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
         "loss.det_2d": 1.0,
-        "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 480.0,
+        "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 430.0,
     },
     "t": {
         "data.image_hw": (256, 704), "data.bev_hw": (100, 100),

@@ -59,11 +59,17 @@ def _play(model, cfg, dataroot, rank: int, world: int, frames: int) -> int:
     device = next(model.parameters()).device
     records = spread_subset(split_records(cfg, dataroot, cfg.data.train_split), frames)
     stream = build_eval_stream(cfg, dataroot, records, batch_size=1, rank=rank, world=world)
+    # SyncBatchNorm (DDP on GPUs) reduces across ranks in every forward, so there every rank plays every
+    # step of the plan (the plan pads all ranks to the same length); elsewhere padding steps (zero
+    # images, `valid=False`) are skipped so that they do not enter the statistics.
+    in_step = any(isinstance(m, nn.SyncBatchNorm) for m in model.modules())
     state = model.init_state(1)
     played = 0
     for batch in itertools.islice(iter(stream), frames):
-        _, state = model(to_device(batch, device), state)
-        played += 1
+        valid = bool(batch["valid"].any())
+        if valid or in_step:
+            _, state = model(to_device(batch, device), state)
+        played += int(valid)
     return played
 
 
