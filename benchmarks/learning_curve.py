@@ -30,7 +30,7 @@ from rctad.train.loop import settle_statistics, snapshot_path, train
 from rctad.utils.io import atomic_write_text
 
 
-def calibrated_copy(snapshot: Path, cfg, dataroot) -> Path:
+def settled_copy(snapshot: Path, cfg, dataroot) -> Path:
     """The snapshot with its BatchNorm statistics and RCA cues settled (what the end of a stage does)."""
     ckpt = load_checkpoint(snapshot)
     model = build_model(cfg)
@@ -42,7 +42,7 @@ def calibrated_copy(snapshot: Path, cfg, dataroot) -> Path:
 
 
 def score(snapshot: Path, cfg, dataroot, out: Path, eval_root: str | None) -> dict:
-    ckpt = calibrated_copy(snapshot, cfg, dataroot)
+    ckpt = settled_copy(snapshot, cfg, dataroot)
     metrics = evaluate(EvalRequest(checkpoint=ckpt, out=out, dataroot=eval_root))
     seg, det, plan = metrics["segmentation"], metrics["detection"], metrics["planning"]
     return {"mAP": det["mAP"], "NDS": det["NDS"], "mIoU": seg["mIoU"], "IoU": seg["IoU"],

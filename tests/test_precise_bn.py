@@ -2,7 +2,6 @@
 subset of training frames it and the cue calibration play (rctad/data/streams.py)."""
 from types import SimpleNamespace
 
-import pytest
 import torch
 
 from rctad.config import build_config

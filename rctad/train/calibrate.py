@@ -5,14 +5,12 @@
 Both are buffers saved with the weights. A clean frame then scores near 1 on every cue (R_t >= tau)
 and a frame without signal near 0, with degraded frames in between.
 
-It plays `frames` key frames of the training split spread over its scenes (`spread_subset`), in
-scene order (no shuffle), in eval mode, with the state carried as in evaluation; it does not touch the training stream's position or
-the RNG (the black frames need none). Under DDP every rank measures its own scenes and the values are
-averaged over ranks, so every rank holds the same buffers.
+It plays 48 training key frames spread over the split in eval mode (rctad/train/frame_pass.py; the
+black frames need no RNG). Under DDP every rank measures its own scenes and the values are averaged
+over ranks, so every rank holds the same buffers.
 """
 from __future__ import annotations
 
-import itertools
 import math
 
 import torch
@@ -42,18 +40,13 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
 
 def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: int) -> torch.Tensor:
     """(5,) median of each raw cue over `frames` training frames (averaged over ranks)."""
-    from rctad.data.streams import spread_subset
-    from rctad.pipeline import build_eval_stream, split_records
-    from rctad.train.distributed import DistInfo, all_reduce_mean, to_device
+    from rctad.train.distributed import DistInfo, all_reduce_mean
+    from rctad.train.frame_pass import play_training_frames
 
     device = model.rca.cue_reference.device
-    records = spread_subset(split_records(cfg, dataroot, cfg.data.train_split), frames, min_run=16)
-    stream = build_eval_stream(cfg, dataroot, records, batch_size=1, corruption=schedule, rank=rank, world=world)
-    state = model.init_state(1)
     values: dict[str, list[float]] = {k: [] for k in CUE_KEYS}
-    for batch in itertools.islice(iter(stream), frames):
-        batch = to_device(batch, device)
-        out, state = model(batch, state)
+    for out in play_training_frames(model, cfg, dataroot, frames, min_run=16, corruption=schedule,
+                                    rank=rank, world=world):
         trace = out["reliability"][0]
         for k in CUE_KEYS:
             v = trace.get(k)

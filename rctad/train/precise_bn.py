@@ -9,15 +9,13 @@ scene with one training scene's statistics. Measured on the tiny preset after 30
 (mini_val, RCA off): mIoU 0.131 and mAP 0.058 with the moving averages, 0.307 and 0.152 after
 recomputing them over the training split with the same weights (README "Learning budget").
 
-The pass plays `frames` training key frames spread over the split (`spread_subset`) in scene order
-with the state carried as in evaluation, no gradients, every module in eval mode except the
-BatchNorm layers, which accumulate a cumulative (equal-weight) average. Under DDP every rank
+The pass plays `frames` training key frames spread over the split (rctad/train/frame_pass.py), no
+gradients, every module in eval mode except the BatchNorm layers, which accumulate a cumulative
+(equal-weight) average. Under DDP every rank
 measures its own scenes and the statistics are averaged over ranks. Layers frozen by
 `model.norm_eval` keep their (ImageNet) statistics.
 """
 from __future__ import annotations
-
-import itertools
 
 import torch
 from torch import nn
@@ -52,25 +50,13 @@ def recompute_batchnorm_stats(model: nn.Module, cfg, dataroot, *, rank: int = 0,
 
 
 def _play(model, cfg, dataroot, rank: int, world: int, frames: int) -> int:
-    from rctad.data.streams import spread_subset
-    from rctad.pipeline import build_eval_stream, split_records
-    from rctad.train.distributed import to_device
+    """Run the spread training frames (frame_pass.py); returns how many were valid. Under SyncBatchNorm
+    (DDP on GPUs) every rank also forwards its padding steps, since each forward reduces across ranks."""
+    from rctad.train.frame_pass import play_training_frames
 
-    device = next(model.parameters()).device
-    records = spread_subset(split_records(cfg, dataroot, cfg.data.train_split), frames)
-    stream = build_eval_stream(cfg, dataroot, records, batch_size=1, rank=rank, world=world)
-    # SyncBatchNorm (DDP on GPUs) reduces across ranks in every forward, so there every rank plays every
-    # step of the plan (the plan pads all ranks to the same length); elsewhere padding steps (zero
-    # images, `valid=False`) are skipped so that they do not enter the statistics.
     in_step = any(isinstance(m, nn.SyncBatchNorm) for m in model.modules())
-    state = model.init_state(1)
-    played = 0
-    for batch in itertools.islice(iter(stream), frames):
-        valid = bool(batch["valid"].any())
-        if valid or in_step:
-            _, state = model(to_device(batch, device), state)
-        played += int(valid)
-    return played
+    return sum(1 for _ in play_training_frames(model, cfg, dataroot, frames, rank=rank, world=world,
+                                               forward_padding=in_step))
 
 
 def _average_over_ranks(norms: list[nn.Module], played: int, rank: int, world: int) -> None:
