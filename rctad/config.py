@@ -97,6 +97,7 @@ class PlannerConfig:
     enabled: bool = True            # Table VI: Temporal Trajectory Planner on/off
     temporal_lstm: bool = True      # Eq. 9 LSTM on/off (off: a linear projection)
     gnn_layers: int = 1
+    gnn_residual: bool = True       # Z = H + GNN(H) around Eq. 10 (off: Z = GNN(H); planner.py says why)
     cv_prior: bool = True           # ego plans = constant-velocity extrapolation of the history + learned residual
     num_motion_states: int = 3      # Psi_stat classes: stopped, cruising, changing speed (rule in planning_loss.py)
 

@@ -171,3 +171,62 @@ def test_untrained_planner_starts_near_constant_velocity():
     with torch.no_grad():
         absolute = off(bev, hist, mask, [PlannerSlot()], None, None)["plan_all"]
     assert (absolute - prior[:, None, None]).norm(dim=-1).max() > 3.0   # 12 m ahead at 3 s, plans near 0
+
+
+def _turn_batch(cfg, b: int, g: torch.Generator, q: int = 20):
+    """Frames at a random speed whose GT future bends right (command 0), left (1) or runs straight (2);
+    around them 20 agents and the map with random features: what the ego plan must see through."""
+    inputs = _planner_inputs(cfg, b=b, q=q, seed=int(torch.randint(0, 10**6, (1,), generator=g)))
+    bev, _, hmask, agents, map_out = inputs
+    speed = 2.0 + 3.0 * torch.rand(b, 1, 1, generator=g)                      # metres per 0.5 s step
+    k = torch.arange(-3, 0, dtype=torch.float32).view(1, 3, 1)
+    hist = torch.cat([k, torch.zeros_like(k)], -1) * speed                    # (b, 3, 2) straight, behind
+    command = torch.randint(0, 3, (b,), generator=g)
+    steps = torch.arange(1, cfg.data.plan_steps + 1, dtype=torch.float32)
+    lateral = torch.tensor([-0.25, 0.25, 0.0])[command][:, None] * steps ** 2  # (b, T) right is -y
+    future = torch.stack([speed[:, 0] * steps, lateral], -1)                  # (b, T, 2)
+    batch = {"valid": torch.ones(b, dtype=torch.bool), "command": command, "ego_future": future,
+             "ego_future_mask": torch.ones(b, cfg.data.plan_steps, dtype=torch.bool)}
+    return (bev, hist, hmask, agents, map_out), batch
+
+
+def test_ego_plan_learns_command_dependent_turns_among_agents():
+    """Eq. 9-12 trained on their own for 60 steps: turns 9 m off the constant-velocity line at 3 s are
+    learned through the interaction layers, the command reaching Eq. 11 via its mode embeddings."""
+    from rctad.model.planner.planner import constant_velocity_prior
+    from rctad.model.planning_loss import planning_loss
+    torch.manual_seed(0)
+    cfg = tiny_cfg()
+    planner = TemporalTrajectoryPlanner(cfg)
+    opt = torch.optim.AdamW(planner.parameters(), lr=3e-3)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(60):
+        inputs, batch = _turn_batch(cfg, 8, g)
+        out = planner(*inputs[:3], [PlannerSlot() for _ in range(8)], *inputs[3:])
+        loss = planning_loss(out, batch, cfg)["total"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    planner.eval()
+    inputs, batch = _turn_batch(cfg, 64, g)
+    with torch.no_grad():
+        out = planner(*inputs[:3], [PlannerSlot() for _ in range(64)], *inputs[3:])
+    chosen = out["plan"][torch.arange(64), batch["command"]]                   # (64, T, 2)
+    ade = (chosen - batch["ego_future"]).norm(dim=-1).mean(-1)
+    cv = (constant_velocity_prior(inputs[1], inputs[2], cfg.data.plan_steps) - batch["ego_future"]).norm(dim=-1).mean(-1)
+    turns = batch["command"] < 2
+    assert float(cv[turns].mean()) > 3.0                                       # the prior misses the turns
+    assert float(ade[turns].mean()) < 0.4 * float(cv[turns].mean())
+
+
+def test_gnn_residual_switch_keeps_the_parameters_and_changes_eq10():
+    """planner.gnn_residual=False is Eq. 10 as printed (Z = GNN(H)); the same weights load either way."""
+    torch.manual_seed(0)
+    on = TemporalTrajectoryPlanner(tiny_cfg()).eval()
+    off = TemporalTrajectoryPlanner(tiny_cfg(**{"planner.gnn_residual": False})).eval()
+    off.load_state_dict(on.state_dict())
+    inputs = _planner_inputs(tiny_cfg())
+    with torch.no_grad():
+        a = on(*inputs[:3], [PlannerSlot(), PlannerSlot()], *inputs[3:])
+        b = off(*inputs[:3], [PlannerSlot(), PlannerSlot()], *inputs[3:])
+    assert not torch.allclose(a["plan_all"], b["plan_all"]) and not torch.allclose(a["motion"], b["motion"])

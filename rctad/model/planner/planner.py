@@ -10,6 +10,10 @@ Nodes and their per-mode inputs Q_t^m (frame t):
 Ego trajectories are residuals on a constant-velocity extrapolation of the same ego history
 (`constant_velocity_prior`, the rule of the evaluation's baseline), so an untrained planner starts at
 that baseline and learning only has to explain the deviation (`planner.cv_prior=False`: absolute).
+Eq. 10 is wrapped in a residual, Z = H + GNN(H) (`planner.gnn_residual`, default on; off: Z = GNN(H) as
+the paper writes it). Without it the post-LayerNorm graph layers drown each node's own Eq. 9 encoding
+(command, speed) in the attention over ~100 agent queries and the map: trained alone on frozen
+perception, the ego plan never left the constant-velocity prior on turns (ADE 4.1 m before and after).
 Switches: `planner.temporal_lstm=False` replaces Eq. 9 by a linear projection of the current input;
 `planner.enabled=False` removes Eq. 9 and Eq. 10 (the Eq. 11 heads decode the inputs directly);
 no agents (Detection and Segmentation Head off) -> the ego reasons over the map and the BEV only.
@@ -132,6 +136,8 @@ class TemporalTrajectoryPlanner(nn.Module):
         if self.cfg.planner.enabled:
             h_ag, h_ego = self.temporal(x_ag, x_ego, ids, slots)                      # Eq. 9
             z_ag, z_ego = self.interact(h_ag, h_ego, agents, map_out)                 # Eq. 10
+            if self.cfg.planner.gnn_residual:
+                z_ag, z_ego = h_ag + z_ag, h_ego + z_ego
         else:
             z_ag, z_ego = x_ag, x_ego
         ego = self.ego_heads(z_ego)                                                   # Eq. 11
