@@ -13,7 +13,8 @@ that baseline and learning only has to explain the deviation (`planner.cv_prior=
 Eq. 10 is wrapped in a residual, Z = H + GNN(H) (`planner.gnn_residual`, default on; off: Z = GNN(H) as
 the paper writes it). Without it the post-LayerNorm graph layers drown each node's own Eq. 9 encoding
 (command, speed) in the attention over ~100 agent queries and the map: trained alone on frozen
-perception, the ego plan never left the constant-velocity prior on turns (ADE 4.1 m before and after).
+perception (benchmarks/planner_probe.py), the ego plans stayed worse than the constant-velocity prior
+(val ADE 2.34 m vs 2.07 m after 4 epochs; 1.76 m with the residual, 1.23 m after 10 epochs).
 Switches: `planner.temporal_lstm=False` replaces Eq. 9 by a linear projection of the current input;
 `planner.enabled=False` removes Eq. 9 and Eq. 10 (the Eq. 11 heads decode the inputs directly);
 no agents (Detection and Segmentation Head off) -> the ego reasons over the map and the BEV only.
