@@ -101,6 +101,9 @@ def main() -> None:
     ap.add_argument("--fresh", action="store_true", help="new planner weights instead of the checkpoint's")
     ap.add_argument("--set", action="append", default=[], dest="sets", help="planner or loss key=value")
     args = ap.parse_args()
+    for kv in args.sets:   # the perception features are extracted once, before the overrides apply
+        if "=" not in kv or not kv.split("=", 1)[0].startswith(("planner.", "loss.")):
+            ap.error(f"--set {kv}: only planner.* and loss.* keys change the probe (key=value)")
     ckpt = load_checkpoint(args.checkpoint)
     cfg = config_from_dict(ckpt["config"])
     model = build_model(cfg)

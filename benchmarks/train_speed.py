@@ -2,6 +2,7 @@
 peak memory, on real frames of a nuScenes-format dataroot.
 
     python benchmarks/train_speed.py [--dataroot D] [--presets tiny t] [--steps 10] [--batch 1]
+                                     [--set data.bev_hw=100,100 ...]
 
 Without --dataroot it uses the embedded synthetic set (written first if absent). Each preset: one
 warm-up step, then `--steps` timed optimiser steps of `rctad.train.loop` exactly as `rctad train`
@@ -23,8 +24,9 @@ from rctad.train.loop import StageStatus, _amp_settings, _optimiser_step
 from rctad.train.optim import build_optimizer, build_scheduler
 
 
-def measure(preset: str, dataroot: str | None, steps: int, batch: int, device: torch.device) -> dict:
-    sets = [f"train.batch_size={batch}", "train.stage=2"]
+def measure(preset: str, dataroot: str | None, steps: int, batch: int, device: torch.device,
+            extra_sets: list[str] = ()) -> dict:
+    sets = [f"train.batch_size={batch}", "train.stage=2", *extra_sets]
     if dataroot:
         sets.append(f"data.dataroot={dataroot}")
     else:  # the embedded synthetic (mini-format) set, for every preset
@@ -65,12 +67,13 @@ def main() -> None:
     ap.add_argument("--presets", nargs="+", default=None)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--set", dest="sets", action="append", default=[], help="config override, repeatable")
     args = ap.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     presets = args.presets or (["tiny", "t"] if device.type == "cuda" else ["tiny"])
-    print(f"threads: {torch.get_num_threads()}, device: {device}")
+    print(f"threads: {torch.get_num_threads()}, device: {device}, overrides: {args.sets or 'none'}")
     for p in presets:
-        r = measure(p, args.dataroot, args.steps, args.batch, device)
+        r = measure(p, args.dataroot, args.steps, args.batch, device, args.sets)
         peak = "-" if r["peak_GB"] is None else f"{r['peak_GB']:.2f} GB"
         print(f"{r['preset']:>5} batch {r['batch']} amp={r['amp']}: {r['s_per_step'] * 1e3:.0f} ms/step, "
               f"{r['steps_per_s']:.2f} steps/s, peak memory {peak}")

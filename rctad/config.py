@@ -312,9 +312,21 @@ def _toml_value(value: Any) -> str:
     return repr(value)
 
 
+# Keys added after checkpoints were already written, whose default changed what a model computes
+# without changing its parameters: a stored config that lacks one was trained with this value.
+_STORED_BEFORE_KEY: dict[str, Any] = {
+    "planner.gnn_residual": False,   # checkpoints before the Eq. 10 residual ran Z = GNN(H)
+}
+
+
 def config_from_dict(data: dict[str, Any]) -> Config:
-    """Rebuild a Config from `Config.to_dict()` output (as stored in checkpoints)."""
+    """Rebuild a Config from `Config.to_dict()` output (as stored in checkpoints); a key missing from
+    the stored dict takes the value the code had before the key existed (`_STORED_BEFORE_KEY`)."""
     cfg = Config(preset=data.get("preset", "tiny"))
+    for key, value in _STORED_BEFORE_KEY.items():
+        section, name = key.split(".")
+        if name not in data.get(section, {}):
+            set_value(cfg, key, value)
     apply_dict(cfg, {k: v for k, v in data.items() if k != "preset"})
     validate(cfg)
     return cfg

@@ -45,6 +45,13 @@ def test_toml_round_trip(tmp_path):
     assert config_from_dict(cfg.to_dict()) == cfg
 
 
+def test_stored_config_without_a_newer_key_keeps_the_behaviour_it_was_trained_with():
+    stored = build_config("tiny").to_dict()
+    assert config_from_dict(stored).planner.gnn_residual is True
+    del stored["planner"]["gnn_residual"]          # a checkpoint written before the Eq. 10 residual
+    assert config_from_dict(stored).planner.gnn_residual is False
+
+
 def test_toml_of_another_preset_is_refused(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text(to_toml(build_config("t")))

@@ -192,7 +192,9 @@ def _turn_batch(cfg, b: int, g: torch.Generator, q: int = 20):
 
 def test_ego_plan_learns_command_dependent_turns_among_agents():
     """Eq. 9-12 trained on their own for 60 steps: turns 9 m off the constant-velocity line at 3 s are
-    learned through the interaction layers, the command reaching Eq. 11 via its mode embeddings."""
+    learned through the interaction layers, the command reaching Eq. 11 via its mode embeddings.
+    This guards learnability only: with `planner.gnn_residual=False` this small toy is learned too; the
+    failure the residual fixes shows on real perception features (benchmarks/planner_probe.py)."""
     from rctad.model.planner.planner import constant_velocity_prior
     from rctad.model.planning_loss import planning_loss
     torch.manual_seed(0)

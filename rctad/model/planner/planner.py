@@ -137,8 +137,6 @@ class TemporalTrajectoryPlanner(nn.Module):
         if self.cfg.planner.enabled:
             h_ag, h_ego = self.temporal(x_ag, x_ego, ids, slots)                      # Eq. 9
             z_ag, z_ego = self.interact(h_ag, h_ego, agents, map_out)                 # Eq. 10
-            if self.cfg.planner.gnn_residual:
-                z_ag, z_ego = h_ag + z_ag, h_ego + z_ego
         else:
             z_ag, z_ego = x_ag, x_ego
         ego = self.ego_heads(z_ego)                                                   # Eq. 11
@@ -153,7 +151,8 @@ class TemporalTrajectoryPlanner(nn.Module):
         return out
 
     def interact(self, h_ag, h_ego, agents, map_out):
-        """Eq. 10 on the concatenated (agent, mode) and (ego, mode) nodes."""
+        """Eq. 10 on the concatenated (agent, mode) and (ego, mode) nodes: Z = H + GNN(H), or Z = GNN(H)
+        as printed when `planner.gnn_residual` is off. h_ag (B, Q, Sa, C), h_ego (B, Se, C) -> Z of both."""
         bsz, q, sa, d = h_ag.shape
         se = h_ego.shape[1]
         ego_xy = h_ego.new_zeros(bsz, 1, 2)
@@ -174,7 +173,9 @@ class TemporalTrajectoryPlanner(nn.Module):
             map_xy = map_out["map_points"].detach().mean(dim=2)                       # (B, M, 2)
         else:
             map_feats = map_xy = None
-        z = self.gnn(nodes, nodes_xy, kv, kv_xy, kv_mask, map_feats, map_xy)
+        z = self.gnn(nodes, nodes_xy, kv, kv_xy, kv_mask, map_feats, map_xy)        # (B, Q Sa + Se, C)
+        if self.cfg.planner.gnn_residual:
+            z = nodes + z
         return z[:, :q * sa].reshape(bsz, q, sa, d), z[:, q * sa:]
 
     def decode_ego(self, e: dict) -> dict:
