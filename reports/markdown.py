@@ -14,7 +14,7 @@ from rctad.reports.paper import paper_label, paper_table
 from rctad.reports.render import markdown_table
 from rctad.reports.robustness import robustness_tables
 from rctad.reports.runs import Run, RunSet, load_runs
-from rctad.reports.tables import PAPER_TABLES, VARIANT_TABLES
+from rctad.reports.tables import EXTRA_TABLES, PAPER_TABLES, VARIANT_TABLES
 from rctad.utils.io import atomic_write_text
 
 
@@ -122,6 +122,9 @@ def _tables_section(runset: RunSet, include_paper: bool) -> str:
         lines += _table_block(df)
         if include_paper:
             lines += _paper_block(table_id, df)
+        extra = EXTRA_TABLES[table_id](runs) if table_id in EXTRA_TABLES else None
+        if extra is not None:
+            lines += [""] + _table_block(extra)
         lines.append("")
     return "\n".join(lines)
 

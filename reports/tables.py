@@ -85,6 +85,28 @@ def segmentation_table(runs: list[Run]) -> pd.DataFrame:
                   notes=notes + grouped(grids) + miss.notes())
 
 
+def segmentation_range_table(runs: list[Run]) -> pd.DataFrame | None:
+    """Beside Table IV (not in the paper): mIoU (%) and the IoU (%) of each class per range band
+    (rctad.evaluation.segmentation, square rings of max(|x|, |y|)); None when no run has the breakdown."""
+    runs = [r for r in runs if dig(r.metrics, "segmentation", "by_range", "bands")]
+    if not runs:
+        return None
+    miss, rows = Missing(), []
+    bands = list(runs[0].metrics["segmentation"]["by_range"]["bands"])
+    for run in runs:
+        for band in bands:
+            row = {**head(run), "Range": band,
+                   "mIoU": miss.value(run, "segmentation", "by_range", "bands", band, "mIoU", scale=100)}
+            row.update({SEG_LABELS[c]: miss.value(run, "segmentation", "by_range", "bands", band, "IoU", c, scale=100)
+                        for c in SEG_CLASSES})
+            rows.append(row)
+    cols = ["mIoU"] + [SEG_LABELS[c] for c in SEG_CLASSES]
+    return finish(rows, ["Method", "Backbone", "Range"] + cols, title="Table IV by range (not in the paper)",
+                  caption="mIoU ↑ and per-class IoU ↑ in %, over the cells whose centre lies in the band "
+                          "(distance max(|x|, |y|) from the ego).",
+                  formats=_fmt(cols, ".1f"), runs=runs, sections=("segmentation",), notes=miss.notes())
+
+
 def _grid_text(grid) -> str:
     """metrics.json's segmentation grid ({range_m, hw, resolution_m, frame}) as one phrase."""
     if not isinstance(grid, dict) or "hw" not in grid:
@@ -268,3 +290,4 @@ PAPER_TABLES = {"I": planning_table, "II": motion_table, "III": detection_table,
                 "V": tracking_table, "VI": components_table, "VII": rca_filo_table, "VIII": tau_table,
                 "IX": alpha_table, "X": runtime_table}
 VARIANT_TABLES = ("VI", "VII", "VIII", "IX")
+EXTRA_TABLES = {"IV": segmentation_range_table}  # printed after the paper table of the same id, when not None

@@ -107,6 +107,11 @@ def fake_metrics(name: str, seed: int, *, quality: float = 1.0, corruption: dict
         "runtime": None,
     }
     metrics["segmentation"]["mIoU"] = float(np.mean(list(metrics["segmentation"]["IoU"].values())))
+    bands = {}
+    for k, band in enumerate(("0-15 m", "15-30 m", "30-51.2 m")):
+        iou = {c: v * (1 - 0.3 * k) for c, v in metrics["segmentation"]["IoU"].items()}
+        bands[band] = {"IoU": iou, "mIoU": float(np.mean(list(iou.values())))}
+    metrics["segmentation"]["by_range"] = {"distance": "max(|x|, |y|) of the cell centre, ego frame", "bands": bands}
     for key in drop:  # "planning" drops a section, "planning.L2.3s" one value
         parts = key.split(".")
         target = metrics

@@ -5,7 +5,7 @@ import pytest
 from rctad.config import SEG_CLASSES
 from rctad.data.records import Boxes, SampleRecord
 from rctad.evaluation import mapping as M
-from rctad.evaluation.segmentation import SegmentationAccumulator, evaluate_segmentation
+from rctad.evaluation.segmentation import SegmentationAccumulator, evaluate_segmentation, range_bands
 from rctad.geometry import BevGrid
 
 
@@ -88,3 +88,20 @@ def test_segmentation_accumulator_adds_samples_and_gt_is_perfect():
     assert res.miou == 1.0 and res.num_samples == 3
     with pytest.raises(ValueError):
         acc.add(gt[0][:2], gt[0][:2])
+
+
+def test_iou_by_range_splits_the_grid_into_square_rings():
+    grid = BevGrid(40.0, (8, 8))                        # 10 m cells; centres at +-5, 15, 25, 35 m
+    names, band = range_bands(grid)
+    assert names == ["0-15 m", "15-30 m", "30-40 m"]
+    assert band[3, 3] == 0 and band[2, 4] == 1 and band[0, 7] == 2 and band[7, 4] == 2
+    pred, gt = np.zeros((1, len(SEG_CLASSES), 8, 8), bool), np.zeros((1, len(SEG_CLASSES), 8, 8), bool)
+    gt[0, 0] = True                                     # drivable everywhere
+    pred[0, 0, 2:6, 2:6] = True                         # found within 20 m only
+    res = evaluate_segmentation(pred, gt, grid).to_dict()
+    bands = res["by_range"]["bands"]
+    assert bands["0-15 m"]["IoU"]["drivable_area"] == 1.0
+    assert bands["15-30 m"]["IoU"]["drivable_area"] == pytest.approx(12 / 32)
+    assert bands["30-40 m"]["IoU"]["drivable_area"] == 0.0
+    assert bands["30-40 m"]["IoU"]["vehicle"] is None and bands["0-15 m"]["mIoU"] == 1.0
+    assert res["IoU"]["drivable_area"] == pytest.approx(16 / 64)   # the bands partition the whole grid

@@ -135,6 +135,18 @@ def test_measured_values_come_from_metrics_json(report, runs):
     assert row_of(plan, "main: constant-velocity baseline")[3] == f"{m['planning']['baseline_cv']['L2']['1s']:.2f}"
 
 
+def test_segmentation_by_range_follows_table_iv_with_values_from_metrics_json(report, runs):
+    _, md = report
+    m = json.loads((runs["main"] / "metrics.json").read_text())["segmentation"]["by_range"]["bands"]
+    assert md.index("### Table IV by range (not in the paper)") > md.index("### Table IV: BEV segmentation")
+    block = section(md, "Table IV by range (not in the paper)")
+    assert header(block) == ["Method", "Backbone", "Range"] + TITLES["Table IV: BEV segmentation"][3:]
+    main = [r for r in rows(block) if r[0] == "main"]
+    assert [r[2] for r in main] == list(m)
+    far = main[2]
+    assert far[3] == f"{100 * m['30-51.2 m']['mIoU']:.1f}" and far[4] == f"{100 * m['30-51.2 m']['IoU']['drivable_area']:.1f}"
+
+
 def test_paper_rows_are_labelled_and_kept_apart(report):
     _, md = report
     for title in list(TITLES)[:10]:

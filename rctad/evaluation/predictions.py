@@ -155,7 +155,8 @@ def read_segmentation(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
 def score_segmentation(path: Path, records: Sequence[SampleRecord]) -> dict | None:
     tokens, pred, grid = read_segmentation(path)
     index = {t: i for i, t in enumerate(tokens)}
-    acc = segmentation.SegmentationAccumulator()
+    bev = None if math.isnan(grid[0]) else BevGrid(float(grid[0]), (int(grid[1]), int(grid[2])))
+    acc = segmentation.SegmentationAccumulator(grid=bev)
     for r in records:
         if r.seg is None or r.token not in index:
             continue
@@ -166,10 +167,8 @@ def score_segmentation(path: Path, records: Sequence[SampleRecord]) -> dict | No
         acc.add(p, r.seg)
     if acc.num_samples == 0:
         return None
-    g = {"range_m": None if math.isnan(grid[0]) else float(grid[0]), "hw": [int(grid[1]), int(grid[2])],
-         "frame": "ego, row +x forward, column +y left"}
-    if g["range_m"] is not None:
-        g = segmentation.grid_dict(BevGrid(g["range_m"], tuple(g["hw"])))
+    g = segmentation.grid_dict(bev) if bev is not None else {
+        "range_m": None, "hw": [int(grid[1]), int(grid[2])], "frame": "ego, row +x forward, column +y left"}
     return acc.result(g).to_dict()
 
 

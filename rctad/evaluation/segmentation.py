@@ -9,6 +9,11 @@ IoU is accumulated over the whole split: IoU_c = (sum over samples of |pred_c & 
 (sum over samples of |pred_c | gt_c|), not a mean of per-sample IoUs (the BEVFormer / UniAD /
 LSS convention). A class whose total union is empty has no IoU (None) and is left out of the mIoU,
 which is the mean over the classes that have one.
+
+Breakdown by range (not in the paper; read beside Table IV): the same accumulation restricted to the
+cells whose centre lies in a square ring of the ego, Chebyshev distance max(|x|, |y|) in
+[0, 15), [15, 30) and [30, range] m (`RANGE_EDGES_M`). It shows where on the grid a model fails: at
+128 x 352 input the ground beyond 30 m lies in a handful of image rows near the horizon.
 """
 from __future__ import annotations
 
@@ -20,6 +25,23 @@ from rctad.config import SEG_CLASSES
 from rctad.geometry import BevGrid
 
 PROTOCOL = "IoU accumulated over the split (total intersection / total union per class)"
+RANGE_EDGES_M = (15.0, 30.0)  # inner edges of the range bands, metres of Chebyshev distance
+
+
+def range_bands(grid: BevGrid, edges: tuple[float, ...] = RANGE_EDGES_M) -> tuple[list[str], np.ndarray]:
+    """-> band names ("0-15 m", ...) and (H, W) band index of every cell (max(|x|, |y|) of its centre).
+    Edges at or beyond the grid's range are dropped, so every band holds cells."""
+    inner = [e for e in edges if 0 < e < grid.range]
+    bounds = [0.0, *inner, float(grid.range)]
+    names = [f"{lo:g}-{hi:g} m" for lo, hi in zip(bounds[:-1], bounds[1:])]
+    dist = np.abs(grid.cell_centers()).max(axis=-1)                          # (H, W)
+    return names, np.searchsorted(np.asarray(inner), dist, side="right")
+
+
+def _iou_and_mean(inter: np.ndarray, union: np.ndarray, classes) -> tuple[dict, float | None]:
+    iou = {c: (float(i / u) if u > 0 else None) for c, i, u in zip(classes, inter, union)}
+    defined = [v for v in iou.values() if v is not None]
+    return iou, (float(np.mean(defined)) if defined else None)
 
 
 @dataclass
@@ -28,10 +50,14 @@ class SegmentationResult:
     miou: float | None
     grid: dict
     num_samples: int
+    by_range: dict[str, dict] = field(default_factory=dict)  # band name -> {"IoU": {...}, "mIoU": m}
 
     def to_dict(self) -> dict:
-        return {"protocol": PROTOCOL, "grid": self.grid, "IoU": dict(self.iou), "mIoU": self.miou,
-                "num_samples": self.num_samples}
+        out = {"protocol": PROTOCOL, "grid": self.grid, "IoU": dict(self.iou), "mIoU": self.miou,
+               "num_samples": self.num_samples}
+        if self.by_range:
+            out["by_range"] = {"distance": "max(|x|, |y|) of the cell centre, ego frame", "bands": self.by_range}
+        return out
 
 
 def grid_dict(grid: BevGrid) -> dict:
@@ -42,9 +68,10 @@ def grid_dict(grid: BevGrid) -> dict:
 
 @dataclass
 class SegmentationAccumulator:
-    """Sums intersections and unions per class over the samples added."""
+    """Sums intersections and unions per class over the samples added; given a grid, also per range band."""
 
     classes: tuple[str, ...] = SEG_CLASSES
+    grid: BevGrid | None = None
     intersection: np.ndarray = field(default=None)  # (C,)
     union: np.ndarray = field(default=None)         # (C,)
     num_samples: int = 0
@@ -53,6 +80,9 @@ class SegmentationAccumulator:
         if self.intersection is None:
             self.intersection = np.zeros(len(self.classes), dtype=np.int64)
             self.union = np.zeros(len(self.classes), dtype=np.int64)
+        self.band_names, self.band_of_cell = range_bands(self.grid) if self.grid is not None else ([], None)
+        self.band_inter = np.zeros((len(self.band_names), len(self.classes)), dtype=np.int64)  # (K, C)
+        self.band_union = np.zeros_like(self.band_inter)                                       # (K, C)
 
     def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
         """(C, H, W) predicted and GT masks (bool or 0/1) of one sample; or (S, C, H, W) of many."""
@@ -64,22 +94,32 @@ class SegmentationAccumulator:
             pred, gt = pred[None], gt[None]
         if pred.shape[1] != len(self.classes):
             raise ValueError(f"segmentation masks have {pred.shape[1]} classes, expected {len(self.classes)}")
-        self.intersection += (pred & gt).sum(axis=(0, 2, 3))
-        self.union += (pred | gt).sum(axis=(0, 2, 3))
+        inter, union = (pred & gt).sum(axis=0), (pred | gt).sum(axis=0)       # (C, H, W) counts
+        self.intersection += inter.sum(axis=(1, 2))
+        self.union += union.sum(axis=(1, 2))
         self.num_samples += pred.shape[0]
+        if self.band_of_cell is not None:
+            if self.band_of_cell.shape != pred.shape[2:]:
+                raise ValueError(f"segmentation masks are {pred.shape[2:]}, the grid is {self.band_of_cell.shape}")
+            for k in range(len(self.band_names)):
+                in_band = self.band_of_cell == k                              # (H, W)
+                self.band_inter[k] += inter[:, in_band].sum(axis=1)
+                self.band_union[k] += union[:, in_band].sum(axis=1)
 
     def result(self, grid: BevGrid | dict | None = None) -> SegmentationResult:
-        iou = {c: (float(i / u) if u > 0 else None)
-               for c, i, u in zip(self.classes, self.intersection, self.union)}
-        defined = [v for v in iou.values() if v is not None]
-        miou = float(np.mean(defined)) if defined else None
+        iou, miou = _iou_and_mean(self.intersection, self.union, self.classes)
+        grid = self.grid if grid is None else grid
         g = grid_dict(grid) if isinstance(grid, BevGrid) else (grid or {})
-        return SegmentationResult(iou, miou, g, self.num_samples)
+        bands = {}
+        for name, inter, union in zip(self.band_names, self.band_inter, self.band_union):
+            b_iou, b_miou = _iou_and_mean(inter, union, self.classes)
+            bands[name] = {"IoU": b_iou, "mIoU": b_miou}
+        return SegmentationResult(iou, miou, g, self.num_samples, bands)
 
 
 def evaluate_segmentation(pred: np.ndarray, gt: np.ndarray, grid: BevGrid | dict | None = None,
                           classes: tuple[str, ...] = SEG_CLASSES) -> SegmentationResult:
     """(S, C, H, W) predicted and GT masks over a split -> per-class IoU and mIoU."""
-    acc = SegmentationAccumulator(classes)
+    acc = SegmentationAccumulator(classes, grid if isinstance(grid, BevGrid) else None)
     acc.add(pred, gt)
     return acc.result(grid)
