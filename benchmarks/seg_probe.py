@@ -32,7 +32,6 @@ from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_r
 from rctad.train.checkpoint import atomic_save, load_checkpoint
 
 
-
 def head_inputs(model, cfg, dataroot, split: str) -> dict:
     """Every valid frame of `split` in scene order -> {"bev": (N, C, Hb, Wb) fp16, "seg": (N, 6, Hb, Wb) bool}."""
     seen: dict = {}
@@ -74,7 +73,8 @@ def train_epoch(head, opt, data: dict, cfg, batch: int, gen: torch.Generator) ->
     for i in range(0, len(order), batch):
         idx = order[i:i + batch]
         logits = head(data["bev"][idx].float())                                  # (b, 6, Hb, Wb)
-        loss = cfg.loss.seg * segmentation_loss(logits, data["seg"][idx], torch.ones(len(idx), dtype=torch.bool))
+        valid = torch.ones(len(idx), dtype=torch.bool)
+        loss = cfg.loss.seg * segmentation_loss(logits, data["seg"][idx], valid, cfg.loss.seg_pos_weight)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(head.parameters(), cfg.train.grad_clip)
@@ -113,7 +113,6 @@ def main() -> None:
     for kv in args.sets:   # the BEVs are extracted once, before the overrides apply
         if "=" not in kv or not kv.split("=", 1)[0].startswith("loss."):
             ap.error(f"--set {kv}: only loss.* keys change the probe (key=value)")
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     ckpt = load_checkpoint(args.checkpoint)
     cfg = config_from_dict(ckpt["config"])
     model = build_model(cfg)

@@ -108,6 +108,7 @@ class LossConfig:
     det_heatmap: float = 1.0
     det_2d: float = 0.0             # perspective (image-plane) heatmap auxiliary, not in the paper (perspective_head.py)
     seg: float = 1.0
+    seg_pos_weight: tuple[float, ...] = (1.0,) * 6  # BCE weight of the positive cells, per SEG_CLASSES entry
     map: float = 0.5
     motion: float = 0.5
     plan: float = 1.0
@@ -278,6 +279,9 @@ def _parse_overrides(overrides: list[str] | dict[str, Any] | None) -> list[tuple
 
 def validate(cfg: Config) -> None:
     """Values that would fail later, reported now with the fix."""
+    if len(cfg.loss.seg_pos_weight) != len(SEG_CLASSES) or min(cfg.loss.seg_pos_weight) <= 0:
+        raise ConfigError(f"loss.seg_pos_weight must be {len(SEG_CLASSES)} positive weights, one per class of "
+                          f"{', '.join(SEG_CLASSES)} (got {cfg.loss.seg_pos_weight})")
     total = sum(cfg.rca.alphas)
     if len(cfg.rca.alphas) != 5 or abs(total - 1.0) > 1e-6:
         raise ConfigError(f"rca.alphas must be five weights summing to 1 (got {cfg.rca.alphas}, sum {total:.4f})")

@@ -24,6 +24,7 @@ def test_overrides_are_typed():
     (["rca.tau"], "must look like key=value"),
     (["rca.tau=abc"], "needs a value like"),
     (["rca.alphas=0.5,0.5,0.5,0.5,0.5"], "summing to 1"),
+    (["loss.seg_pos_weight=1,2"], "6 positive weights, one per class"),
 ])
 def test_bad_overrides_name_the_problem(bad, needle):
     with pytest.raises(ConfigError, match=needle):

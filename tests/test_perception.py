@@ -16,7 +16,7 @@ from rctad.model.bev_encoder import SpatialCrossAttention, reference_points_to_p
 from rctad.model.det_head import INVALID_LOGIT, DetSegHead, decode_boxes, encode_boxes
 from rctad.model.matcher import match_detections, polyline_orders
 from rctad.model.perception import Perception
-from rctad.model.perception_loss import perception_loss
+from rctad.model.perception_loss import perception_loss, segmentation_loss
 
 HW = (64, 176)
 CAM_YAWS = (0.0, -0.96, -1.92, math.pi, 1.92, 0.96)  # CAMERAS order, radians about ego +z
@@ -133,6 +133,19 @@ def test_padded_slot_adds_no_loss():
         batch["seg"][1] = 1 - batch["seg"][1]
         b = model.loss(out, batch)
     assert all(torch.allclose(a[k], b[k]) for k in a)
+
+
+def test_seg_pos_weight_scales_the_bce_of_positive_cells_of_its_class_only():
+    torch.manual_seed(0)
+    logits = torch.randn(2, 6, 4, 4)
+    gt = torch.rand(2, 6, 4, 4) > 0.7
+    valid = torch.tensor([True, True])
+    base = segmentation_loss(logits, gt, valid)
+    assert torch.allclose(segmentation_loss(logits, gt, valid, (1.0,) * 6), base)
+    heavier = segmentation_loss(logits, gt, valid, (1.0,) * 5 + (3.0,))
+    pos_bce = F.binary_cross_entropy_with_logits(logits[:, 5], gt[:, 5].float(), reduction="none")[gt[:, 5]]
+    expected = base + 2.0 * pos_bce.sum() / logits.numel()   # BCE mean over the 2 x 6 x 4 x 4 elements
+    assert torch.allclose(heavier, expected, atol=1e-6)
 
 
 def test_box_code_round_trip():

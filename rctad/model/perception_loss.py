@@ -7,7 +7,8 @@ at least one lidar or radar point); segmentation and map targets are the rasteri
   only where `vel_valid`), normalised by the number of GT boxes.
 - det_heatmap: CenterNet penalty-reduced focal loss on Gaussian class heatmaps around GT centres, plus
   L1 on the dense box code at each GT centre cell (the auxiliary dense branch that seeds the queries).
-- seg: per-class BCE + soft dice on the Eq. 14 output, the dice per sample (mean over valid slots).
+- seg: per-class BCE (positive cells weighted by `loss.seg_pos_weight`, 1 by default) + soft dice on the
+  Eq. 14 output, the dice per sample (mean over valid slots).
 - map: Hungarian matching with permutation-invariant polyline L1 (normalised coordinates), focal class loss.
 Padded batch slots (`valid` False) contribute nothing. Every count normaliser (GT boxes, heatmap peaks,
 centre cells, valid slots, polylines) is the global one of `loss_norm.global_count`, so that DDP over
@@ -142,16 +143,19 @@ def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, cfg
     return total / global_count(count, dense.device)
 
 
-def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Per-class BCE (mean over elements) + soft dice (per valid slot and class, mean over classes, then
-    over the valid slots of the global batch) over (B, 6, Hb, Wb), valid slots only.
+def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor,
+                      pos_weight: tuple[float, ...] | None = None) -> torch.Tensor:
+    """Per-class BCE (mean over elements; positive cells of class c weighted by pos_weight[c]) + soft
+    dice (per valid slot and class, mean over classes, then over the valid slots of the global batch)
+    over (B, 6, Hb, Wb), valid slots only.
 
     The dice is per sample, not over the batch: a dice of batch sums does not decompose over ranks.
     """
     logits, gt = logits[valid], gt[valid].to(logits.dtype)                   # (V, 6, Hb, Wb)
     n_slots = global_count(logits.shape[0], logits.device)
     per_slot = logits[0].numel() if logits.shape[0] else 1
-    bce = F.binary_cross_entropy_with_logits(logits, gt, reduction="sum") / (n_slots * per_slot)
+    pw = None if pos_weight is None else logits.new_tensor(pos_weight).view(-1, 1, 1)   # (6, 1, 1)
+    bce = F.binary_cross_entropy_with_logits(logits, gt, reduction="sum", pos_weight=pw) / (n_slots * per_slot)
     p = logits.sigmoid()
     inter = (p * gt).sum(dim=(2, 3))                                         # (V, 6)
     dice = 1 - (2 * inter + 1) / (p.sum(dim=(2, 3)) + gt.sum(dim=(2, 3)) + 1)  # (V, 6)
@@ -193,7 +197,7 @@ def perception_loss(out: dict, targets: list[dict], seg_gt: torch.Tensor, cfg,
     heat_gt, centres = heatmap_targets(det_gt, cfg, dev)
     parts["heatmap"] = heatmap_focal(out["heatmap"][valid], heat_gt[valid])
     parts["dense_box"] = dense_box_loss(out["dense_boxes"], det_gt, centres, valid, cfg)
-    parts["seg_bce_dice"] = segmentation_loss(out["seg_logits"], seg_gt.to(dev), valid)
+    parts["seg_bce_dice"] = segmentation_loss(out["seg_logits"], seg_gt.to(dev), valid, cfg.loss.seg_pos_weight)
     if "map_logits" in out:
         parts.update(map_loss(out, targets, valid, cfg))
     lw = cfg.loss
