@@ -43,6 +43,8 @@ def test_run_directory_has_every_file_and_protocol(eval_run):
         assert m[task] is not None and m[task]["protocol"], task
     assert m["planning"]["protocol"].startswith("VAD") and "uniad" in m["planning"]
     assert m["planning"]["planner_inputs"]
+    bands = m["segmentation"]["by_range"]["bands"]
+    assert list(bands)[0].startswith("0-") and all(set(b) == {"IoU", "mIoU"} for b in bands.values())
     rows = (eval_run / "reliability.csv").read_text().splitlines()
     assert rows[0].startswith("scene,frame,timestamp,sample_token") and len(rows) == 1 + 8  # 8 val samples
 

@@ -37,7 +37,7 @@ def format_metrics(m: dict) -> str:
     lines = [
         f"detection  mAP {_f(_get(m, 'detection', 'mAP'))}  NDS {_f(_get(m, 'detection', 'NDS'))}   [{_get(m, 'detection', 'protocol') or '-'}]",
         f"tracking   AMOTA {_f(_get(m, 'tracking', 'AMOTA'))}  AMOTP {_f(_get(m, 'tracking', 'AMOTP'))}  IDS {_get(m, 'tracking', 'IDS') if _get(m, 'tracking', 'IDS') is not None else '-'}",
-        f"segment.   mIoU {_f(_get(m, 'segmentation', 'mIoU'))}",
+        f"segment.   mIoU {_f(_get(m, 'segmentation', 'mIoU'))}" + _by_range(m),
         f"mapping    mAP {_f(_get(m, 'mapping', 'mAP'))}",
         f"motion     car minADE {_f(_get(m, 'motion', 'car', 'minADE'))}  ped minADE {_f(_get(m, 'motion', 'pedestrian', 'minADE'))}",
         f"planning   L2 avg {_f(_get(plan, 'L2', 'avg'))} m  collision avg {_f(_get(plan, 'collision', 'avg'), 2)} %   [{plan.get('protocol', '-')}]"
@@ -45,6 +45,13 @@ def format_metrics(m: dict) -> str:
         f"RCA        mean R {_f(_get(m, 'reliability', 'mean_R'))}  mean iters {_f(_get(m, 'reliability', 'mean_iters'), 2)}  routes {_get(m, 'reliability', 'routes') or {}}",
     ]
     return "\n".join(lines)
+
+
+def _by_range(m: dict) -> str:
+    """'  (by range: 0-15 m 0.552, ...)' from the segmentation breakdown, or '' without one."""
+    bands = _get(m, "segmentation", "by_range", "bands") or {}
+    parts = [f"{name} {_f(band.get('mIoU'))}" for name, band in bands.items()]
+    return f"  (by range: {', '.join(parts)})" if parts else ""
 
 
 def format_robustness(r: dict) -> str:
