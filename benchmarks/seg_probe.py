@@ -1,19 +1,21 @@
 """Is BEV segmentation limited by the Eq. 14 head or by the BEV it reads? The head trained alone on frozen BEV.
 
     python benchmarks/seg_probe.py --checkpoint runs/x/stage1.pt --epochs 8 [--cache /tmp/bev.pt] \
-        [--from-checkpoint] [--lr 1e-3] [--batch 4] [--set loss.seg_pos_weight=...]
+        [--from-checkpoint | --head-convs 3] [--lr 1e-3] [--batch 4] [--set loss.seg_pos_weight=...]
 
 The checkpoint's model (backbone, BEV encoder, RCA) runs once over the training and the val split in scene
 order, in eval mode, and the BEV that the Detection and Segmentation Head reads is kept for every valid
-frame with its GT masks (`--cache` keeps them on disk for the next probe of the same checkpoint). A new
-Eq. 14 head (or the checkpoint's own with --from-checkpoint) is then trained on the training BEVs alone,
+frame with its GT masks (`--cache` keeps them on disk for the next probe of the same checkpoint file). A
+new Eq. 14 head (the checkpoint's own with --from-checkpoint; with --head-convs K > 1, K - 1 more
+Conv3x3-BN-ReLU blocks in front of it, a wider receptive field than the paper's head) is then trained on the training BEVs alone,
 frames shuffled, AdamW on the stage-1 segmentation loss (rctad.model.perception_loss.segmentation_loss).
 After every epoch it is scored on val with the Table IV protocol (sigmoid > 0.5, IoU accumulated over the
 split), the whole grid and per range band.
 
 Joint training spends about one step per second on the whole model at 2 cores; this trains the head alone
-in about a minute per epoch, so a head that has not had the steps is told apart from a BEV that does not
-hold the classes (the probe's mIoU is what Eq. 14 can read from this BEV, not a trained model's score).
+in 15-25 s per epoch of 320 frames at 100 x 100 (2 cores), so a head that has not had the steps is told
+apart from a BEV that does not hold the classes (the probe's mIoU is what the head can read from this
+BEV, not a trained model's score).
 """
 from __future__ import annotations
 
@@ -43,19 +45,22 @@ def head_inputs(model, cfg, dataroot, split: str) -> dict:
 
     model.det_seg.forward = keep
     bevs, segs, state = [], [], model.init_state(1)
-    with torch.no_grad():
-        for batch in build_eval_stream(cfg, dataroot, split_records(cfg, dataroot, split)):
-            _, state = model(batch, state)
-            if bool(batch["valid"][0]):
-                bevs.append(seen["bev"][0].half())
-                segs.append(batch["seg"][0] > 0.5)
-    model.det_seg.forward = forward
+    try:
+        with torch.no_grad():
+            for batch in build_eval_stream(cfg, dataroot, split_records(cfg, dataroot, split)):
+                _, state = model(batch, state)
+                if bool(batch["valid"][0]):
+                    bevs.append(seen["bev"][0].half())
+                    segs.append(batch["seg"][0] > 0.5)
+    finally:
+        del model.det_seg.forward   # back to the class's method
     return {"bev": torch.stack(bevs), "seg": torch.stack(segs)}
 
 
 def cached_inputs(args, model, cfg, dataroot) -> dict:
-    """{"train": ..., "val": ...} from --cache when it was written for this checkpoint, else computed."""
-    key = str(Path(args.checkpoint).resolve())
+    """{"train": ..., "val": ...} from --cache when it was written for this checkpoint file, else computed."""
+    stat = Path(args.checkpoint).stat()
+    key = f"{Path(args.checkpoint).resolve()} {stat.st_size} {stat.st_mtime_ns}"
     if args.cache and Path(args.cache).exists():
         data = torch.load(args.cache, weights_only=True)
         if data.get("checkpoint") == key:
@@ -95,9 +100,18 @@ def score(head, data: dict, grid) -> dict:
 
 def line(res: dict) -> str:
     """'mIoU m (class IoUs) | band mIoU ...' in fractions."""
-    ious = " ".join(f"{res['IoU'][c]:.2f}" if res["IoU"][c] is not None else "-" for c in SEG_CLASSES)
-    bands = " ".join(f"{name} {b['mIoU']:.3f}" for name, b in res.get("by_range", {}).get("bands", {}).items())
-    return f"mIoU {res['mIoU']:.3f} ({ious}) | {bands}"
+    def f(v, digits=3):
+        return "-" if v is None else f"{v:.{digits}f}"
+    ious = " ".join(f(res["IoU"][c], 2) for c in SEG_CLASSES)
+    bands = " ".join(f"{name} {f(b['mIoU'])}" for name, b in res.get("by_range", {}).get("bands", {}).items())
+    return f"mIoU {f(res['mIoU'])} ({ious}) | {bands}"
+
+
+def probe_head(dim: int, convs: int) -> torch.nn.Sequential:
+    """Eq. 14 (convs = 1), or convs - 1 Conv3x3-BN-ReLU blocks in front of it."""
+    extra = [m for _ in range(convs - 1) for m in (torch.nn.Conv2d(dim, dim, 3, padding=1, bias=False),
+                                                  torch.nn.BatchNorm2d(dim), torch.nn.ReLU(inplace=True))]
+    return torch.nn.Sequential(*extra, *segmentation_head(dim))
 
 
 def main() -> None:
@@ -108,8 +122,11 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--cache", default="", help="file that keeps the extracted BEVs between probes")
     ap.add_argument("--from-checkpoint", action="store_true", help="start from the checkpoint's Eq. 14 head")
+    ap.add_argument("--head-convs", type=int, default=1, help="3x3 conv blocks of the probed head (1: Eq. 14)")
     ap.add_argument("--set", action="append", default=[], dest="sets", help="loss.* key=value")
     args = ap.parse_args()
+    if args.head_convs < 1 or (args.from_checkpoint and args.head_convs != 1):
+        ap.error("--head-convs must be >= 1, and 1 with --from-checkpoint (the checkpoint's head is Eq. 14)")
     for kv in args.sets:   # the BEVs are extracted once, before the overrides apply
         if "=" not in kv or not kv.split("=", 1)[0].startswith("loss."):
             ap.error(f"--set {kv}: only loss.* keys change the probe (key=value)")
@@ -126,7 +143,7 @@ def main() -> None:
     validate(cfg)
     grid = bev_grid(cfg)
     torch.manual_seed(cfg.train.seed)
-    head = segmentation_head(cfg.model.embed)
+    head = probe_head(cfg.model.embed, args.head_convs)
     if args.from_checkpoint:
         head.load_state_dict(model.det_seg.seg_head.state_dict())
     opt = torch.optim.AdamW(head.parameters(), lr=args.lr, weight_decay=cfg.train.weight_decay)

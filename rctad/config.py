@@ -11,6 +11,7 @@ naming the key and the valid ones, so a typo never silently does nothing.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -108,7 +109,7 @@ class LossConfig:
     det_heatmap: float = 1.0
     det_2d: float = 0.0             # perspective (image-plane) heatmap auxiliary, not in the paper (perspective_head.py)
     seg: float = 1.0
-    seg_pos_weight: tuple[float, ...] = (1.0,) * 6  # BCE weight of the positive cells, per SEG_CLASSES entry
+    seg_pos_weight: tuple[float, ...] = (1.0,) * len(SEG_CLASSES)  # BCE weight of the positive cells, per SEG_CLASSES entry
     map: float = 0.5
     motion: float = 0.5
     plan: float = 1.0
@@ -279,7 +280,8 @@ def _parse_overrides(overrides: list[str] | dict[str, Any] | None) -> list[tuple
 
 def validate(cfg: Config) -> None:
     """Values that would fail later, reported now with the fix."""
-    if len(cfg.loss.seg_pos_weight) != len(SEG_CLASSES) or min(cfg.loss.seg_pos_weight) <= 0:
+    weights = cfg.loss.seg_pos_weight
+    if len(weights) != len(SEG_CLASSES) or not all(math.isfinite(w) and w > 0 for w in weights):
         raise ConfigError(f"loss.seg_pos_weight must be {len(SEG_CLASSES)} positive weights, one per class of "
                           f"{', '.join(SEG_CLASSES)} (got {cfg.loss.seg_pos_weight})")
     total = sum(cfg.rca.alphas)

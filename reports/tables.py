@@ -82,29 +82,43 @@ def segmentation_table(runs: list[Run]) -> pd.DataFrame:
     return finish(rows, ["Method", "Backbone", "Input Size"] + cols, title="Table IV: BEV segmentation",
                   caption="mIoU ↑ and per-class IoU ↑, in %.",
                   formats=_fmt(cols, ".1f"), runs=runs, sections=("segmentation",),
-                  notes=notes + grouped(grids) + miss.notes())
+                  notes=notes + grouped(grids))
+
+
+def _percent(v) -> float | None:
+    """A fraction as %, None where it is undefined (no GT and no prediction in the band)."""
+    return None if v is None else 100 * float(v)
 
 
 def segmentation_range_table(runs: list[Run]) -> pd.DataFrame | None:
     """Beside Table IV (not in the paper): mIoU (%) and the IoU (%) of each class per range band
-    (rctad.evaluation.segmentation, square rings of max(|x|, |y|)); None when no run has the breakdown."""
-    runs = [r for r in runs if dig(r.metrics, "segmentation", "by_range", "bands")]
-    if not runs:
+    (rctad.evaluation.segmentation, square rings of max(|x|, |y|)); each run shows its own bands.
+    None when no run has the breakdown."""
+    with_bands = [r for r in runs if dig(r.metrics, "segmentation", "by_range", "bands")]
+    if not with_bands:
         return None
-    miss, rows = Missing(), []
-    bands = list(runs[0].metrics["segmentation"]["by_range"]["bands"])
-    for run in runs:
-        for band in bands:
-            row = {**head(run), "Range": band,
-                   "mIoU": miss.value(run, "segmentation", "by_range", "bands", band, "mIoU", scale=100)}
-            row.update({SEG_LABELS[c]: miss.value(run, "segmentation", "by_range", "bands", band, "IoU", c, scale=100)
-                        for c in SEG_CLASSES})
+    left = [r.label for r in runs if r not in with_bands and not r.missing and dig(r.metrics, "segmentation")]
+    notes = [f"left out (metrics.json without a range breakdown; `rctad score` rewrites it): {', '.join(left)}"] if left else []
+    rows, grids = [], {}
+    for run in with_bands:
+        seg = run.metrics["segmentation"]
+        for band, block in seg["by_range"]["bands"].items():
+            row = {**head(run), "Range": band, "mIoU": _percent(block.get("mIoU"))}
+            row.update({SEG_LABELS[c]: _percent(dig(block, "IoU", c)) for c in SEG_CLASSES})
             rows.append(row)
+        if seg.get("grid"):
+            grids.setdefault(f"BEV grid {_grid_text(seg['grid'])}", []).append(run.label)
     cols = ["mIoU"] + [SEG_LABELS[c] for c in SEG_CLASSES]
     return finish(rows, ["Method", "Backbone", "Range"] + cols, title="Table IV by range (not in the paper)",
                   caption="mIoU ↑ and per-class IoU ↑ in %, over the cells whose centre lies in the band "
-                          "(distance max(|x|, |y|) from the ego).",
-                  formats=_fmt(cols, ".1f"), runs=runs, sections=("segmentation",), notes=miss.notes())
+                          "(distance max(|x|, |y|) from the ego; a class without GT or prediction in a band shows -).",
+                  formats=_fmt(cols, ".1f"), runs=with_bands, sections=("segmentation",),
+                  notes=notes + grouped(grids))
+
+
+def _percent(v) -> float | None:
+    """A fraction as %, None where it is undefined (no GT and no prediction in the band)."""
+    return None if v is None else 100 * float(v)
 
 
 def _grid_text(grid) -> str:

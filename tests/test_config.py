@@ -25,6 +25,8 @@ def test_overrides_are_typed():
     (["rca.tau=abc"], "needs a value like"),
     (["rca.alphas=0.5,0.5,0.5,0.5,0.5"], "summing to 1"),
     (["loss.seg_pos_weight=1,2"], "6 positive weights, one per class"),
+    (["loss.seg_pos_weight=1,1,1,1,1,0"], "6 positive weights, one per class"),
+    (["loss.seg_pos_weight=1,1,1,1,1,nan"], "6 positive weights, one per class"),
 ])
 def test_bad_overrides_name_the_problem(bad, needle):
     with pytest.raises(ConfigError, match=needle):
@@ -51,6 +53,8 @@ def test_stored_config_without_a_newer_key_keeps_the_behaviour_it_was_trained_wi
     assert config_from_dict(stored).planner.gnn_residual is True
     del stored["planner"]["gnn_residual"]          # a checkpoint written before the Eq. 10 residual
     assert config_from_dict(stored).planner.gnn_residual is False
+    del stored["loss"]["seg_pos_weight"]           # written before the key: its default is the old loss
+    assert config_from_dict(stored).loss.seg_pos_weight == (1.0,) * 6
 
 
 def test_toml_of_another_preset_is_refused(tmp_path):

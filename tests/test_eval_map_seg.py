@@ -105,3 +105,20 @@ def test_iou_by_range_splits_the_grid_into_square_rings():
     assert bands["30-40 m"]["IoU"]["drivable_area"] == 0.0
     assert bands["30-40 m"]["IoU"]["vehicle"] is None and bands["0-15 m"]["mIoU"] == 1.0
     assert res["IoU"]["drivable_area"] == pytest.approx(16 / 64)   # the bands partition the whole grid
+
+
+def test_range_bands_drop_edges_the_grid_does_not_reach():
+    assert range_bands(BevGrid(30.0, (10, 10)))[0] == ["0-15 m", "15-30 m"]
+    names, band = range_bands(BevGrid(16.0, (4, 4)))     # centres at 4 and 12 m: no cell at 15-16 m
+    assert names == ["0-16 m"] and (band == 0).all()
+
+
+def test_console_line_shows_mIoU_by_range():
+    from rctad.evaluation.summary import format_metrics
+    grid = BevGrid(40.0, (8, 8))
+    pred = np.zeros((1, len(SEG_CLASSES), 8, 8), bool)
+    pred[0, 0] = True
+    seg = evaluate_segmentation(pred, pred.copy(), grid).to_dict()
+    line = next(x for x in format_metrics({"segmentation": seg}).splitlines() if x.startswith("segment."))
+    assert "by range: 0-15 m 1.000, 15-30 m 1.000, 30-40 m 1.000" in line
+    assert "by range" not in format_metrics({"segmentation": {"mIoU": 0.5}})

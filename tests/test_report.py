@@ -147,6 +147,18 @@ def test_segmentation_by_range_follows_table_iv_with_values_from_metrics_json(re
     assert far[3] == f"{100 * m['30-51.2 m']['mIoU']:.1f}" and far[4] == f"{100 * m['30-51.2 m']['IoU']['drivable_area']:.1f}"
 
 
+def test_range_table_notes_runs_without_the_breakdown(tmp_path):
+    from rctad.reports.runs import read_run
+    from rctad.reports.tables import segmentation_range_table
+    old = rf.write_run(tmp_path / "old", "old", seed=3, drop=("segmentation.by_range",), predictions=False)
+    new = rf.write_run(tmp_path / "new", "new", seed=4, predictions=False)
+    runs = [read_run(p, []) for p in (old, new)]
+    df = segmentation_range_table(runs)
+    assert set(df["Method"]) == {"new"} and list(df["Range"]) == ["0-15 m", "15-30 m", "30-51.2 m"]
+    assert any("left out" in n and "old" in n for n in df.attrs["notes"])
+    assert segmentation_range_table(runs[:1]) is None
+
+
 def test_paper_rows_are_labelled_and_kept_apart(report):
     _, md = report
     for title in list(TITLES)[:10]:

@@ -29,12 +29,17 @@ RANGE_EDGES_M = (15.0, 30.0)  # inner edges of the range bands, metres of Chebys
 
 
 def range_bands(grid: BevGrid, edges: tuple[float, ...] = RANGE_EDGES_M) -> tuple[list[str], np.ndarray]:
-    """-> band names ("0-15 m", ...) and (H, W) band index of every cell (max(|x|, |y|) of its centre).
-    Edges at or beyond the grid's range are dropped, so every band holds cells."""
-    inner = [e for e in edges if 0 < e < grid.range]
+    """-> band names ("0-15 m", ...) and (H, W) band index of every cell (max(|x|, |y|) of its centre,
+    bands half-open [lo, hi)). Edges that would leave a band without cell centres are dropped, so every
+    band holds cells; the names are the edges, the cells are those whose centre falls between them."""
+    dist = np.abs(grid.cell_centers()).max(axis=-1)                          # (H, W)
+    inner: list[float] = []
+    for e in edges:
+        lo = inner[-1] if inner else 0.0
+        if ((dist >= lo) & (dist < e)).any() and (dist >= e).any():
+            inner.append(float(e))
     bounds = [0.0, *inner, float(grid.range)]
     names = [f"{lo:g}-{hi:g} m" for lo, hi in zip(bounds[:-1], bounds[1:])]
-    dist = np.abs(grid.cell_centers()).max(axis=-1)                          # (H, W)
     return names, np.searchsorted(np.asarray(inner), dist, side="right")
 
 

@@ -154,7 +154,7 @@ def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tenso
     logits, gt = logits[valid], gt[valid].to(logits.dtype)                   # (V, 6, Hb, Wb)
     n_slots = global_count(logits.shape[0], logits.device)
     per_slot = logits[0].numel() if logits.shape[0] else 1
-    pw = None if pos_weight is None else logits.new_tensor(pos_weight).view(-1, 1, 1)   # (6, 1, 1)
+    pw = None if pos_weight is None else torch.tensor(pos_weight, device=logits.device).view(-1, 1, 1)  # (6, 1, 1) fp32
     bce = F.binary_cross_entropy_with_logits(logits, gt, reduction="sum", pos_weight=pw) / (n_slots * per_slot)
     p = logits.sigmoid()
     inter = (p * gt).sum(dim=(2, 3))                                         # (V, 6)
