@@ -19,15 +19,15 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import torch
 
-from rctad.config import COMMANDS, config_from_dict, set_value, validate
-from rctad.model import build_model
+from rctad.config import COMMANDS, set_value, validate
+from rctad.evaluation.runner import load_model_for_eval
 from rctad.model.planner.planner import PlannerSlot, TemporalTrajectoryPlanner, constant_velocity_prior
 from rctad.model.planning_loss import planning_loss
 from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
-from rctad.train.checkpoint import load_checkpoint
 
 
 def planner_inputs(model, cfg, dataroot, split: str) -> list[dict]:
@@ -104,11 +104,7 @@ def main() -> None:
     for kv in args.sets:   # the perception features are extracted once, before the overrides apply
         if "=" not in kv or not kv.split("=", 1)[0].startswith(("planner.", "loss.")):
             ap.error(f"--set {kv}: only planner.* and loss.* keys change the probe (key=value)")
-    ckpt = load_checkpoint(args.checkpoint)
-    cfg = config_from_dict(ckpt["config"])
-    model = build_model(cfg)
-    model.load_state_dict(ckpt["model"])
-    model.eval()
+    model, cfg = load_model_for_eval(Path(args.checkpoint), [], torch.device("cpu"))
     dataroot = ensure_dataroot(cfg.data)
     train_frames = planner_inputs(model, cfg, dataroot, cfg.data.train_split)
     val_frames = planner_inputs(model, cfg, dataroot, cfg.data.val_split)
@@ -119,7 +115,7 @@ def main() -> None:
     torch.manual_seed(cfg.train.seed)
     planner = TemporalTrajectoryPlanner(cfg)
     if not args.fresh:
-        planner.load_state_dict({k[len("planner."):]: v for k, v in ckpt["model"].items() if k.startswith("planner.")})
+        planner.load_state_dict(model.planner.state_dict())
     opt = torch.optim.AdamW(planner.parameters(), lr=args.lr, weight_decay=cfg.train.weight_decay)
     print(f"{len(train_frames)} training / {len(val_frames)} val frames; ADE (m) chosen / oracle / CV")
     print("val before:", summary(play(planner, val_frames, cfg)[0]), flush=True)

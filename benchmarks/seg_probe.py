@@ -25,13 +25,13 @@ from pathlib import Path
 
 import torch
 
-from rctad.config import SEG_CLASSES, config_from_dict, set_value, validate
+from rctad.config import SEG_CLASSES, set_value, validate
+from rctad.evaluation.runner import load_model_for_eval
 from rctad.evaluation.segmentation import SegmentationAccumulator
-from rctad.model import build_model
 from rctad.model.det_head import segmentation_head
 from rctad.model.perception_loss import segmentation_loss
 from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
-from rctad.train.checkpoint import atomic_save, load_checkpoint
+from rctad.train.checkpoint import atomic_save
 
 
 def head_inputs(model, cfg, dataroot, split: str) -> dict:
@@ -130,11 +130,7 @@ def main() -> None:
     for kv in args.sets:   # the BEVs are extracted once, before the overrides apply
         if "=" not in kv or not kv.split("=", 1)[0].startswith("loss."):
             ap.error(f"--set {kv}: only loss.* keys change the probe (key=value)")
-    ckpt = load_checkpoint(args.checkpoint)
-    cfg = config_from_dict(ckpt["config"])
-    model = build_model(cfg)
-    model.load_state_dict(ckpt["model"])
-    model.eval()
+    model, cfg = load_model_for_eval(Path(args.checkpoint), [], torch.device("cpu"))
     if model.det_seg is None:
         ap.error(f"{args.checkpoint}: this model has no Detection and Segmentation Head (model.det_seg_head=false)")
     data = cached_inputs(args, model, cfg, ensure_dataroot(cfg.data))
