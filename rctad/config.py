@@ -63,6 +63,7 @@ class ModelConfig:
     norm_eval: bool = False         # BatchNorm uses running statistics while training (frozen BN)
     embed: int = 128                # C: BEV and query embedding width
     fpn_levels: int = 1             # how many FPN outputs the BEV encoder samples
+    feature_stride: int = 8         # finest FPN level the encoder samples: 8 (ResNet layer2 on) or 4 (layer1 on)
     bev_heights: tuple[float, ...] = (0.0, 0.9, 1.8)  # pillar reference heights (m, ego z: ground, mid, roof)
     encoder_layers: int = 1
     encoder_points: int = 4         # deformable sampling offsets per reference point
@@ -132,7 +133,8 @@ class TrainConfig:
     stage1_steps: int = 300
     stage2_steps: int = 300
     time_budget_s: float = 0.0      # 0: no budget
-    amp: bool = True                # on CUDA only (bf16 where supported)
+    amp: bool = True                # on CUDA (bf16 where supported, else fp16)
+    amp_cpu: bool = False           # bf16 autocast on CPU too (fast where the CPU has AVX512-BF16 / AMX)
     ckpt_every: int = 100
     init_from: str = ""             # weights to start from (e.g. a stage1.pt for `--stage 2`); not a resume
     snapshot_every: int = 0         # >0: also keep the weights every N steps as snapshots/stage{s}_step{N}.pt
@@ -162,6 +164,16 @@ _PRESETS: dict[str, dict[str, Any]] = {
         "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
         "loss.det_2d": 1.0,
         "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 430.0,
+    },
+    # tiny-synth: the recipe of the shipped `tiny-synth` model (README "Learning budget"): tiny on a
+    # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features, bf16 on
+    # CPU, pedestrian cells weighted in the Eq. 14 BCE, and a 150-minute two-stage schedule.
+    "tiny-synth": {
+        "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
+        "loss.det_2d": 1.0, "loss.seg_pos_weight": (1.0, 1.0, 1.0, 1.0, 1.0, 100.0),
+        "data.bev_hw": (100, 100), "model.feature_stride": 4, "train.amp_cpu": True,
+        "train.stage1_steps": 5000, "train.stage2_steps": 2000, "train.time_budget_s": 9000.0,
+        "train.snapshot_every": 1000,
     },
     "t": {
         "data.image_hw": (256, 704), "data.bev_hw": (100, 100),
@@ -291,6 +303,8 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"rca.tau must lie in [0, 1], got {cfg.rca.tau}")
     if cfg.model.backbone_depth not in (18, 34, 50, 101):
         raise ConfigError(f"model.backbone_depth must be 18, 34, 50 or 101, got {cfg.model.backbone_depth}")
+    if cfg.model.feature_stride not in (4, 8):
+        raise ConfigError(f"model.feature_stride must be 4 or 8, got {cfg.model.feature_stride}")
     if cfg.train.stage not in (0, 1, 2):
         raise ConfigError(f"train.stage must be 0 (both), 1 or 2, got {cfg.train.stage}")
 

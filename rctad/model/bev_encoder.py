@@ -174,7 +174,8 @@ class BevEncoder(nn.Module):
         m = cfg.model
         self.dim, self.hw = m.embed, tuple(cfg.data.bev_hw)
         frozen_bn = bool(getattr(m, "norm_eval", False))
-        self.backbone = ResNet(m.backbone_depth, out_indices=(1, 2, 3), frozen_bn=frozen_bn)
+        out_indices = (0, 1, 2, 3) if m.feature_stride == 4 else (1, 2, 3)      # finest level: stride 4 or 8
+        self.backbone = ResNet(m.backbone_depth, out_indices=out_indices, frozen_bn=frozen_bn)
         if m.pretrained:
             load_torchvision_weights(self.backbone, m.pretrained)
         self.neck = FPN(self.backbone.out_channels, m.embed, num_outs=m.fpn_levels)

@@ -112,8 +112,10 @@ def heatmap_targets(targets: list[dict], cfg, device) -> tuple[torch.Tensor, lis
 
 
 def heatmap_focal(logits: torch.Tensor, gt: torch.Tensor, alpha: float = 2.0, beta: float = 4.0) -> torch.Tensor:
-    """CenterNet penalty-reduced focal loss, normalised by the global number of peaks (cells with gt == 1)."""
-    p = logits.sigmoid().clamp(1e-4, 1 - 1e-4)
+    """CenterNet penalty-reduced focal loss, normalised by the global number of peaks (cells with gt == 1).
+    In fp32 whatever the autocast dtype: in bf16 / fp16, 1 - 1e-4 rounds to 1 and log(1 - p) to -inf."""
+    p = logits.float().sigmoid().clamp(1e-4, 1 - 1e-4)
+    gt = gt.float()
     pos = gt.eq(1).to(p.dtype)
     pos_loss = -(p.log() * (1 - p) ** alpha * pos).sum()
     neg_loss = -((1 - p).log() * p ** alpha * (1 - gt) ** beta * (1 - pos)).sum()

@@ -233,6 +233,10 @@ def _wrap(model, info: DistInfo):
 
 
 def _amp_settings(cfg: Config, device: torch.device):
+    """(autocast on?, dtype): bf16 (fp16 where unsupported) on CUDA under train.amp; bf16 on CPU
+    under train.amp_cpu."""
+    if device.type == "cpu" and cfg.train.amp_cpu:
+        return True, torch.bfloat16
     if not (cfg.train.amp and device.type == "cuda"):
         return False, torch.float32
     return True, (torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16)
