@@ -20,6 +20,7 @@ import torch
 
 from rctad.config import build_config
 from rctad.model.perception import Perception
+from rctad.model.params import model_params
 
 PAPER = {"params_M": 99.56, "GFLOPs": 379.0}
 CAM_YAWS = (0.0, -0.96, -1.92, math.pi, 1.92, 0.96)
@@ -84,7 +85,7 @@ def count_gflops(model: Perception, batch: dict) -> dict[str, float]:
 def preset_cost(preset: str) -> None:
     torch.manual_seed(0)
     cfg = build_config(preset)
-    model = Perception(cfg).eval()
+    model = Perception(model_params(cfg)).eval()
     params = parameter_table(model)
     t0 = time.perf_counter()
     flops = count_gflops(model, make_batch(cfg, 1, "cpu"))
@@ -110,7 +111,7 @@ def timed(fn, warmup: int, iters: int, sync=lambda: None) -> float:
 def tiny_speed(iters: int) -> None:
     torch.manual_seed(0)
     cfg = build_config("tiny")
-    model = Perception(cfg)
+    model = Perception(model_params(cfg))
     batch1 = make_batch(cfg, 1, "cpu")
     model.eval()
     with torch.no_grad():
@@ -136,7 +137,7 @@ def gpu_amp(preset: str, iters: int) -> None:
     dev = torch.device("cuda")
     torch.manual_seed(0)
     cfg = build_config(preset)
-    model = Perception(cfg).to(dev).train()
+    model = Perception(model_params(cfg)).to(dev).train()
     batch = make_batch(cfg, 1, dev)
     dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
 

@@ -12,13 +12,14 @@ from test_perception import HW, random_batch, rig, tiny_cfg, track_inputs  # noq
 
 from rctad.model.det_head import DetSegHead, encode_boxes  # noqa: E402
 from rctad.model.perception import Perception  # noqa: E402
+from rctad.model.params import det_params, model_params
 
 
 def test_detection_loss_ignores_boxes_out_of_range_or_unseen():
     """det_targets.py: a box beyond the BEV square or with no lidar/radar point is not a target."""
     torch.manual_seed(0)
     cfg = tiny_cfg()
-    model = Perception(cfg).eval()
+    model = Perception(model_params(cfg)).eval()
     batch = random_batch(cfg)
     for t in batch["targets"]:
         t["num_pts"] = torch.tensor([10, 5])
@@ -58,7 +59,7 @@ def test_perspective_targets_peak_where_the_centre_projects():
 def test_perspective_head_trains_only():
     torch.manual_seed(0)
     cfg = tiny_cfg(**{"loss.det_2d": 1.0})
-    model = Perception(cfg).train()
+    model = Perception(model_params(cfg)).train()
     batch = random_batch(cfg)
     out = model(batch)
     assert out["heatmap_2d"].shape[:3] == (2, 6, 10)
@@ -67,7 +68,7 @@ def test_perspective_head_trains_only():
     losses["total"].backward()
     assert model.perspective.net[0].weight.grad.abs().sum() > 0
     assert "heatmap_2d" not in model.eval()(batch)
-    assert Perception(tiny_cfg(**{"loss.det_2d": 0.0})).perspective is None
+    assert Perception(model_params(tiny_cfg(**{"loss.det_2d": 0.0}))).perspective is None
 
 
 def test_decoder_starts_from_the_dense_branch():
@@ -75,7 +76,7 @@ def test_decoder_starts_from_the_dense_branch():
     heatmap at the seed cells and its box codes the dense codes there (a track's own box for a track)."""
     torch.manual_seed(0)
     cfg = tiny_cfg()
-    head = DetSegHead(cfg).eval()
+    head = DetSegHead(det_params(cfg)).eval()
     with torch.no_grad():
         for lin in [*head.cls_heads, *(r[-1] for r in head.reg_heads)]:
             lin.weight.zero_()

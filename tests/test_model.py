@@ -164,11 +164,12 @@ def test_det_seg_head_off_outputs_and_loss():
 
 
 def test_stage_one_is_perception_only():
-    cfg = tiny_cfg(**{"train.stage": 1})
+    cfg = tiny_cfg()
     torch.manual_seed(0)
     model = build_model(cfg).train()
+    model.set_stage(1)
     outs, _ = run_frames(model, cfg, frames=1)
-    losses = model.loss(outs[0][1], outs[0][0])
+    losses = model.loss(outs[0][1], outs[0][0], stage=1)
     assert "plan" not in losses and "motion" not in losses and "det" in losses
 
 

@@ -17,6 +17,7 @@ from rctad.model.det_head import INVALID_LOGIT, DetSegHead, decode_boxes, encode
 from rctad.model.matcher import match_detections, polyline_orders
 from rctad.model.perception import Perception
 from rctad.model.perception_loss import perception_loss, segmentation_loss
+from rctad.model.params import det_params, loss_params, model_params
 
 HW = (64, 176)
 CAM_YAWS = (0.0, -0.96, -1.92, math.pi, 1.92, 0.96)  # CAMERAS order, radians about ego +z
@@ -80,7 +81,7 @@ def track_inputs(cfg, b: int):
 def model_and_out():
     torch.manual_seed(0)
     cfg = tiny_cfg()
-    model = Perception(cfg).train()
+    model = Perception(model_params(cfg)).train()
     batch = random_batch(cfg)
     out = model(batch, *track_inputs(cfg, 2))
     losses = model.loss(out, batch)
@@ -123,7 +124,7 @@ def test_losses_finite_and_every_parameter_gets_a_gradient(model_and_out):
 def test_padded_slot_adds_no_loss():
     torch.manual_seed(0)
     cfg = tiny_cfg()
-    model = Perception(cfg).eval()
+    model = Perception(model_params(cfg)).eval()
     batch = random_batch(cfg)
     batch["valid"] = torch.tensor([True, False])
     with torch.no_grad():
@@ -193,7 +194,7 @@ def test_map_loss_ignores_point_order():
                "seg_logits": torch.zeros(1, 6, 16, 16), "map_logits": torch.zeros(1, 1, 3), "map_points_norm": norm}
         tg = [{"boxes": torch.zeros(0, 9), "labels": torch.zeros(0, dtype=torch.long),
                "map_labels": torch.tensor([1]), "map_points": line[None]}]
-        return perception_loss(out, tg, torch.zeros(1, 6, 16, 16), cfg)["map_pts"]
+        return perception_loss(out, tg, torch.zeros(1, 6, 16, 16), loss_params(cfg))["map_pts"]
     assert loss_for(line) < 1e-6 and loss_for(line.flip(0)) < 1e-6
     assert loss_for(line + torch.tensor([0.0, 3.0])) > 0.1
 
@@ -363,7 +364,7 @@ def test_forward_backward_on_synthetic_batch(small_dataroot):
     ds = FrameDataset(records, small_dataroot, cfg.data.image_hw, decode_threads=1)
     batch = collate([ds[0], ds[1]])
     torch.manual_seed(0)
-    model = Perception(cfg).train()
+    model = Perception(model_params(cfg)).train()
     out = model(batch)
     losses = model.loss(out, batch)
     losses["total"].backward()
@@ -374,7 +375,7 @@ def test_forward_backward_on_synthetic_batch(small_dataroot):
 
 def test_det_head_without_tracks():
     cfg = tiny_cfg()
-    head = DetSegHead(cfg)
+    head = DetSegHead(det_params(cfg))
     out = head(torch.randn(1, cfg.model.embed, 16, 16))
     assert out["det_logits"].shape == (1, cfg.model.num_queries, 10)
     assert (out["track_slot"] == -1).all()

@@ -12,6 +12,7 @@ from _model_batches import tiny_cfg  # noqa: E402
 
 from rctad.model.planner import GraphAttention, PlannerSlot, TemporalEncoder, TemporalTrajectoryPlanner
 from rctad.model.planning_loss import motion_state_labels, trajectory_loss, winner_mode
+from rctad.model.params import loss_params, planner_params
 
 
 def test_windowed_lstm_equals_lstm_over_the_whole_stream():
@@ -94,7 +95,7 @@ def _planner_inputs(cfg, b=2, q=5, seed=0):
 def test_planner_shapes_and_history_state():
     cfg = tiny_cfg()
     torch.manual_seed(0)
-    planner = TemporalTrajectoryPlanner(cfg).eval()
+    planner = TemporalTrajectoryPlanner(planner_params(cfg)).eval()
     bev, hist, hmask, agents, map_out = _planner_inputs(cfg)
     slots = [PlannerSlot(), PlannerSlot()]
     out = planner(bev, hist, hmask, slots, agents, map_out)
@@ -112,7 +113,7 @@ def test_planner_shapes_and_history_state():
 def test_temporal_lstm_off_uses_the_current_frame_only():
     cfg = tiny_cfg(**{"planner.temporal_lstm": False})
     torch.manual_seed(0)
-    planner = TemporalTrajectoryPlanner(cfg).eval()
+    planner = TemporalTrajectoryPlanner(planner_params(cfg)).eval()
     assert not any(isinstance(m, torch.nn.LSTM) for m in planner.modules())
     bev, hist, hmask, agents, map_out = _planner_inputs(cfg)
     slots = [PlannerSlot(), PlannerSlot()]
@@ -123,7 +124,7 @@ def test_temporal_lstm_off_uses_the_current_frame_only():
 
 def test_planner_off_decodes_without_eq9_eq10():
     cfg = tiny_cfg(**{"planner.enabled": False})
-    planner = TemporalTrajectoryPlanner(cfg)
+    planner = TemporalTrajectoryPlanner(planner_params(cfg))
     names = {n.split(".")[0] for n, _ in planner.named_parameters()}
     assert not names & {"agent_temporal", "ego_temporal", "gnn", "agent_proj", "map_enc"}
     bev, hist, hmask, agents, map_out = _planner_inputs(cfg)
@@ -133,7 +134,7 @@ def test_planner_off_decodes_without_eq9_eq10():
 
 def test_planner_without_agents_uses_map_and_bev():
     cfg = tiny_cfg()
-    planner = TemporalTrajectoryPlanner(cfg).eval()
+    planner = TemporalTrajectoryPlanner(planner_params(cfg)).eval()
     bev, hist, hmask, _, map_out = _planner_inputs(cfg)
     out = planner(bev, hist, hmask, [PlannerSlot(), PlannerSlot()], None, map_out)
     assert "motion" not in out and torch.isfinite(out["plan"]).all()
@@ -159,7 +160,7 @@ def test_untrained_planner_starts_near_constant_velocity():
     from rctad.model.planner.planner import constant_velocity_prior
     torch.manual_seed(0)
     cfg = tiny_cfg()
-    planner = TemporalTrajectoryPlanner(cfg).eval()
+    planner = TemporalTrajectoryPlanner(planner_params(cfg)).eval()
     hist = torch.tensor([[[-6.0, 0.0], [-4.0, 0.0], [-2.0, 0.0]]])
     mask = torch.ones(1, 3, dtype=torch.bool)
     bev = torch.randn(1, cfg.model.embed, *cfg.data.bev_hw)
@@ -167,7 +168,7 @@ def test_untrained_planner_starts_near_constant_velocity():
         out = planner(bev, hist, mask, [PlannerSlot()], None, None)
     prior = constant_velocity_prior(hist, mask, cfg.data.plan_steps)
     assert (out["plan_all"] - prior[:, None, None]).norm(dim=-1).max() < 1.0
-    off = TemporalTrajectoryPlanner(tiny_cfg(**{"planner.cv_prior": False})).eval()
+    off = TemporalTrajectoryPlanner(planner_params(tiny_cfg(**{"planner.cv_prior": False}))).eval()
     with torch.no_grad():
         absolute = off(bev, hist, mask, [PlannerSlot()], None, None)["plan_all"]
     assert (absolute - prior[:, None, None]).norm(dim=-1).max() > 3.0   # 12 m ahead at 3 s, plans near 0
@@ -199,13 +200,13 @@ def test_ego_plan_learns_command_dependent_turns_among_agents():
     from rctad.model.planning_loss import planning_loss
     torch.manual_seed(0)
     cfg = tiny_cfg()
-    planner = TemporalTrajectoryPlanner(cfg)
+    planner = TemporalTrajectoryPlanner(planner_params(cfg))
     opt = torch.optim.AdamW(planner.parameters(), lr=3e-3)
     g = torch.Generator().manual_seed(1)
     for _ in range(60):
         inputs, batch = _turn_batch(cfg, 8, g)
         out = planner(*inputs[:3], [PlannerSlot() for _ in range(8)], *inputs[3:])
-        loss = planning_loss(out, batch, cfg)["total"]
+        loss = planning_loss(out, batch, loss_params(cfg))["total"]
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -224,8 +225,8 @@ def test_ego_plan_learns_command_dependent_turns_among_agents():
 def test_gnn_residual_switch_keeps_the_parameters_and_changes_eq10():
     """planner.gnn_residual=False is Eq. 10 as printed (Z = GNN(H)); the same weights load either way."""
     torch.manual_seed(0)
-    on = TemporalTrajectoryPlanner(tiny_cfg()).eval()
-    off = TemporalTrajectoryPlanner(tiny_cfg(**{"planner.gnn_residual": False})).eval()
+    on = TemporalTrajectoryPlanner(planner_params(tiny_cfg())).eval()
+    off = TemporalTrajectoryPlanner(planner_params(tiny_cfg(**{"planner.gnn_residual": False}))).eval()
     off.load_state_dict(on.state_dict())
     inputs = _planner_inputs(tiny_cfg())
     with torch.no_grad():

@@ -18,6 +18,7 @@ from rctad.model.rca import (RCA, ChannelAttention, FiloBuffer, FrameContext, Me
                              ReliabilityGate, blend_weight, decay_weight, fusion_weights,
                              instance_update, reliability_fusion, reliability_score, warp_bev)
 from rctad.model.rca.cues import clarity_cue, conf_cue, entropy_cue, iou_cue, stability_cue
+from rctad.model.params import grid_of, rca_params
 
 ALPHAS = (0.25, 0.30, 0.15, 0.20, 0.10)
 C, HW = 8, (16, 16)
@@ -194,7 +195,7 @@ def make_rca(**overrides):
     base.update(overrides)
     cfg = build_config("tiny", overrides=base)
     torch.manual_seed(0)
-    return RCA(cfg), cfg
+    return RCA(rca_params(cfg), grid_of(cfg), cfg.model.embed), cfg
 
 
 def cue_fn(bev):
@@ -222,7 +223,7 @@ def run(rca, slot, f, p=None):
 
 def test_first_and_reliable_frames_enter_the_bank_unchanged():
     rca, cfg = make_rca()
-    slot = RcaSlot.create(cfg)
+    slot = RcaSlot.create(rca_params(cfg))
     f0 = clean_bev()
     _, t0 = run(rca, slot, f0)
     assert t0["route"] == "first" and t0["iou"] is None
@@ -234,7 +235,7 @@ def test_first_and_reliable_frames_enter_the_bank_unchanged():
 
 def test_unreliable_frame_blended_with_eq4_lambda_and_rescored():
     rca, cfg = make_rca(**{"rca.max_iters": 3, "rca.tau": 0.7})
-    slot = RcaSlot.create(cfg)
+    slot = RcaSlot.create(rca_params(cfg))
     run(rca, slot, clean_bev())
     run(rca, slot, clean_bev())
     best = slot.bank.best()
@@ -257,7 +258,7 @@ def test_unreliable_frame_blended_with_eq4_lambda_and_rescored():
 
 def test_loop_ends_within_kr_then_falls_back_to_warped_best_history():
     rca, cfg = make_rca(**{"rca.max_iters": 2, "rca.tau": 0.999})
-    slot = RcaSlot.create(cfg)
+    slot = RcaSlot.create(rca_params(cfg))
     run(rca, slot, clean_bev())                                # first: stored regardless of tau
     moved = pose(x=2.0)
     final, tr = run(rca, slot, torch.zeros(C, *HW), moved)
@@ -270,7 +271,7 @@ def test_loop_ends_within_kr_then_falls_back_to_warped_best_history():
 
 def test_gradients_flow_through_reliable_path_and_ca():
     rca, cfg = make_rca()
-    slot = RcaSlot.create(cfg)
+    slot = RcaSlot.create(rca_params(cfg))
     run(rca, slot, clean_bev())
     f = clean_bev().requires_grad_(True)
     final, tr = run(rca, slot, f)
@@ -282,7 +283,7 @@ def test_gradients_flow_through_reliable_path_and_ca():
 
 def test_filo_switch_off_never_pushes():
     rca, cfg = make_rca(**{"rca.filo": False, "rca.tau": 0.999})
-    slot = RcaSlot.create(cfg)
+    slot = RcaSlot.create(rca_params(cfg))
     run(rca, slot, clean_bev())
     run(rca, slot, torch.zeros(C, *HW))
     assert len(slot.buffer) == 0 and len(slot.bank) == 2
@@ -293,9 +294,9 @@ def test_slots_never_mix_and_reset_clears():
     torch.manual_seed(3)
     seq_a = [clean_bev() + 0.3 * torch.randn(C, *HW) for _ in range(4)]
     seq_b = [torch.randn(C, *HW) for _ in range(4)]
-    alone = RcaSlot.create(cfg)
+    alone = RcaSlot.create(rca_params(cfg))
     ref = [run(rca, alone, f)[0] for f in seq_a]
-    a, b = RcaSlot.create(cfg), RcaSlot.create(cfg)
+    a, b = RcaSlot.create(rca_params(cfg)), RcaSlot.create(rca_params(cfg))
     for i in range(4):
         out_a, _ = run(rca, a, seq_a[i])
         run(rca, b, seq_b[i])
@@ -306,9 +307,10 @@ def test_slots_never_mix_and_reset_clears():
 
 
 def test_stage1_training_routes_every_frame_as_reliable_and_eval_runs_algorithm_1():
-    rca, cfg = make_rca(**{"rca.max_iters": 2, "rca.tau": 0.999, "train.stage": 1})
+    rca, cfg = make_rca(**{"rca.max_iters": 2, "rca.tau": 0.999})
+    rca.warmup = True                                      # what RCTAD.set_stage(1) sets
     rca.train()
-    slot = RcaSlot.create(cfg)
+    slot = RcaSlot.create(rca_params(cfg))
     run(rca, slot, clean_bev())
     bad = torch.zeros(C, *HW)
     _, tr = run(rca, slot, bad)
@@ -317,7 +319,8 @@ def test_stage1_training_routes_every_frame_as_reliable_and_eval_runs_algorithm_
     rca.eval()
     _, tr = run(rca, slot, bad)
     assert tr["route"] == "fallback"
-    cfg.train.stage, cfg.rca.route_in_stage1 = 1, True
+    rca = make_rca(**{"rca.max_iters": 2, "rca.tau": 0.999, "rca.route_in_stage1": True})[0]
+    rca.warmup = True
     rca.train()
     _, tr = run(rca, slot, bad)
     assert tr["route"] == "fallback", "route_in_stage1 turns the warm-up off"

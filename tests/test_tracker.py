@@ -11,6 +11,7 @@ from rctad.config import build_config
 from rctad.geometry import make_transform, relative_pose, yaw_to_quat
 from rctad.model.det_head import DetSegHead
 from rctad.model.tracker import InstanceMemory, stack_motion_queries
+from rctad.model.params import det_params, track_params
 
 CFG = build_config("tiny", overrides={"model.embed": 8, "model.max_instances": 4})
 
@@ -25,7 +26,7 @@ def step(mem, boxes, scores, matched):
 
 
 def test_object_keeps_its_id_and_a_new_object_gets_a_new_one():
-    mem = InstanceMemory(CFG)
+    mem = InstanceMemory(track_params(CFG))
     assert step(mem, [box(10, 0, vx=2.0), box(30, 5)], [0.9, 0.1], [-1, -1]) == [0, -1]   # 0.1: too weak
     ego_forward = make_transform(yaw_to_quat(0.0), [1.0, 0.0, 0.0])
     mem.propagate(relative_pose(np.eye(4), ego_forward), dt=0.5)       # ego drove 1 m; object moved 1 m
@@ -40,7 +41,7 @@ def test_object_keeps_its_id_and_a_new_object_gets_a_new_one():
 
 
 def test_unconfirmed_track_fades_out_and_ids_are_not_reused():
-    mem = InstanceMemory(CFG)
+    mem = InstanceMemory(track_params(CFG))
     step(mem, [box(0, 0)], [0.9], [-1])
     lives = 0
     while len(mem):
@@ -53,7 +54,7 @@ def test_unconfirmed_track_fades_out_and_ids_are_not_reused():
 
 
 def test_propagation_follows_ego_rotation_and_velocity():
-    mem = InstanceMemory(CFG)
+    mem = InstanceMemory(track_params(CFG))
     step(mem, [box(10, 0, vx=1.0)], [0.9], [-1])
     turned = make_transform(yaw_to_quat(math.pi / 2), [0.0, 0.0, 0.0])   # the ego turned left in place
     mem.propagate(relative_pose(np.eye(4), turned), dt=1.0)
@@ -64,7 +65,7 @@ def test_propagation_follows_ego_rotation_and_velocity():
 
 
 def test_reset_at_scene_boundary():
-    mem = InstanceMemory(CFG)
+    mem = InstanceMemory(track_params(CFG))
     first = step(mem, [box(10, 0), box(20, 0)], [0.9, 0.9], [-1, -1])
     mem.reset()
     assert len(mem) == 0 and mem.motion_queries()[0].shape == (0, 8)
@@ -73,7 +74,7 @@ def test_reset_at_scene_boundary():
 
 
 def test_capacity_keeps_the_strongest():
-    mem = InstanceMemory(CFG)
+    mem = InstanceMemory(track_params(CFG))
     step(mem, [box(10 * i, 0) for i in range(4)], [0.5, 0.6, 0.7, 0.8], [-1] * 4)
     ids = step(mem, [box(0, 40), box(0, -40)], [0.95, 0.4], [-1, -1])
     assert len(mem) == 4 and ids == [4, -1]
@@ -81,7 +82,7 @@ def test_capacity_keeps_the_strongest():
 
 
 def test_two_streams_never_share_a_memory():
-    a, b = InstanceMemory(CFG), InstanceMemory(CFG)
+    a, b = InstanceMemory(track_params(CFG)), InstanceMemory(track_params(CFG))
     step(a, [box(10, 0)], [0.9], [-1])
     assert len(b) == 0
     assert step(b, [box(-10, 0), box(5, 5)], [0.9, 0.9], [-1, -1]) == [0, 1]
@@ -98,9 +99,9 @@ def test_ids_persist_through_the_detection_head():
     cfg = build_config("tiny", overrides={"data.bev_hw": (16, 16), "model.num_queries": 12,
                                           "model.max_instances": 4, "model.embed": 32, "model.heads": 4})
     torch.manual_seed(0)
-    head = DetSegHead(cfg).eval()
+    head = DetSegHead(det_params(cfg)).eval()
     bev = torch.randn(1, 32, 16, 16)
-    mem = InstanceMemory(cfg)
+    mem = InstanceMemory(track_params(cfg))
     mem.update(torch.stack([box(10, 2)]), torch.tensor([0.9]), torch.randn(1, 32), torch.tensor([-1]))
     mem.propagate(np.eye(4), dt=0.5)
     embeds, boxes, mask = stack_motion_queries([mem], cfg.model.max_instances, 32)

@@ -3,7 +3,7 @@
 Backbone = ResNet (backbone.py), Neck = FPN (neck.py), Proj_BEV = a stack of layers in which learned
 BEV queries (one per cell of the grid of rctad/geometry.py) sample the camera feature maps by deformable
 spatial cross-attention (the BEVFormer construction, in pure PyTorch with `F.grid_sample`): each cell
-raises a pillar of reference points at `cfg.model.bev_heights`, projects them through every camera's
+raises a pillar of reference points at `EncoderParams.bev_heights` (`model.bev_heights`), projects them through every camera's
 intrinsics and cam_to_ego, adds learned offsets around each projection, weights the samples with learned
 attention weights, masks points behind or outside a camera, and averages over the cameras that see it.
 """
@@ -15,9 +15,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rctad.geometry import BevGrid
 from rctad.model.backbone import ResNet, load_torchvision_weights
 from rctad.model.neck import FPN
+from rctad.model.params import EncoderParams
 
 NEAR_PLANE = 0.1  # metres: camera-frame depth below which a reference point counts as behind the camera
 
@@ -169,31 +169,29 @@ class BevEncoder(nn.Module):
     row i = +x ascending, column j = +y ascending (rctad/geometry.py).
     """
 
-    def __init__(self, cfg, num_cams: int = 6):
+    def __init__(self, p: EncoderParams, num_cams: int = 6):
         super().__init__()
-        m = cfg.model
-        self.dim, self.hw = m.embed, tuple(cfg.data.bev_hw)
-        frozen_bn = bool(getattr(m, "norm_eval", False))
-        out_indices = (0, 1, 2, 3) if m.feature_stride == 4 else (1, 2, 3)      # finest level: stride 4 or 8
-        self.backbone = ResNet(m.backbone_depth, out_indices=out_indices, frozen_bn=frozen_bn)
-        if m.pretrained:
-            load_torchvision_weights(self.backbone, m.pretrained)
-        self.neck = FPN(self.backbone.out_channels, m.embed, num_outs=m.fpn_levels)
+        grid = p.grid
+        self.dim, self.hw = p.embed, tuple(grid.hw)
+        out_indices = (0, 1, 2, 3) if p.feature_stride == 4 else (1, 2, 3)      # finest level: stride 4 or 8
+        self.backbone = ResNet(p.backbone_depth, out_indices=out_indices, frozen_bn=p.norm_eval)
+        if p.pretrained:
+            load_torchvision_weights(self.backbone, p.pretrained)
+        self.neck = FPN(self.backbone.out_channels, p.embed, num_outs=p.fpn_levels)
         n_cells = self.hw[0] * self.hw[1]
-        self.bev_queries = nn.Parameter(torch.randn(n_cells, m.embed) * 0.02)   # (Hb*Wb, C)
-        self.cam_embed = nn.Parameter(torch.zeros(num_cams, m.embed))
-        self.level_embed = nn.Parameter(torch.zeros(m.fpn_levels, m.embed))
+        self.bev_queries = nn.Parameter(torch.randn(n_cells, p.embed) * 0.02)   # (Hb*Wb, C)
+        self.cam_embed = nn.Parameter(torch.zeros(num_cams, p.embed))
+        self.level_embed = nn.Parameter(torch.zeros(p.fpn_levels, p.embed))
         self.layers = nn.ModuleList(
-            BevEncoderLayer(m.embed, m.heads, m.fpn_levels, len(m.bev_heights), m.encoder_points, self.hw)
-            for _ in range(m.encoder_layers))
-        grid = BevGrid(cfg.data.bev_range, self.hw)
+            BevEncoderLayer(p.embed, p.heads, p.fpn_levels, len(p.bev_heights), p.points, self.hw)
+            for _ in range(p.layers))
         centers = torch.as_tensor(grid.cell_centers(), dtype=torch.float32).view(n_cells, 2)
-        heights = torch.as_tensor(m.bev_heights, dtype=torch.float32)
+        heights = torch.as_tensor(p.bev_heights, dtype=torch.float32)
         ref = torch.cat([centers[:, None, :].expand(-1, len(heights), -1),
                          heights[None, :, None].expand(n_cells, -1, 1)], dim=-1)   # (Hb*Wb, Z, 3)
         self.register_buffer("ref_points", ref, persistent=False)
-        unit = (centers + cfg.data.bev_range) / (2 * cfg.data.bev_range)
-        self.register_buffer("bev_pos", sinusoidal_embedding_2d(unit, m.embed), persistent=False)
+        unit = (centers + grid.range) / (2 * grid.range)
+        self.register_buffer("bev_pos", sinusoidal_embedding_2d(unit, p.embed), persistent=False)
 
     def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, N, 3, H, W) -> per FPN level (B, N, C, H_l, W_l) with camera and level embeddings."""

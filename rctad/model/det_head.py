@@ -24,6 +24,7 @@ from torch import nn
 
 from rctad.config import DETECTION_CLASSES, SEG_CLASSES
 from rctad.model.bev_encoder import deformable_sample, sinusoidal_embedding_2d
+from rctad.model.params import DetSegParams
 
 NUM_CLASSES = len(DETECTION_CLASSES)
 BOX_CODE = 10          # dx, dy, z, log w, log l, log h, sin, cos, vx, vy
@@ -140,11 +141,10 @@ class DetSegHead(nn.Module):
     Q = num_queries (or Hb*Wb if smaller) + K.
     """
 
-    def __init__(self, cfg):
+    def __init__(self, p: DetSegParams):
         super().__init__()
-        m = cfg.model
-        dim, self.range, self.hw = m.embed, cfg.data.bev_range, tuple(cfg.data.bev_hw)
-        self.num_queries = min(m.num_queries, self.hw[0] * self.hw[1])
+        dim, self.range, self.hw = p.embed, p.grid.range, tuple(p.grid.hw)
+        self.num_queries = min(p.num_queries, self.hw[0] * self.hw[1])
         self.heatmap = nn.Sequential(nn.Conv2d(dim, dim, 3, padding=1), nn.ReLU(inplace=True),
                                      nn.Conv2d(dim, NUM_CLASSES, 1))
         nn.init.constant_(self.heatmap[-1].bias, -math.log((1 - 0.1) / 0.1))
@@ -152,11 +152,11 @@ class DetSegHead(nn.Module):
                                        nn.Conv2d(dim, BOX_CODE, 1))
         self.pos_mlp = mlp(dim, dim, dim)
         self.class_embed = nn.Embedding(NUM_CLASSES, dim)
-        self.fusion = MotionGuidedFusion(dim, m.heads)
-        self.layers = nn.ModuleList(DecoderLayer(dim, m.heads, m.encoder_points, self.range)
-                                    for _ in range(m.decoder_layers))
-        self.cls_heads = nn.ModuleList(nn.Linear(dim, NUM_CLASSES) for _ in range(m.decoder_layers))
-        self.reg_heads = nn.ModuleList(mlp(dim, dim, BOX_CODE) for _ in range(m.decoder_layers))
+        self.fusion = MotionGuidedFusion(dim, p.heads)
+        self.layers = nn.ModuleList(DecoderLayer(dim, p.heads, p.points, self.range)
+                                    for _ in range(p.decoder_layers))
+        self.cls_heads = nn.ModuleList(nn.Linear(dim, NUM_CLASSES) for _ in range(p.decoder_layers))
+        self.reg_heads = nn.ModuleList(mlp(dim, dim, BOX_CODE) for _ in range(p.decoder_layers))
         for cls_head, reg_head in zip(self.cls_heads, self.reg_heads):
             nn.init.zeros_(cls_head.bias)           # residuals on the dense prior (`dense_prior`)
             nn.init.normal_(reg_head[-1].weight, std=1e-3)    # near zero: the first boxes are the dense ones

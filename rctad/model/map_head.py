@@ -1,10 +1,10 @@
 """Vector map head: one query per polyline (MapTR-style set prediction on the shared BEV).
 
-Learned map queries run `cfg.model.decoder_layers` transformer layers (self-attention, multi-head
+Learned map queries run `MapParams.decoder_layers` transformer layers (self-attention, multi-head
 cross-attention to the flattened BEV with its positional encoding, FFN) and predict a class over
-MAP_CLASSES (ped_crossing, divider, boundary) and `cfg.data.map_points` points per polyline, in
+MAP_CLASSES (ped_crossing, divider, boundary) and `MapParams.points` points per polyline, in
 normalised coordinates (sigmoid) that are scaled to the map range: x in [-Rx, Rx] (longitudinal),
-y in [-Ry, Ry] (lateral), (Rx, Ry) = cfg.data.map_range_xy, in the ego frame.
+y in [-Ry, Ry] (lateral), (Rx, Ry) = MapParams.range_xy, in the ego frame.
 """
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import torch
 from torch import nn
 
 from rctad.config import MAP_CLASSES
-from rctad.geometry import BevGrid
 from rctad.model.bev_encoder import sinusoidal_embedding_2d
 from rctad.model.det_head import mlp
+from rctad.model.params import MapParams
 
 
 class MapDecoderLayer(nn.Module):
@@ -36,22 +36,20 @@ class MapHead(nn.Module):
     """forward(bev (B, C, Hb, Wb)) -> dict(map_logits (B, M, 3), map_points (B, M, P, 2) ego metres,
     map_points_norm (B, M, P, 2) in [0, 1], map_feats (B, M, C))."""
 
-    def __init__(self, cfg):
+    def __init__(self, p: MapParams):
         super().__init__()
-        m = cfg.model
-        dim = m.embed
-        self.points = cfg.data.map_points
-        self.queries = nn.Embedding(m.num_map_queries, dim)
-        self.query_pos = nn.Embedding(m.num_map_queries, dim)
-        self.layers = nn.ModuleList(MapDecoderLayer(dim, m.heads) for _ in range(m.decoder_layers))
+        dim, grid = p.embed, p.grid
+        self.points = p.points
+        self.queries = nn.Embedding(p.num_queries, dim)
+        self.query_pos = nn.Embedding(p.num_queries, dim)
+        self.layers = nn.ModuleList(MapDecoderLayer(dim, p.heads) for _ in range(p.decoder_layers))
         self.cls_head = nn.Linear(dim, len(MAP_CLASSES))
         self.pts_head = mlp(dim, dim, self.points * 2)
         nn.init.constant_(self.cls_head.bias, -4.6)  # prior 0.01
-        grid = BevGrid(cfg.data.bev_range, tuple(cfg.data.bev_hw))
-        unit = (torch.as_tensor(grid.cell_centers(), dtype=torch.float32).view(-1, 2) + cfg.data.bev_range) / (
-            2 * cfg.data.bev_range)
+        unit = (torch.as_tensor(grid.cell_centers(), dtype=torch.float32).view(-1, 2) + grid.range) / (
+            2 * grid.range)
         self.register_buffer("bev_pos", sinusoidal_embedding_2d(unit, dim), persistent=False)
-        rx, ry = cfg.data.map_range_xy
+        rx, ry = p.range_xy
         self.register_buffer("extent", torch.tensor([rx, ry], dtype=torch.float32), persistent=False)
 
     def to_metres(self, norm: torch.Tensor) -> torch.Tensor:

@@ -9,18 +9,19 @@ from torch import nn
 from rctad.model.bev_encoder import BevEncoder
 from rctad.model.det_head import DetSegHead
 from rctad.model.map_head import MapHead
+from rctad.model.params import ModelParams
 from rctad.model.perception_loss import perception_loss
 from rctad.model.perspective_head import PerspectiveHead, perspective_term
 
 
 class Perception(nn.Module):
-    def __init__(self, cfg):
+    def __init__(self, p: ModelParams):
         super().__init__()
-        self.cfg = cfg
-        self.encoder = BevEncoder(cfg)
-        self.det_seg = DetSegHead(cfg)
-        self.map_head = MapHead(cfg)
-        self.perspective = PerspectiveHead(cfg.model.embed) if cfg.loss.det_2d > 0 else None
+        self.loss_params = p.loss
+        self.encoder = BevEncoder(p.encoder)
+        self.det_seg = DetSegHead(p.det)
+        self.map_head = MapHead(p.map)
+        self.perspective = PerspectiveHead(p.embed) if p.loss.weights.det_2d > 0 else None
 
     def forward(self, batch: dict, track_queries=None, track_mask=None, track_boxes=None) -> dict:
         """batch in the docs/interfaces.md format (images, intrinsics, cam_to_ego used) -> dict with
@@ -37,8 +38,8 @@ class Perception(nn.Module):
         valid = batch.get("valid")
         if valid is None:
             valid = torch.ones(len(batch["targets"]), dtype=torch.bool)
-        losses = perception_loss(out, batch["targets"], batch["seg"], self.cfg, valid=valid)
+        losses = perception_loss(out, batch["targets"], batch["seg"], self.loss_params, valid=valid)
         if "heatmap_2d" in out:
-            losses["det_2d"] = perspective_term(out, batch, self.cfg, valid)
+            losses["det_2d"] = perspective_term(out, batch, self.loss_params, valid)
             losses["total"] = losses["total"] + losses["det_2d"]
         return losses

@@ -1,4 +1,4 @@
-"""Perception losses: the L_det, L_seg and L_map terms of Eq. 15, each weighted from cfg.loss.
+"""Perception losses: the L_det, L_seg and L_map terms of Eq. 15, each weighted from LossParams.weights (`[loss]`).
 
 Detection terms learn from the boxes of `det_targets.trainable_boxes` (inside the BEV square, seen by
 at least one lidar or radar point); segmentation and map targets are the rasterised/vector GT as is.
@@ -26,6 +26,7 @@ from rctad.model.det_targets import trainable_boxes
 from rctad.model.loss_norm import global_count
 from rctad.model.matcher import (BOX_COST, CLS_COST, CODE_WEIGHTS, PTS_COST, match_detections, match_polylines,
                                  polyline_orders)
+from rctad.model.params import LossParams
 
 HEAT_MIN_RADIUS = 1  # cells
 
@@ -39,13 +40,12 @@ def sigmoid_focal(logits: torch.Tensor, target: torch.Tensor, alpha: float = 0.2
     return (a_t * (1 - p_t) ** gamma * ce).sum()
 
 
-def _cell_size(cfg, device) -> torch.Tensor:
-    hb, wb = cfg.data.bev_hw
-    return torch.tensor([2 * cfg.data.bev_range / hb, 2 * cfg.data.bev_range / wb], device=device)
+def _cell_size(p: LossParams, device) -> torch.Tensor:
+    return torch.tensor(list(p.cell_size), device=device)
 
 
-def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
-    cell = _cell_size(cfg, out["det_logits"].device)
+def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, p: LossParams) -> dict:
+    cell = _cell_size(p, out["det_logits"].device)
     w = out["det_logits"].new_tensor(CODE_WEIGHTS)
     n_gt = global_count(sum(int(t["labels"].numel()) for t, v in zip(targets, valid) if v), w.device)
     layers = out["det_logits_layers"].shape[0]
@@ -85,14 +85,14 @@ def draw_gaussian(plane: torch.Tensor, row: float, col: float, radius: float, ro
     torch.maximum(plane, g, out=plane)
 
 
-def heatmap_targets(targets: list[dict], cfg, device) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
+def heatmap_targets(targets: list[dict], p: LossParams, device) -> tuple[torch.Tensor, list[tuple[torch.Tensor, ...]]]:
     """Gaussian class heatmaps (B, 10, Hb, Wb) and per sample (flat cell idx, box index) of each centre.
 
     Radius in cells: max(HEAT_MIN_RADIUS, round(half the box diagonal / cell size)), sigma = (2r + 1) / 6.
     """
-    hb, wb = cfg.data.bev_hw
-    rng = cfg.data.bev_range
-    cell = _cell_size(cfg, device)
+    hb, wb = p.grid.hw
+    rng = p.grid.range
+    cell = _cell_size(p, device)
     heat = torch.zeros(len(targets), NUM_CLASSES, hb, wb, device=device)
     rows = torch.arange(hb, device=device, dtype=torch.float32)[:, None]
     cols = torch.arange(wb, device=device, dtype=torch.float32)[None, :]
@@ -122,11 +122,11 @@ def heatmap_focal(logits: torch.Tensor, gt: torch.Tensor, alpha: float = 2.0, be
     return (pos_loss + neg_loss) / global_count(pos.sum())
 
 
-def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, cfg) -> torch.Tensor:
+def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, p: LossParams) -> torch.Tensor:
     """L1 between the dense box code (B, 10, Hb, Wb) at each GT centre cell and the GT code, normalised
     by the global number of centre cells."""
     b_, _, hb, wb = dense.shape
-    cell = _cell_size(cfg, dense.device)
+    cell = _cell_size(p, dense.device)
     w = dense.new_tensor(CODE_WEIGHTS)
     flat = dense.flatten(2).transpose(1, 2)                                  # (B, HbWb, 10)
     total, count = dense.sum() * 0.0, 0
@@ -135,7 +135,7 @@ def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, cfg
             continue
         boxes = t["boxes"].to(dense)[idx]
         rows, cols = cells // wb, cells % wb
-        ref = (torch.stack([rows, cols], -1).to(dense.dtype) + 0.5) * cell - cfg.data.bev_range
+        ref = (torch.stack([rows, cols], -1).to(dense.dtype) + 0.5) * cell - p.grid.range
         gt = encode_boxes(boxes, ref, cell)
         mask = torch.ones_like(gt)
         if t.get("vel_valid") is not None:
@@ -164,9 +164,9 @@ def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tenso
     return bce + dice.mean(dim=1).sum() / n_slots
 
 
-def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
+def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, p: LossParams) -> dict:
     logits, pts = out["map_logits"], out["map_points_norm"]
-    extent = pts.new_tensor(cfg.data.map_range_xy)
+    extent = pts.new_tensor(p.map_range_xy)
     cls_total, pts_total, n_gt = logits.sum() * 0.0, pts.sum() * 0.0, 0
     for b, t in enumerate(targets):
         if not valid[b]:
@@ -186,7 +186,7 @@ def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, cfg) -> dict:
     return {"map_cls": CLS_COST * cls_total / n_gt, "map_pts": PTS_COST * pts_total / n_gt}
 
 
-def perception_loss(out: dict, targets: list[dict], seg_gt: torch.Tensor, cfg,
+def perception_loss(out: dict, targets: list[dict], seg_gt: torch.Tensor, p: LossParams,
                     valid: torch.Tensor | None = None) -> dict:
     """All perception terms. Returns unweighted parts (det_cls, det_box, heatmap, dense_box, seg_bce_dice,
     map_cls, map_pts) and the weighted Eq. 15 terms det, det_heatmap, seg, map and their sum `total`."""
@@ -194,15 +194,15 @@ def perception_loss(out: dict, targets: list[dict], seg_gt: torch.Tensor, cfg,
     if valid is None:
         valid = torch.ones(len(targets), dtype=torch.bool)
     valid = valid.to(dev).bool()
-    det_gt = [trainable_boxes(t, cfg.data.bev_range) for t in targets]     # in range and seen (det_targets.py)
-    parts = detection_loss(out, det_gt, valid, cfg)
-    heat_gt, centres = heatmap_targets(det_gt, cfg, dev)
+    det_gt = [trainable_boxes(t, p.grid.range) for t in targets]     # in range and seen (det_targets.py)
+    parts = detection_loss(out, det_gt, valid, p)
+    heat_gt, centres = heatmap_targets(det_gt, p, dev)
     parts["heatmap"] = heatmap_focal(out["heatmap"][valid], heat_gt[valid])
-    parts["dense_box"] = dense_box_loss(out["dense_boxes"], det_gt, centres, valid, cfg)
-    parts["seg_bce_dice"] = segmentation_loss(out["seg_logits"], seg_gt.to(dev), valid, cfg.loss.seg_pos_weight)
+    parts["dense_box"] = dense_box_loss(out["dense_boxes"], det_gt, centres, valid, p)
+    parts["seg_bce_dice"] = segmentation_loss(out["seg_logits"], seg_gt.to(dev), valid, p.weights.seg_pos_weight)
     if "map_logits" in out:
-        parts.update(map_loss(out, targets, valid, cfg))
-    lw = cfg.loss
+        parts.update(map_loss(out, targets, valid, p))
+    lw = p.weights
     weighted = {
         "det": lw.det * (parts["det_cls"] + parts["det_box"]),
         "det_heatmap": lw.det_heatmap * (parts["heatmap"] + parts["dense_box"]),

@@ -22,6 +22,7 @@ from torch import nn
 from rctad.model.bev_encoder import reference_points_to_pixels
 from rctad.model.det_head import NUM_CLASSES
 from rctad.model.det_targets import trainable_boxes
+from rctad.model.params import LossParams
 from rctad.model.perception_loss import draw_gaussian, heatmap_focal
 
 
@@ -74,9 +75,9 @@ def perspective_loss(logits: torch.Tensor, targets: list[dict], intrinsics: torc
     return heatmap_focal(logits[valid].flatten(0, 1).float(), gt[valid].flatten(0, 1))
 
 
-def perspective_term(out: dict, batch: dict, cfg, valid: torch.Tensor) -> torch.Tensor:
+def perspective_term(out: dict, batch: dict, p: LossParams, valid: torch.Tensor) -> torch.Tensor:
     """The weighted auxiliary term loss.det_2d * L_2d of a model output holding `heatmap_2d`."""
     dev = out["heatmap_2d"].device
-    return cfg.loss.det_2d * perspective_loss(out["heatmap_2d"], batch["targets"], batch["intrinsics"].to(dev),
+    return p.weights.det_2d * perspective_loss(out["heatmap_2d"], batch["targets"], batch["intrinsics"].to(dev),
                                               batch["cam_to_ego"].to(dev), tuple(batch["images"].shape[-2:]),
-                                              valid.to(dev).bool(), cfg.data.bev_range)
+                                              valid.to(dev).bool(), p.grid.range)

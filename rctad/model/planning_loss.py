@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from rctad.model.loss_norm import global_count
 from rctad.model.det_targets import trainable_boxes
 from rctad.model.matcher import match_detections
+from rctad.model.params import LossParams
 
 DT = 0.5
 STOP_SPEED = 1.0
@@ -84,27 +85,26 @@ def trajectory_loss(logits, traj, state_logits, gt, mask, lam_cls: float, lam_re
             "total": lam_cls * cls + lam_reg * reg + lam_stat * stat + zero}
 
 
-def planning_loss(out: dict, batch: dict, cfg) -> dict:
+def planning_loss(out: dict, batch: dict, p: LossParams) -> dict:
     """Eq. 12 for the ego: over the modes of the batch's command; slots with a valid future only."""
     valid = batch["valid"].to(out["plan_all"].device).bool()
     mask = batch["ego_future_mask"].to(valid.device).bool()
     keep = valid & mask.any(1)
     cmd = batch["command"].to(valid.device).long()
     ar = torch.arange(cmd.shape[0], device=valid.device)
-    lw = cfg.loss
+    lw = p.weights
     return trajectory_loss(out["plan_logits"][ar, cmd][keep], out["plan_all"][ar, cmd][keep],
                            out["plan_state_logits"][ar, cmd][keep], batch["ego_future"].to(valid.device)[keep].float(),
-                           mask[keep], lw.plan_cls, lw.plan_reg, lw.plan_stat, cfg.planner.num_motion_states)
+                           mask[keep], lw.plan_cls, lw.plan_reg, lw.plan_stat, p.num_motion_states)
 
 
-def motion_loss(out: dict, batch: dict, cfg) -> dict:
+def motion_loss(out: dict, batch: dict, p: LossParams) -> dict:
     """Winner-take-all agent motion (Eq. 12 form) on the queries the detection matcher assigns to GT boxes
     (same Hungarian protocol as L_det, last decoder layer); GT offsets = agent_future - box centre."""
-    cell = torch.tensor([2 * cfg.data.bev_range / cfg.data.bev_hw[0], 2 * cfg.data.bev_range / cfg.data.bev_hw[1]],
-                        device=out["motion"].device)
+    cell = torch.tensor(list(p.cell_size), device=out["motion"].device)
     logits, traj, states, gts, masks = [], [], [], [], []
     for b, t in enumerate(batch["targets"]):
-        det_gt = trainable_boxes(t, cfg.data.bev_range)                  # the boxes L_det learns from
+        det_gt = trainable_boxes(t, p.grid.range)                  # the boxes L_det learns from
         if not bool(batch["valid"][b]) or det_gt["labels"].numel() == 0:
             continue
         gt_boxes = det_gt["boxes"].to(out["det_boxes"])
@@ -127,9 +127,9 @@ def motion_loss(out: dict, batch: dict, cfg) -> dict:
         states = [out["motion_state_logits"][0, :0]]
         gts = [out["motion"].new_zeros(0, horizon, 2)]
         masks = [torch.zeros(0, horizon, dtype=torch.bool, device=out["motion"].device)]
-    lw = cfg.loss
+    lw = p.weights
     return trajectory_loss(torch.cat(logits), torch.cat(traj), torch.cat(states), torch.cat(gts), torch.cat(masks),
-                           lw.plan_cls, lw.plan_reg, lw.plan_stat, cfg.planner.num_motion_states)
+                           lw.plan_cls, lw.plan_reg, lw.plan_stat, p.num_motion_states)
 
 
 def memory_loss(out: dict, batch: dict) -> torch.Tensor:
@@ -147,7 +147,7 @@ def memory_loss(out: dict, batch: dict) -> torch.Tensor:
 EQ15_TERMS = ("det", "det_heatmap", "det_2d", "seg", "map", "plan", "motion", "mem")
 
 
-def total_loss(perception: dict, trajectory: dict, cfg) -> dict:
+def total_loss(perception: dict, trajectory: dict, p: LossParams) -> dict:
     """Eq. 15: lambda_det L_det + lambda_seg L_seg + lambda_plan L_plan + lambda_map L_map + lambda_mem L_mem.
 
     perception: the weighted det (+ det_heatmap and det_2d, its dense BEV and image auxiliaries), seg, map of `perception_loss`;
@@ -155,7 +155,7 @@ def total_loss(perception: dict, trajectory: dict, cfg) -> dict:
     Eq. 15 is lambda_plan L_plan + lambda_motion L_motion. Absent terms (switched off, stage 1) are left out.
     Returns every weighted term and `total`.
     """
-    lw = cfg.loss
+    lw = p.weights
     weights = {"plan": lw.plan, "motion": lw.motion, "mem": lw.mem}
     out = {k: perception[k] for k in ("det", "det_heatmap", "det_2d", "seg", "map") if k in perception}
     out.update({k: weights[k] * v for k, v in trajectory.items() if k in weights})

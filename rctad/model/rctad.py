@@ -20,11 +20,10 @@ import math
 import torch
 from torch import nn
 
-from rctad.config import Config
-from rctad.geometry import BevGrid
 from rctad.model.bev_encoder import BevEncoder
 from rctad.model.det_head import DetSegHead
 from rctad.model.map_head import MapHead
+from rctad.model.params import ModelParams
 from rctad.model.perception_loss import map_loss, perception_loss
 from rctad.model.perspective_head import PerspectiveHead, perspective_term
 from rctad.model.planner.planner import TemporalTrajectoryPlanner
@@ -51,17 +50,19 @@ def _frozen_norm(module: nn.Module):
 
 
 class RCTAD(nn.Module):
-    def __init__(self, cfg: Config):
+    """Built by `rctad.model.build(cfg)` from its frozen ModelParams (params.py); keeps no Config."""
+
+    def __init__(self, p: ModelParams):
         super().__init__()
-        self.cfg = cfg
-        self.grid = BevGrid(cfg.data.bev_range, tuple(cfg.data.bev_hw))
-        self.encoder = BevEncoder(cfg)
-        self.rca = RCA(cfg) if cfg.rca.enabled else None
-        self.det_seg = DetSegHead(cfg) if cfg.model.det_seg_head else None
-        self.map_head = MapHead(cfg)
-        self.planner = TemporalTrajectoryPlanner(cfg)
-        use_2d = cfg.loss.det_2d > 0 and cfg.model.det_seg_head
-        self.perspective = PerspectiveHead(cfg.model.embed) if use_2d else None   # training-only auxiliary
+        self.p = p
+        self.grid = p.grid
+        self.encoder = BevEncoder(p.encoder)
+        self.rca = RCA(p.rca, p.grid, p.embed) if p.rca_enabled else None
+        self.det_seg = DetSegHead(p.det) if p.det_seg_head else None
+        self.map_head = MapHead(p.map)
+        self.planner = TemporalTrajectoryPlanner(p.planner)
+        use_2d = p.loss.weights.det_2d > 0 and p.det_seg_head
+        self.perspective = PerspectiveHead(p.embed) if use_2d else None   # training-only auxiliary
 
     @property
     def _cue_fn(self):
@@ -71,7 +72,12 @@ class RCTAD(nn.Module):
         return fn
 
     def init_state(self, batch_size: int) -> StreamState:
-        return init_state(self.cfg, batch_size)
+        return init_state(self.p.rca, self.p.track, batch_size)
+
+    def set_stage(self, stage: int) -> None:
+        """The training stage about to run: stage 1 has RCA route every frame as reliable (RCA.warming_up)."""
+        if self.rca is not None:
+            self.rca.warmup = stage == 1
 
     # ---- RCA's cheap cue heads ----------------------------------------------------------------
     def cue_heads(self, bev: torch.Tensor) -> dict:
@@ -119,7 +125,7 @@ class RCTAD(nn.Module):
             off = {k: math.nan for k in CUE_KEYS}
             return bev, [dict(off, R=math.nan, R_final=math.nan, route="off", iters=0) for _ in state.slots]
         finals, traces = [], []
-        thr = self.cfg.model.track_new_threshold
+        thr = self.p.track.new_threshold
         for b, slot in enumerate(state.slots):
             mem = slot.tracker
             has_prev = self.det_seg is not None and slot.frames > 0            # S_t needs a previous frame
@@ -134,8 +140,8 @@ class RCTAD(nn.Module):
     # ---- step 4 ---------------------------------------------------------------------------------
     def _track_queries(self, state: StreamState, device):
         """Tracker motion queries, with each live instance's embedding replaced by its Eq. 6 bank embedding."""
-        c = self.cfg.model.embed
-        embeds, boxes, mask = stack_motion_queries([s.tracker for s in state.slots], self.cfg.model.max_instances,
+        c = self.p.embed
+        embeds, boxes, mask = stack_motion_queries([s.tracker for s in state.slots], self.p.track.max_instances,
                                                    c, device)
         if self.rca is None:
             return embeds, boxes, mask
@@ -185,7 +191,7 @@ class RCTAD(nn.Module):
         return target, mask
 
     def _end(self, batch: dict, out: dict, final: torch.Tensor, traces: list[dict], state: StreamState) -> None:
-        tau = self.cfg.rca.tau
+        tau = self.p.rca.tau
         ts = batch.get("timestamp")
         for b, slot in enumerate(state.slots):
             pose = batch["ego_to_global"][b].double().cpu()
@@ -224,25 +230,25 @@ class RCTAD(nn.Module):
         return out, state
 
     # ---- losses ---------------------------------------------------------------------------------
-    def loss(self, out: dict, batch: dict) -> dict:
-        """Eq. 15 over the valid slots; stage 1 (cfg.train.stage == 1) leaves the planner terms out."""
-        cfg, dev = self.cfg, out["bev"].device
+    def loss(self, out: dict, batch: dict, stage: int = 2) -> dict:
+        """Eq. 15 over the valid slots; stage 1 leaves the planner terms out."""
+        lp, dev = self.p.loss, out["bev"].device
         batch = dict(batch, valid=batch.get("valid", torch.ones(out["bev"].shape[0], dtype=torch.bool)).to(dev))
         if self.det_seg is not None:
-            perception = perception_loss(out, batch["targets"], batch["seg"], cfg, valid=batch["valid"])
+            perception = perception_loss(out, batch["targets"], batch["seg"], lp, valid=batch["valid"])
         else:
-            parts = map_loss(out, batch["targets"], batch["valid"], cfg)
-            perception = {**parts, "map": cfg.loss.map * (parts["map_cls"] + parts["map_pts"])}
+            parts = map_loss(out, batch["targets"], batch["valid"], lp)
+            perception = {**parts, "map": lp.weights.map * (parts["map_cls"] + parts["map_pts"])}
         if "heatmap_2d" in out:
-            perception["det_2d"] = perspective_term(out, batch, cfg, batch["valid"])
+            perception["det_2d"] = perspective_term(out, batch, lp, batch["valid"])
         trajectory = {"mem": memory_loss(out, batch)}
-        if cfg.train.stage != 1:
-            plan = planning_loss(out, batch, cfg)
+        if stage != 1:
+            plan = planning_loss(out, batch, lp)
             trajectory["plan"] = plan["total"]
             perception.update({f"plan_{k}": v.detach() for k, v in plan.items() if k != "total"})
             if "motion" in out:
-                motion = motion_loss(out, batch, cfg)
+                motion = motion_loss(out, batch, lp)
                 trajectory["motion"] = motion["total"]
                 perception.update({f"motion_{k}": v.detach() for k, v in motion.items() if k != "total"})
-        weighted = total_loss(perception, trajectory, cfg)
+        weighted = total_loss(perception, trajectory, lp)
         return {**{k: v for k, v in perception.items() if k not in weighted}, **weighted}

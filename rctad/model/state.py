@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from rctad.config import Config
+from rctad.model.params import RCAParams, TrackParams
 from rctad.model.planner.planner import PlannerSlot
 from rctad.model.rca.module import RcaSlot
 from rctad.model.tracker import InstanceMemory
@@ -29,8 +29,8 @@ class SlotState:
     frames: int = 0                           # frames seen since the last reset
 
     @staticmethod
-    def create(cfg: Config) -> "SlotState":
-        return SlotState(RcaSlot.create(cfg), InstanceMemory(cfg))
+    def create(rca: RCAParams, track: TrackParams) -> "SlotState":
+        return SlotState(RcaSlot.create(rca), InstanceMemory(track))
 
     def reset(self) -> None:
         self.rca.reset()
@@ -61,8 +61,8 @@ class StreamState:
         return self
 
 
-def init_state(cfg: Config, batch_size: int) -> StreamState:
-    """A fresh state for `batch_size` scene streams."""
+def init_state(rca: RCAParams, track: TrackParams, batch_size: int) -> StreamState:
+    """A fresh state for `batch_size` scene streams (RCTAD.init_state passes the model's own params)."""
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-    return StreamState([SlotState.create(cfg) for _ in range(batch_size)])
+    return StreamState([SlotState.create(rca, track) for _ in range(batch_size)])

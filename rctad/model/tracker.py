@@ -3,11 +3,11 @@
 Per frame (paper Section III-D, Motion-for-Detection: the previous frame's instances guide this frame's
 queries through Eq. 13):
     mem.propagate(delta_pose, dt)         # boxes move by their velocity, then into the current ego frame;
-                                          # scores decay by cfg.model.track_score_decay
+                                          # scores decay by `model.track_score_decay`
     embeds, boxes = mem.motion_queries()  # (K, C), (K, 9): fed to DetSegHead as track queries (row k)
     ids = mem.update(boxes, scores, feats, track_slot)  # track_slot[q] = k if query q came from row k
 A track query keeps its id while its score stays above the deletion threshold
-(DELETE_FRACTION * cfg.model.track_new_threshold); a detection query above cfg.model.track_new_threshold
+(DELETE_FRACTION * `model.track_new_threshold`); a detection query above `model.track_new_threshold`
 that no live track already covers (centre distance, DUPLICATE_DISTANCE) gets a fresh id. Ids are never
 reused within a memory, also across `reset()`. A plain object holding detached tensors: no module state,
 so parallel streams never share it.
@@ -19,19 +19,20 @@ import math
 import numpy as np
 import torch
 
+from rctad.model.params import TrackParams
+
 DELETE_FRACTION = 0.5      # tracks whose score falls below this fraction of the new-track threshold end
 DUPLICATE_DISTANCE = 1.0   # metres: minimum; a new detection nearer than max(this, half the track's
                            # longer side) to a kept track centre is the same object
 
 
 class InstanceMemory:
-    def __init__(self, cfg, embed_dim: int | None = None):
-        m = cfg.model
-        self.capacity = m.max_instances
-        self.decay = m.track_score_decay
-        self.new_threshold = m.track_new_threshold
-        self.delete_threshold = DELETE_FRACTION * m.track_new_threshold
-        self.dim = embed_dim or m.embed
+    def __init__(self, p: TrackParams, embed_dim: int | None = None):
+        self.capacity = p.max_instances
+        self.decay = p.score_decay
+        self.new_threshold = p.new_threshold
+        self.delete_threshold = DELETE_FRACTION * p.new_threshold
+        self.dim = embed_dim or p.embed
         self.next_id = 0
         self.reset()
 

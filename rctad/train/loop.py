@@ -12,7 +12,6 @@ step), `last.pt` (the resume point), `stage1.pt`, `final.pt`, `summary.json`, an
 from __future__ import annotations
 
 import contextlib
-import copy
 import json
 import math
 import time
@@ -75,7 +74,7 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
         torch.manual_seed(cfg.train.seed)
         dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
         stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
-        model = build_model(copy.deepcopy(cfg)).to(info.device)
+        model = build_model(cfg).to(info.device)
         if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
             init_weights(model, cfg)
         # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
@@ -124,7 +123,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
                result: TrainResult, start: dict | None, budget_s: float | None, show_progress: bool,
                fail_at_step: int | None) -> StageStatus:
     """One stage: optimiser, schedule, the step loop, periodic checkpoints."""
-    model.cfg.train.stage = stage  # the model's own config copy: stage 1 leaves the planner losses out
+    model.set_stage(stage)  # stage 1: RCA routes every frame as reliable; the loss leaves the planner out
     ddp = _wrap(model, info)
     optimizer = build_optimizer(model, cfg.train)
     scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps)
@@ -171,7 +170,7 @@ def _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler, cfg
         with ctx:
             with torch.autocast(info.device.type, dtype=amp_dtype, enabled=use_amp):
                 out, state = ddp(batch, state)
-                losses = model.loss(out, batch)
+                losses = model.loss(out, batch, status.stage)
             total = losses["total"] / cfg.train.accumulate
             global_step = status.step + 1
             if fail_at_step is not None and global_step >= fail_at_step:

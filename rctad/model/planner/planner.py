@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from rctad.config import COMMANDS, Config
+from rctad.config import COMMANDS
+from rctad.model.params import PlannerParams
 from rctad.model.planner.gnn import InteractionGNN
 from rctad.model.planner.heads import TrajectoryHeads
 from rctad.model.planner.temporal import Sequence, TemporalEncoder
@@ -58,30 +59,29 @@ def _mlp(i: int, o: int) -> nn.Sequential:
 
 
 class TemporalTrajectoryPlanner(nn.Module):
-    def __init__(self, cfg: Config):
+    def __init__(self, p: PlannerParams):
         super().__init__()
-        self.cfg = cfg
-        d, m = cfg.model.embed, cfg.model
-        self.range = cfg.data.bev_range
-        self.motion_modes, self.plan_modes = m.motion_modes, m.plan_modes
-        self.ego_modes = NUM_COMMANDS * m.plan_modes
+        self.p = p
+        d = p.embed
+        self.range = p.bev_range
+        self.motion_modes, self.plan_modes = p.motion_modes, p.plan_modes
+        self.ego_modes = NUM_COMMANDS * p.plan_modes
         self.box_enc = _mlp(6, d)
-        self.agent_mode = nn.Embedding(m.motion_modes, d)
+        self.agent_mode = nn.Embedding(p.motion_modes, d)
         self.ego_token = nn.Parameter(torch.zeros(d))
-        self.ego_hist_enc = _mlp(3 * cfg.data.plan_history, d)
+        self.ego_hist_enc = _mlp(3 * p.plan_history, d)
         self.ego_bev_enc = _mlp(2 * d, d)
         self.ego_mode = nn.Embedding(self.ego_modes, d)
-        p = cfg.planner
         if p.enabled and p.temporal_lstm:
-            self.agent_temporal = TemporalEncoder(d, cfg.data.motion_history)
-            self.ego_temporal = TemporalEncoder(d, cfg.data.plan_history)
+            self.agent_temporal = TemporalEncoder(d, p.motion_history)
+            self.ego_temporal = TemporalEncoder(d, p.plan_history)
         elif p.enabled:
             self.agent_proj, self.ego_proj = nn.Linear(d, d), nn.Linear(d, d)
         if p.enabled:
-            self.gnn = InteractionGNN(d, m.heads, p.gnn_layers, self.range)
+            self.gnn = InteractionGNN(d, p.heads, p.gnn_layers, self.range)
             self.map_enc = nn.Linear(d, d)
-        self.agent_heads = TrajectoryHeads(d, cfg.data.motion_steps, p.num_motion_states)
-        self.ego_heads = TrajectoryHeads(d, cfg.data.plan_steps, p.num_motion_states)
+        self.agent_heads = TrajectoryHeads(d, p.motion_steps, p.num_motion_states)
+        self.ego_heads = TrajectoryHeads(d, p.plan_steps, p.num_motion_states)
         if p.cv_prior:  # residuals start small: the first plans lie around the constant-velocity prior
             with torch.no_grad():
                 self.ego_heads.reg[-1].weight.mul_(0.1)
@@ -109,7 +109,7 @@ class TemporalTrajectoryPlanner(nn.Module):
     # ---- Eq. 9 per slot ---------------------------------------------------------------------------
     def temporal(self, x_agents, x_ego, ids, slots: list[PlannerSlot]):
         """Eq. 9 for every slot: x_agents (B, Q, Sa, C), x_ego (B, Se, C), ids (B, Q) -> H of both."""
-        if not self.cfg.planner.temporal_lstm:
+        if not self.p.temporal_lstm:
             return self.agent_proj(x_agents), self.ego_proj(x_ego)
         h_agents, h_ego = [], []
         for b, slot in enumerate(slots):
@@ -134,14 +134,14 @@ class TemporalTrajectoryPlanner(nn.Module):
         else:
             x_ag = bev.new_zeros(bsz, 0, self.motion_modes, d)
             ids = None
-        if self.cfg.planner.enabled:
+        if self.p.enabled:
             h_ag, h_ego = self.temporal(x_ag, x_ego, ids, slots)                      # Eq. 9
             z_ag, z_ego = self.interact(h_ag, h_ego, agents, map_out)                 # Eq. 10
         else:
             z_ag, z_ego = x_ag, x_ego
         ego = self.ego_heads(z_ego)                                                   # Eq. 11
-        if self.cfg.planner.cv_prior:
-            prior = constant_velocity_prior(ego_history, ego_mask, self.cfg.data.plan_steps)  # (B, T, 2)
+        if self.p.cv_prior:
+            prior = constant_velocity_prior(ego_history, ego_mask, self.p.plan_steps)  # (B, T, 2)
             ego["traj"] = ego["traj"] + prior[:, None].to(ego["traj"].dtype)
         out = self.decode_ego(ego)
         if agents is not None:
@@ -174,7 +174,7 @@ class TemporalTrajectoryPlanner(nn.Module):
         else:
             map_feats = map_xy = None
         z = self.gnn(nodes, nodes_xy, kv, kv_xy, kv_mask, map_feats, map_xy)        # (B, Q Sa + Se, C)
-        if self.cfg.planner.gnn_residual:
+        if self.p.gnn_residual:
             z = nodes + z
         return z[:, :q * sa].reshape(bsz, q, sa, d), z[:, q * sa:]
 

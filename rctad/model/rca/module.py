@@ -23,8 +23,8 @@ from typing import Callable
 import torch
 from torch import nn
 
-from rctad.config import Config
 from rctad.geometry import BevGrid
+from rctad.model.params import RCAParams
 from rctad.model.rca import cues as C
 from rctad.model.rca.bank import MemoryBank, ReliabilityGate
 from rctad.model.rca.filo import FiloBuffer, decay_weight
@@ -48,8 +48,8 @@ class RcaSlot:
     prev_pose: torch.Tensor | None = None     # (4, 4) float64 ego-to-global of that frame
 
     @staticmethod
-    def create(cfg: Config) -> "RcaSlot":
-        return RcaSlot(FiloBuffer(cfg.rca.capacity, cfg.rca.decay_beta), MemoryBank(cfg.rca.bank_size))
+    def create(p: RCAParams) -> "RcaSlot":
+        return RcaSlot(FiloBuffer(p.capacity, p.decay_beta), MemoryBank(p.bank_size))
 
     def reset(self) -> None:
         self.buffer.reset()
@@ -80,11 +80,12 @@ class FrameContext:
 class RCA(nn.Module):
     """Reliable Context Awareness (Section III-B, Algorithm 1). Parameters: CA (Eq. 8), gate g (Eq. 6)."""
 
-    def __init__(self, cfg: Config):
+    def __init__(self, p: RCAParams, grid: BevGrid, embed: int):
         super().__init__()
-        self.cfg = cfg
-        self.grid = BevGrid(cfg.data.bev_range, tuple(cfg.data.bev_hw))
-        self.channel_attention = ChannelAttention(cfg.model.embed)
+        self.p = p
+        self.grid = grid
+        self.warmup = False        # stage-1 training sets it (RCTAD.set_stage); see `warming_up`
+        self.channel_attention = ChannelAttention(embed)
         self.gate = ReliabilityGate()
         res = max(self.grid.resolution)
         self.match_radius = max(2.0, 1.5 * res)
@@ -133,19 +134,18 @@ class RCA(nn.Module):
                 iou = C.iou_cue(C.occupancy(seg), *ctx.prev_occ_warped)
             stability = None
             if heat is not None and ctx.track_xy is not None:
-                det_xy = C.peak_positions(heat, self.cfg.model.num_queries,
-                                          self.cfg.model.track_new_threshold, self.cell_xy)
+                det_xy = C.peak_positions(heat, self.p.num_queries, self.p.track_new_threshold, self.cell_xy)
                 stability = C.stability_cue(ctx.track_xy.to(det_xy.device), det_xy, self.match_radius)
             if ctx.clarity is None:
                 ctx.clarity = C.clarity_cue(ctx.images)
             raw = {"iou": iou,
-                   "conf": C.conf_cue(heat, None if det is None else det[0], self.cfg.rca.topk_conf),
+                   "conf": C.conf_cue(heat, None if det is None else det[0], self.p.topk_conf),
                    "entropy": C.entropy_cue(seg), "stability": stability, "clarity": ctx.clarity}
             return C.calibrate_cues(raw, self.cue_reference.tolist(), CUE_KEYS, self.cue_floor.tolist())
 
     def score(self, cues: dict) -> float:
         """Eq. 2 on a cue dict."""
-        return float(reliability_score(*(cues[k] for k in CUE_KEYS), alphas=self.cfg.rca.alphas))
+        return float(reliability_score(*(cues[k] for k in CUE_KEYS), alphas=self.p.alphas))
 
     # ---- helpers --------------------------------------------------------------------------------
     def warp_to(self, feature: torch.Tensor, pose_from: torch.Tensor, pose_to: torch.Tensor,
@@ -160,7 +160,7 @@ class RCA(nn.Module):
         """Bounded meta-update (Eq. 3-4): returns (f~_t, R~_t, route, iterations)."""
         f_k, r_k, warped, best = f_t, r_t, None, None
         pre_k = ctx.pre_t if ctx.pre_t is not None else self.cue_pre(f_t, ctx)
-        for k in range(1, self.cfg.rca.max_iters + 1):
+        for k in range(1, self.p.max_iters + 1):
             m_star = slot.bank.best()                                         # Eq. 3
             if m_star is not best:
                 best, warped = m_star, self.warp_to(m_star.feature, m_star.pose, ctx.pose)
@@ -170,25 +170,25 @@ class RCA(nn.Module):
             pre_k = self.blend_pre(lam, pre_k, pre_w)                         # the same blend, cue-head side
             r_k = self.score(self.cues(None, slot, ctx, pre=pre_k))           # re-score by Eq. 2
             ctx.trace.setdefault("R_iters", []).append(r_k)
-            if r_k >= self.cfg.rca.tau:
+            if r_k >= self.p.tau:
                 return f_k, r_k, "repaired", k
         best = slot.bank.best()
         fallback = self.warp_to(best.feature, best.pose, ctx.pose)            # historical fallback
-        return fallback, best.reliability, "fallback", self.cfg.rca.max_iters
+        return fallback, best.reliability, "fallback", self.p.max_iters
 
     # ---- step 5 ---------------------------------------------------------------------------------
     def aggregate(self, f_acc: torch.Tensor, r_acc: float, slot: RcaSlot, ctx: FrameContext,
                   exclude: list = ()) -> torch.Tensor:
         """Eq. 7 over f~_t and the warped memory members, then Eq. 8: returns F_final (C, H, W)."""
         feats, poses, rel = [], [], []
-        if self.cfg.rca.filo:
+        if self.p.filo:
             for e in slot.buffer.entries:
                 if not any(e is x for x in exclude):
                     feats.append(e.feature), poses.append(e.pose), rel.append(e.reliability * e.weight)
         for m in slot.bank.frames:
             if not any(m is x for x in exclude):
                 feats.append(m.feature), poses.append(m.pose)
-                rel.append(m.reliability * decay_weight(m.age, self.cfg.rca.decay_beta))
+                rel.append(m.reliability * decay_weight(m.age, self.p.decay_beta))
         members, weights = [f_acc[None]], [r_acc]
         if feats:
             delta = torch.stack([delta_pose_between(p, ctx.pose) for p in poses]).to(f_acc.device)
@@ -204,7 +204,7 @@ class RCA(nn.Module):
         fallback would train the heads on history instead of the frame their targets belong to. The
         cues are still computed and traced, the bank is filled and Eq. 7-8 train. Stage 2 and
         evaluation run Algorithm 1 in full."""
-        return self.training and self.cfg.train.stage == 1 and not self.cfg.rca.route_in_stage1
+        return self.training and self.warmup and not self.p.route_in_stage1
 
     # ---- Algorithm 1 ----------------------------------------------------------------------------
     def forward(self, f_t: torch.Tensor, slot: RcaSlot, ctx: FrameContext) -> tuple[torch.Tensor, dict]:
@@ -219,18 +219,18 @@ class RCA(nn.Module):
         exclude: list = []                                                    # this frame's own entries
         if len(slot.bank) == 0:                                               # step 2: nothing to repair with
             f_acc, r_acc, route = f_t, r_t, "first"
-        elif r_t >= self.cfg.rca.tau:                                         # step 2: reliable, M_t = M_{t-1}
+        elif r_t >= self.p.tau:                                         # step 2: reliable, M_t = M_{t-1}
             f_acc, r_acc, route = f_t, r_t, "reliable"
         elif self.warming_up:                                                 # stage-1 training: no repair yet
             f_acc, r_acc, route = f_t, r_t, "warmup"
         else:                                                                 # step 3
             f_acc, r_acc, route, trace["iters"] = self.meta_update(f_t, r_t, slot, ctx)
-            if route == "fallback" and self.training and self.cfg.rca.straight_through:
+            if route == "fallback" and self.training and self.p.straight_through:
                 f_acc = f_acc + (f_t - f_t.detach())                          # value: history; grad: to f_t
-            if self.cfg.rca.filo:
+            if self.p.filo:
                 exclude.append(slot.buffer.push(f_acc, r_acc, ctx.pose))      # Eq. 5
         exclude.append(slot.bank.store(f_acc, r_acc, ctx.pose))              # reliable: f_t unchanged
-        if self.cfg.rca.filo:                                                 # step 4
+        if self.p.filo:                                                 # step 4
             slot.buffer.maintain()
         final = self.aggregate(f_acc, r_acc, slot, ctx, exclude)              # step 5
         trace.update(route=route, R_final=r_acc)
