@@ -7,7 +7,7 @@ see the same scene and BatchNorm's moving averages (momentum 0.1, about the last
 the scene that happened to be last, not the training split. Evaluation then normalises every val
 scene with one training scene's statistics. Measured on the tiny preset after 3000 stage-1 steps
 (mini_val, RCA off): mIoU 0.131 and mAP 0.058 with the moving averages, 0.307 and 0.152 after
-recomputing them over the training split with the same weights (README "Learning budget").
+recomputing them over the training split with the same weights (docs/learning-budget.md).
 
 The pass plays `frames` training key frames spread over the split (rctad/train/frame_pass.py), no
 gradients, every module in eval mode except the BatchNorm layers, which accumulate a cumulative
