@@ -21,7 +21,7 @@ from pathlib import Path
 
 import torch
 
-from rctad.config import build_config
+from rctad.config import build_config, parse_sets
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.model import build_model
 from rctad.pipeline import ensure_dataroot
@@ -73,12 +73,12 @@ def main() -> None:
     ap.add_argument("--score-only", action="store_true", help="re-score the snapshots of an existing --out")
     args = ap.parse_args()
     out = Path(args.out)
-    sets = [f"train.stage1_steps={args.stage1}", f"train.stage2_steps={args.stage2}",
-            f"train.snapshot_every={args.every}", "train.time_budget_s=0"] + args.sets
+    sets = {"train.stage1_steps": args.stage1, "train.stage2_steps": args.stage2,
+            "train.snapshot_every": args.every, "train.time_budget_s": 0.0, **parse_sets(args.sets)}
     if args.dataroot:
-        sets.append(f"data.dataroot={args.dataroot}")
+        sets["data.dataroot"] = args.dataroot
     if args.version:
-        sets.append(f"data.version={args.version}")
+        sets["data.version"] = args.version
     cfg = build_config(args.preset, overrides=sets)
     started = time.time()                    # metrics.jsonl stamps its lines with time.time()
     if args.score_only:

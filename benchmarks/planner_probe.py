@@ -23,11 +23,12 @@ from pathlib import Path
 
 import torch
 
-from rctad.config import COMMANDS, set_value, validate
+from rctad.config import COMMANDS, parse_sets
 from rctad.evaluation.runner import load_model_for_eval
 from rctad.model.planner.planner import PlannerSlot, TemporalTrajectoryPlanner, constant_velocity_prior
 from rctad.model.planning_loss import planning_loss
 from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
+from rctad.model.params import loss_params, planner_params
 
 
 def planner_inputs(model, cfg, dataroot, split: str) -> list[dict]:
@@ -64,7 +65,7 @@ def play(planner, frames: list[dict], cfg, opt=None) -> tuple[list[tuple], float
         if opt is not None and f["valid"] and f["future_mask"].any():
             batch = {"valid": torch.tensor([True]), "command": torch.tensor([f["command"]]),
                      "ego_future": f["future"][None], "ego_future_mask": f["future_mask"][None]}
-            loss = planning_loss(out, batch, cfg)
+            loss = planning_loss(out, batch, loss_params(cfg))
             opt.zero_grad()
             loss["total"].backward()
             torch.nn.utils.clip_grad_norm_(planner.parameters(), cfg.train.grad_clip)
@@ -104,16 +105,13 @@ def main() -> None:
     for kv in args.sets:   # the perception features are extracted once, before the overrides apply
         if "=" not in kv or not kv.split("=", 1)[0].startswith(("planner.", "loss.")):
             ap.error(f"--set {kv}: only planner.* and loss.* keys change the probe (key=value)")
-    model, cfg = load_model_for_eval(Path(args.checkpoint), [], torch.device("cpu"))
+    model, cfg = load_model_for_eval(Path(args.checkpoint), {}, torch.device("cpu"))
     dataroot = ensure_dataroot(cfg.data)
     train_frames = planner_inputs(model, cfg, dataroot, cfg.data.train_split)
     val_frames = planner_inputs(model, cfg, dataroot, cfg.data.val_split)
-    for kv in args.sets:
-        key, value = kv.split("=", 1)
-        set_value(cfg, key, value)
-    validate(cfg)
+    cfg = cfg.with_overrides(parse_sets(args.sets))
     torch.manual_seed(cfg.train.seed)
-    planner = TemporalTrajectoryPlanner(cfg)
+    planner = TemporalTrajectoryPlanner(planner_params(cfg))
     if not args.fresh:
         planner.load_state_dict(model.planner.state_dict())
     opt = torch.optim.AdamW(planner.parameters(), lr=args.lr, weight_decay=cfg.train.weight_decay)

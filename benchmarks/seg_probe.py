@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from rctad.config import SEG_CLASSES, set_value, validate
+from rctad.config import SEG_CLASSES, parse_sets
 from rctad.evaluation.runner import load_model_for_eval
 from rctad.evaluation.segmentation import SegmentationAccumulator
 from rctad.model.det_head import segmentation_head
@@ -130,13 +130,11 @@ def main() -> None:
     for kv in args.sets:   # the BEVs are extracted once, before the overrides apply
         if "=" not in kv or not kv.split("=", 1)[0].startswith("loss."):
             ap.error(f"--set {kv}: only loss.* keys change the probe (key=value)")
-    model, cfg = load_model_for_eval(Path(args.checkpoint), [], torch.device("cpu"))
+    model, cfg = load_model_for_eval(Path(args.checkpoint), {}, torch.device("cpu"))
     if model.det_seg is None:
         ap.error(f"{args.checkpoint}: this model has no Detection and Segmentation Head (model.det_seg_head=false)")
     data = cached_inputs(args, model, cfg, ensure_dataroot(cfg.data))
-    for kv in args.sets:
-        set_value(cfg, *kv.split("=", 1))
-    validate(cfg)
+    cfg = cfg.with_overrides(parse_sets(args.sets))
     grid = bev_grid(cfg)
     torch.manual_seed(cfg.train.seed)
     head = probe_head(cfg.model.embed, args.head_convs)

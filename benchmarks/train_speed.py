@@ -11,12 +11,11 @@ runs them (stage 2: every loss term), the device synchronised before the clock i
 from __future__ import annotations
 
 import argparse
-import copy
 import time
 
 import torch
 
-from rctad.config import build_config
+from rctad.config import build_config, parse_sets
 from rctad.model import build_model
 from rctad.pipeline import build_train_stream, ensure_dataroot
 from rctad.train.distributed import DistInfo
@@ -26,15 +25,15 @@ from rctad.train.optim import build_optimizer, build_scheduler
 
 def measure(preset: str, dataroot: str | None, steps: int, batch: int, device: torch.device,
             extra_sets: list[str] = ()) -> dict:
-    sets = [f"train.batch_size={batch}", "train.stage=2", *extra_sets]
+    sets: dict = {"train.batch_size": batch, "train.stage": 2, **parse_sets(extra_sets)}
     if dataroot:
-        sets.append(f"data.dataroot={dataroot}")
+        sets["data.dataroot"] = dataroot
     else:  # the embedded synthetic (mini-format) set, for every preset
-        sets += ["data.version=v1.0-mini", "data.train_split=mini_train", "data.val_split=mini_val"]
+        sets.update({"data.version": "v1.0-mini", "data.train_split": "mini_train", "data.val_split": "mini_val"})
     cfg = build_config(preset, overrides=sets)
     root = ensure_dataroot(cfg.data, announce=True)
     stream = build_train_stream(cfg, root)
-    model = build_model(copy.deepcopy(cfg)).to(device).train()
+    model = build_model(cfg).to(device).train()
     opt = build_optimizer(model, cfg.train)
     sched = build_scheduler(opt, steps + 1, 0)
     use_amp, dtype = _amp_settings(cfg, device)

@@ -7,6 +7,7 @@ from typing import Optional
 import typer
 
 from rctad.cli import options
+from rctad.config import parse_sets
 
 
 def register(app: typer.Typer) -> None:
@@ -41,7 +42,7 @@ def ablate(
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
     schedule, info = corruption_for(corrupt, severity, frames, cameras, seed)
     base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
-                       split=split, overrides=list(overrides or []), seed=seed, device=device,
+                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                        corruption=schedule, corruption_info=info)
     summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(checkpoint, device),
                            on_variant=lambda v: typer.echo(f"variant {v.name}: {v.description}"))

@@ -6,6 +6,7 @@ from typing import Optional
 import typer
 
 from rctad.cli import options
+from rctad.config import parse_sets
 
 
 def register(app: typer.Typer) -> None:
@@ -24,7 +25,7 @@ def bench(
     from rctad.evaluation.bench import run_bench
     from rctad.evaluation.runner import check_checkpoint_arg
 
-    m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=overrides)["runtime"]
+    m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=parse_sets(overrides))["runtime"]
     gflops = "-" if m.get("GFLOPs") is None else f"{m['GFLOPs']:.1f}"
     typer.echo(f"{m['device']}: {m['params_M']:.2f} M params, {gflops} GFLOPs, {m['latency_ms']:.1f} ms, "
                f"{m['fps']:.2f} FPS, peak memory {m['peak_memory_GB']:.2f} GB ({m['memory_kind']})")

@@ -6,6 +6,7 @@ from typing import Optional
 import typer
 
 from rctad.cli import options
+from rctad.config import parse_sets
 
 
 def register(app: typer.Typer) -> None:
@@ -22,5 +23,5 @@ def demo(
     """Synthetic set (if absent) -> train tiny -> eval clean + corruption grid (RCA on/off) -> ablations -> report."""
     from rctad.demo import run_demo
 
-    report = run_demo(out, quick=quick, dataroot=dataroot, overrides=overrides, device=device, log=typer.echo)
+    report = run_demo(out, quick=quick, dataroot=dataroot, overrides=parse_sets(overrides), device=device, log=typer.echo)
     typer.echo(f"report: {report}")

@@ -7,6 +7,7 @@ from typing import Optional
 import typer
 
 from rctad.cli import options
+from rctad.config import parse_sets
 
 
 def register(app: typer.Typer) -> None:
@@ -36,7 +37,7 @@ def eval_command(
     from rctad.evaluation.summary import format_metrics, format_robustness, parse_severities
 
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
-                      split=split, overrides=list(overrides or []), seed=seed, device=device,
+                      split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                       planning_protocol=planning_protocol)
     if corrupt is None:
         typer.echo(format_metrics(evaluate(req)))

@@ -5,7 +5,7 @@ from typing import Optional
 
 import typer
 
-from rctad.config import Config, build_config
+from rctad.config import Config, build_config, parse_sets
 
 PRESET = typer.Option("tiny", "--preset", "-p", help="Model preset: tiny (CPU), t (RCT-AD-T), l (RCT-AD-L).")
 CONFIG = typer.Option(None, "--config", help="TOML file of overrides ([section] key = value).")
@@ -17,10 +17,10 @@ VERSION = typer.Option(None, "--version", help="nuScenes version folder, e.g. v1
 def make_config(preset: str, config: Optional[str], overrides: Optional[list[str]],
                 dataroot: Optional[str] = None, version: Optional[str] = None, **extra: object) -> Config:
     """Preset -> TOML -> --set, then the explicit command-line flags (which win)."""
-    sets = list(overrides or [])
-    if dataroot:
-        sets.append(f"data.dataroot={dataroot}")
-    if version:
-        sets.append(f"data.version={version}")
-    sets += [f"{k}={v}" for k, v in extra.items() if v is not None]
+    sets: dict[str, object] = dict(parse_sets(overrides))
+    flags = {"data.dataroot": dataroot or None, "data.version": version or None, **extra}
+    for key, value in flags.items():
+        if value is not None:
+            sets.pop(key, None)
+            sets[key] = value
     return build_config(preset, config, sets)

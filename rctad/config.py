@@ -6,16 +6,19 @@ motion history 6, planning history 3, RCA queue K = 6, tau = 0.85,
 alphas (0.25, 0.30, 0.15, 0.20, 0.10), AdamW lr 1e-4, wd 1e-3, cosine, two stages.
 
 Keys are dotted section paths (`rca.tau`, `train.lr`); an unknown key raises `ConfigError`
-naming the key and the valid ones, so a typo never silently does nothing.
+naming the key and the valid ones, so a typo never silently does nothing. Code passes typed values
+(`build_config(preset, overrides={"rca.tau": 0.75})`, `cfg.with_overrides({...})`); `key=value`
+strings are parsed only at the edge, by `parse_sets` (the CLI's `--set`) and the TOML loader.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, Mapping
 
 from rctad.errors import UserError
 
@@ -155,17 +158,25 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def with_overrides(self, values: Mapping[str, Any]) -> "Config":
+        """A validated copy with `values` ({"rca.tau": 0.75, ...}) applied; `self` is left as it is."""
+        cfg = copy.deepcopy(self)
+        for key, value in values.items():
+            set_value(cfg, key, value)
+        validate(cfg)
+        return cfg
+
 
 _PRESETS: dict[str, dict[str, Any]] = {
     # tiny: trained from scratch on 2 CPU cores (no ImageNet file here): a higher lr, the backbone at
     # the full lr, one stream per step, and a budget that ends `rctad train` within 10 minutes
-    # (measured: ~1.0-1.4 s per step at 6 x 128x352 on 2 busy cores; see README "Learning budget").
+    # (measured: ~1.0-1.4 s per step at 6 x 128x352 on 2 busy cores; see docs/learning-budget.md).
     "tiny": {
         "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
         "loss.det_2d": 1.0,
         "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 430.0,
     },
-    # tiny-synth: the recipe of the shipped `tiny-synth` model (README "Learning budget"): tiny on a
+    # tiny-synth: the recipe of the shipped `tiny-synth` model (docs/learning-budget.md): tiny on a
     # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features, bf16 on
     # CPU, pedestrian cells weighted in the Eq. 14 BCE, and a 150-minute two-stage schedule.
     "tiny-synth": {
@@ -238,8 +249,8 @@ def set_value(cfg: Config, key: str, value: Any) -> None:
 
 
 def build_config(preset: str = "tiny", toml_path: str | Path | None = None,
-                 overrides: list[str] | dict[str, Any] | None = None) -> Config:
-    """Preset, then a TOML file, then `key=value` overrides, in that order."""
+                 overrides: Mapping[str, Any] | None = None) -> Config:
+    """Preset, then a TOML file, then the `{"section.key": value}` overrides, in that order."""
     if preset not in _PRESETS:
         raise ConfigError(f"unknown preset '{preset}'; valid: {', '.join(PRESETS)}")
     cfg = Config(preset=preset)
@@ -247,7 +258,10 @@ def build_config(preset: str = "tiny", toml_path: str | Path | None = None,
         set_value(cfg, key, value)
     if toml_path:
         apply_dict(cfg, load_toml(toml_path))
-    for key, value in _parse_overrides(overrides):
+    if overrides is not None and not isinstance(overrides, Mapping):
+        raise TypeError("build_config(overrides=...) takes a {'section.key': value} mapping; parse --set strings "
+                        "with rctad.config.parse_sets")
+    for key, value in (overrides or {}).items():
         set_value(cfg, key, value)
     validate(cfg)
     return cfg
@@ -276,17 +290,16 @@ def apply_dict(cfg: Config, data: dict[str, Any]) -> None:
             set_value(cfg, f"{section_name}.{name}", value)
 
 
-def _parse_overrides(overrides: list[str] | dict[str, Any] | None) -> list[tuple[str, Any]]:
-    if not overrides:
-        return []
-    if isinstance(overrides, dict):
-        return list(overrides.items())
-    pairs = []
-    for item in overrides:
+def parse_sets(items: Iterable[str] | None) -> dict[str, str]:
+    """`--set section.key=value` strings (the command-line edge) -> {key: value string}; a later
+    repeat of a key wins. The values are typed by `set_value` against the current ones."""
+    pairs: dict[str, str] = {}
+    for item in items or ():
         if "=" not in item:
             raise ConfigError(f"override '{item}' must look like key=value (e.g. rca.tau=0.75)")
         key, value = item.split("=", 1)
-        pairs.append((key.strip(), value.strip()))
+        pairs.pop(key.strip(), None)
+        pairs[key.strip()] = value.strip()
     return pairs
 
 
@@ -351,13 +364,3 @@ def config_from_dict(data: dict[str, Any]) -> Config:
     validate(cfg)
     return cfg
 
-
-def as_overrides(cfg: Config) -> list[str]:
-    """Every key of `cfg` as `section.key=value` strings (rebuild with `build_config(preset, overrides=...)`)."""
-    pairs = []
-    for section, values in cfg.to_dict().items():
-        if isinstance(values, dict):
-            for key, value in values.items():
-                value = ",".join(str(x) for x in value) if isinstance(value, (list, tuple)) else value
-                pairs.append(f"{section}.{key}={value}")
-    return pairs

@@ -39,7 +39,7 @@ QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0,
 
 
 def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: str | None = None,
-             overrides: list[str] | None = None, device: str = "auto",
+             overrides: dict | None = None, device: str = "auto",
              log: Callable[[str], None] = print) -> Path:
     """Every step of the module docstring; returns the report's path."""
     from rctad.ablation import no_filo, no_rca, tau_sweep
@@ -53,9 +53,9 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     plan = QUICK if quick else FULL
     out = Path(out)
     t0 = time.monotonic()
-    sets = list(overrides or []) + [f"train.stage1_steps={plan.stage1_steps}", f"train.stage2_steps={plan.stage2_steps}"]
+    sets = {**(overrides or {}), "train.stage1_steps": plan.stage1_steps, "train.stage2_steps": plan.stage2_steps}
     if dataroot:
-        sets.append(f"data.dataroot={dataroot}")
+        sets["data.dataroot"] = dataroot
     cfg = build_config("tiny", overrides=sets)
 
     log(f"[1/5] training the tiny preset (budget {plan.time_budget_s:.0f} s) -> {out / 'train'}")
@@ -67,7 +67,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     log(f"[2/5] corruption grid with RCA ({plan.corruptions} x severities {plan.severities}, frames {plan.frames})")
     evaluate_grid(dataclasses.replace(base, out=out / "grid_rca", name="RCT-AD"), spec, on_condition=lambda t: log(f"      {t}"))
     log("[3/5] the same grid with RCA off")
-    evaluate_grid(dataclasses.replace(base, out=out / "grid_no_rca", name="RCT-AD (no RCA)", overrides=["rca.enabled=false"]),
+    evaluate_grid(dataclasses.replace(base, out=out / "grid_no_rca", name="RCT-AD (no RCA)", overrides={"rca.enabled": False}),
                   spec, on_condition=lambda t: log(f"      {t}"))
     # The ablations run under the grid's strongest condition of its first corruption (RCA only acts
     # on unreliable frames); the no-RCA and tau = 0.85 rows are the grid runs of that condition.

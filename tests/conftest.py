@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
-from rctad.config import CAMERAS
+from rctad.config import CAMERAS, parse_sets
 from rctad.geometry import matrix_to_quat, yaw_to_quat
 
 HANDMADE_VERSION = "v1.0-handmade"
@@ -220,5 +220,5 @@ def small_checkpoint(small_dataroot, tmp_path_factory) -> Path:
     """A checkpoint of the small model after 2 steps of each stage on `small_dataroot`."""
     from rctad.config import build_config
     from rctad.train.loop import train
-    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, ["train.stage1_steps=2", "train.stage2_steps=2"]))
+    cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, ["train.stage1_steps=2", "train.stage2_steps=2"])))
     return train(cfg, tmp_path_factory.mktemp("ckpt"), show_progress=False).final_checkpoint

@@ -1,7 +1,7 @@
 """Config: presets, TOML round trip, overrides, clear errors for unknown keys and presets."""
 import pytest
 
-from rctad.config import ConfigError, build_config, config_from_dict, load_toml, apply_dict, to_toml, Config
+from rctad.config import ConfigError, build_config, config_from_dict, load_toml, apply_dict, to_toml, Config, parse_sets
 
 
 def test_presets_follow_design_table():
@@ -13,7 +13,7 @@ def test_presets_follow_design_table():
 
 
 def test_overrides_are_typed():
-    cfg = build_config("tiny", overrides=["rca.tau=0.75", "rca.filo=false", "data.image_hw=64,176", "rca.alphas=0.2,0.3,0.2,0.2,0.1"])
+    cfg = build_config("tiny", overrides=parse_sets(["rca.tau=0.75", "rca.filo=false", "data.image_hw=64,176", "rca.alphas=0.2,0.3,0.2,0.2,0.1"]))
     assert cfg.rca.tau == 0.75 and cfg.rca.filo is False and cfg.data.image_hw == (64, 176)
     assert abs(sum(cfg.rca.alphas) - 1) < 1e-9
 
@@ -30,7 +30,7 @@ def test_overrides_are_typed():
 ])
 def test_bad_overrides_name_the_problem(bad, needle):
     with pytest.raises(ConfigError, match=needle):
-        build_config("tiny", overrides=bad)
+        build_config("tiny", overrides=parse_sets(bad))
 
 
 def test_unknown_preset():
@@ -39,7 +39,7 @@ def test_unknown_preset():
 
 
 def test_toml_round_trip(tmp_path):
-    cfg = build_config("t", overrides=["rca.tau=0.65", "model.pretrained=/x/y.pth"])
+    cfg = build_config("t", overrides=parse_sets(["rca.tau=0.65", "model.pretrained=/x/y.pth"]))
     path = tmp_path / "c.toml"
     path.write_text(to_toml(cfg))
     again = Config(preset="t")
@@ -62,3 +62,18 @@ def test_toml_of_another_preset_is_refused(tmp_path):
     path.write_text(to_toml(build_config("t")))
     with pytest.raises(ConfigError, match="pass --preset t"):
         build_config("tiny", toml_path=path)
+
+
+def test_with_overrides_is_typed_and_leaves_the_original_alone():
+    cfg = build_config("tiny")
+    other = cfg.with_overrides({"rca.tau": 0.75, "data.bev_hw": [20, 20], "rca.filo": False})
+    assert (other.rca.tau, other.data.bev_hw, other.rca.filo) == (0.75, (20, 20), False)
+    assert (cfg.rca.tau, cfg.data.bev_hw, cfg.rca.filo) == (0.85, (50, 50), True)
+    with pytest.raises(ConfigError, match="rca.tau must lie in"):
+        cfg.with_overrides({"rca.tau": 2.0})
+
+
+def test_key_value_strings_are_parsed_at_the_edge_only():
+    assert parse_sets(["rca.tau=0.5", "rca.tau=0.6", "data.dataroot=/a=b"]) == {"rca.tau": "0.6", "data.dataroot": "/a=b"}
+    with pytest.raises(TypeError, match="parse_sets"):
+        build_config("tiny", overrides=["rca.tau=0.75"])

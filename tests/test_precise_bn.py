@@ -4,7 +4,7 @@ from types import SimpleNamespace
 
 import torch
 
-from rctad.config import build_config
+from rctad.config import build_config, parse_sets
 from rctad.data.streams import spread_subset
 
 from conftest import small_overrides
@@ -35,7 +35,7 @@ def _setup(dataroot, extra=()):
     from rctad.model import build_model
     from rctad.pipeline import ensure_dataroot
 
-    cfg = build_config("tiny", overrides=small_overrides(dataroot, extra))
+    cfg = build_config("tiny", overrides=parse_sets(small_overrides(dataroot, extra)))
     torch.manual_seed(0)
     return cfg, build_model(cfg), ensure_dataroot(cfg.data)
 

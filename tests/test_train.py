@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from rctad.config import build_config
+from rctad.config import build_config, parse_sets
 from rctad.train.checkpoint import load_checkpoint
 
 from conftest import small_overrides
@@ -81,7 +81,7 @@ def test_two_process_gloo_matches_one_process(small_dataroot, tmp_path):
 def test_non_finite_loss_stops_with_the_step_named_and_keeps_the_checkpoint(small_dataroot, tmp_path):
     from rctad.train.loop import NonFiniteLoss, train
 
-    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, ["train.stage=1", "train.stage1_steps=5", "train.ckpt_every=1"]))
+    cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, ["train.stage=1", "train.stage1_steps=5", "train.ckpt_every=1"])))
     with pytest.raises(NonFiniteLoss, match=r"stage 1 step 3 .*last good checkpoint kept"):
         train(cfg, tmp_path / "run", show_progress=False, fail_at_step=3)
     assert load_checkpoint(tmp_path / "run" / "last.pt")["step"] == 2
@@ -91,8 +91,8 @@ def test_snapshots_keep_the_weights_of_each_step(small_dataroot, tmp_path):
     """train.snapshot_every: weights-only snapshots (for benchmarks/learning_curve.py) of the live model."""
     from rctad.train.loop import snapshot_path, train
 
-    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, [
-        "train.stage=1", "train.stage1_steps=4", "train.snapshot_every=2"]))
+    cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, [
+        "train.stage=1", "train.stage1_steps=4", "train.snapshot_every=2"])))
     train(cfg, tmp_path / "run", show_progress=False)
     two, four = (load_checkpoint(snapshot_path(tmp_path / "run", 1, k)) for k in (2, 4))
     assert (two["step"], four["step"]) == (2, 4) and "optimizer" not in two
@@ -126,12 +126,12 @@ def test_init_from_loads_the_weights_and_refuses_another_model(small_dataroot, s
     from rctad.model import build_model
     from rctad.train.loop import init_weights
 
-    cfg = build_config("tiny", overrides=small_overrides(small_dataroot, [f"train.init_from={small_checkpoint}"]))
+    cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, [f"train.init_from={small_checkpoint}"])))
     model = build_model(cfg)
     init_weights(model, cfg)
     saved = load_checkpoint(small_checkpoint)["model"]
     assert all(torch.equal(v, saved[k]) for k, v in model.state_dict().items())
-    other = build_config("tiny", overrides=small_overrides(small_dataroot, [
-        f"train.init_from={small_checkpoint}", "model.embed=32", "model.heads=4"]))
+    other = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, [
+        f"train.init_from={small_checkpoint}", "model.embed=32", "model.heads=4"])))
     with pytest.raises(UserError, match="does not fit this model"):
         init_weights(build_model(other), other)

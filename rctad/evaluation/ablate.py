@@ -19,14 +19,6 @@ def _copy_run(src: Path, dst: Path) -> dict:
     return json.loads((dst / "metrics.json").read_text())
 
 
-def _overrides(variant: Variant) -> list[str]:
-    out = []
-    for key, value in variant.overrides.items():
-        value = ",".join(str(v) for v in value) if isinstance(value, (tuple, list)) else value
-        out.append(f"{key}={value}")
-    return out
-
-
 def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = False, train_fn=None,
                  on_variant=None, reuse: dict[str, Path] | None = None) -> dict:
     """Evaluate every variant into `base.out/<variant>`; learned variants are retrained first when
@@ -42,11 +34,11 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
         checkpoint, how = base.checkpoint, "inference-time switch"
         if v.learned:
             if retrain and train_fn is not None:
-                checkpoint, how = train_fn(_overrides(v), out / v.name / "train"), "retrained"
+                checkpoint, how = train_fn(dict(v.overrides), out / v.name / "train"), "retrained"
             else:
                 how = "inference-time removal (not retrained)"
         req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{out.name}/{v.name}",
-                                  overrides=list(base.overrides) + _overrides(v))
+                                  overrides={**base.overrides, **v.overrides})
         if reuse and v.name in reuse:
             metrics, how = _copy_run(Path(reuse[v.name]), out / v.name), f"{how}; reused {reuse[v.name]}"
         else:

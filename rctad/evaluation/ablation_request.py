@@ -36,13 +36,13 @@ def corruption_for(corrupt: str | None, severity: int, frames: str, cameras: str
 
 def train_variant(checkpoint: str | None, device: str):
     """Retrain a learned variant with the checkpoint's config plus the variant's overrides."""
-    def run(overrides: list[str], run_dir: Path) -> Path:
-        from rctad.config import as_overrides, build_config, config_from_dict
+    def run(overrides: dict, run_dir: Path) -> Path:
+        from rctad.config import config_from_dict
         from rctad.train.checkpoint import load_checkpoint
         from rctad.train.loop import train
 
         base = config_from_dict(load_checkpoint(checkpoint)["config"])
-        cfg = build_config(base.preset, overrides=as_overrides(base) + overrides)
+        cfg = base.with_overrides(overrides)
         return train(cfg, run_dir, device=device, show_progress=False).final_checkpoint
     return run
 

@@ -18,14 +18,14 @@ from rctad.utils.io import atomic_write_json, atomic_write_text
 
 
 def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmup: int = 3,
-              device: str = "auto", overrides: list[str] | None = None, flops: bool = True) -> dict:
+              device: str = "auto", overrides: dict | None = None, flops: bool = True) -> dict:
     from rctad.evaluation.runner import load_model_for_eval
     from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
     from rctad.train.distributed import init_distributed, to_device
 
     info = init_distributed(device)
-    model, cfg = load_model_for_eval(Path(checkpoint), list(overrides or []), info.device)
+    model, cfg = load_model_for_eval(Path(checkpoint), dict(overrides or {}), info.device)
     dataroot = ensure_dataroot(cfg.data, announce=True)
     records = split_records(cfg, dataroot, cfg.data.val_split)
     stream = build_eval_stream(cfg, dataroot, records, batch_size=1, corruption=None, seed=0, rank=0, world=1)

@@ -15,10 +15,12 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 
-from rctad.config import Config, as_overrides, build_config, config_from_dict, to_toml
+
+from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
 from rctad.train.distributed import to_device
@@ -38,7 +40,7 @@ class EvalRequest:
     dataroot: str | None = None
     version: str | None = None
     split: str | None = None
-    overrides: list[str] = field(default_factory=list)   # inference-time switches, e.g. rca.tau=0.75
+    overrides: dict[str, Any] = field(default_factory=dict)  # inference-time switches, e.g. {"rca.tau": 0.75}
     corruption: object | None = None                      # rctad.corruptions.schedule.Schedule
     corruption_info: dict | None = None                   # how the schedule was asked for (for metrics.json)
     seed: int = 0
@@ -48,14 +50,14 @@ class EvalRequest:
     planning_protocol: str = "vad"                        # "vad" (averaged, default) or "uniad" (at t)
 
 
-def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.device):
+def load_model_for_eval(checkpoint: Path, overrides: dict[str, Any], device: torch.device):
     """Checkpoint -> (model in eval mode, its config with the inference-time overrides applied)."""
     from rctad.model import build_model
     from rctad.train.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(checkpoint)
     trained = config_from_dict(ckpt["config"])
-    cfg = build_config(trained.preset, overrides=as_overrides(trained) + list(overrides))
+    cfg = trained.with_overrides(overrides)
     model = build_model(cfg)
     load_weights_for_variant(model, ckpt["model"], checkpoint)
     return model.to(device).eval(), cfg
@@ -109,12 +111,12 @@ def evaluate(req: EvalRequest) -> dict:
     return metrics
 
 
-def _data_overrides(req: EvalRequest) -> list[str]:
-    extra = list(req.overrides)
+def _data_overrides(req: EvalRequest) -> dict[str, Any]:
+    extra = dict(req.overrides)
     if req.dataroot:
-        extra.append(f"data.dataroot={req.dataroot}")
+        extra["data.dataroot"] = req.dataroot
     if req.version:
-        extra.append(f"data.version={req.version}")
+        extra["data.version"] = req.version
     return extra
 
 
