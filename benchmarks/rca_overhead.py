@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -32,6 +30,7 @@ from _rca_images import CORRUPTIONS, corrupt, normalise, street_frame  # noqa: E
 
 from rctad.config import build_config  # noqa: E402
 from rctad.model import build_model  # noqa: E402
+from rctad.utils.io import atomic_write_text  # noqa: E402
 
 
 def make_batch(cfg, t: int, images: torch.Tensor, device) -> dict:
@@ -125,11 +124,7 @@ def main() -> None:
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
-        out = Path(args.out)
-        fd, tmp = tempfile.mkstemp(dir=out.parent, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            f.write(text + "\n")
-        os.replace(tmp, out)
+        atomic_write_text(Path(args.out), text + "\n")
 
 
 if __name__ == "__main__":

@@ -1,14 +1,13 @@
 """Reading and writing single images for the CLI: clear errors, atomic writes."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from rctad.errors import UserError
+from rctad.utils.io import atomic_write_bytes
 
 
 def read_image(path) -> np.ndarray:
@@ -33,13 +32,4 @@ def write_image(path, image: np.ndarray) -> Path:
     ok, data = cv2.imencode(ext, image)
     if not ok:
         raise UserError(f"OpenCV cannot encode {ext} images here; use .png")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write_bytes(path, data.tobytes())

@@ -3,7 +3,6 @@ corruption contact sheet drawn by `rctad.corruptions.sheet.contact_sheet` when t
 from __future__ import annotations
 
 import importlib
-import os
 from pathlib import Path
 
 import cv2
@@ -14,9 +13,10 @@ import numpy as np
 from rctad.geometry import apply_transform, box_corners, invert_transform, project_to_image
 from rctad.reports.dataroot import Box, Camera, submission_boxes
 from rctad.reports.fig_bev import CLASS_COLOURS, MIN_SCORE, bev_runs, pick_sample, sample_view
-from rctad.reports.figures import Figure, make_readable, save, slug
+from rctad.reports.figures import Figure, save, slug
 from rctad.reports.predictions import read_submission
 from rctad.reports.runs import RunSet
+from rctad.utils.io import atomic_path
 
 LAYOUT = (("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT"), ("CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"))
 EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
@@ -129,12 +129,9 @@ def contact_sheet_figure(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], l
 
 def save_png(bgr: np.ndarray, path: Path) -> Path:
     """Write a BGR uint8 image as PNG atomically (temp file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    if not cv2.imwrite(str(tmp), bgr):
-        raise OSError(f"could not write {tmp}")
-    make_readable(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path, ".png") as tmp:
+        if not cv2.imwrite(str(tmp), bgr):
+            raise OSError(f"could not write {tmp}")
     return path
 
 

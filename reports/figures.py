@@ -4,8 +4,6 @@ six cameras (fig_bev, fig_cameras); the corruption contact sheet. Each figure th
 (missing file, dataroot, module) is skipped with a note; a figure never stops the report."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -17,6 +15,7 @@ import pandas as pd  # noqa: E402
 
 from rctad.reports.robustness import METRICS, condition_runs, grid_labels, metric_of  # noqa: E402
 from rctad.reports.runs import Run, RunSet, read_reliability  # noqa: E402
+from rctad.utils.io import atomic_path  # noqa: E402
 
 Figure = tuple[str, Path, str]  # (title, png path, caption)
 GRID_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
@@ -25,24 +24,12 @@ MAX_TRACES = 4
 
 def save(fig, path: Path) -> Path:
     """Save a figure atomically (temp file in the same folder, then rename) and close it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        make_readable(Path(tmp))
-        os.replace(tmp, path)
+        with atomic_path(path, ".png") as tmp:
+            fig.savefig(tmp, dpi=110, bbox_inches="tight")
     finally:
         plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
     return path
-
-
-def make_readable(path: Path) -> None:
-    """mkstemp creates files 0600: give them the mode a plain open() would (0666 less the umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
 
 
 def make_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:

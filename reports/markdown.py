@@ -28,7 +28,7 @@ def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) ->
     out.parent.mkdir(parents=True, exist_ok=True)
     runset = load_runs([Path(p) for p in run_dirs])
     fig_dir = out.parent / f"{out.stem}_figures"
-    from rctad.reports.figures import make_figures, make_readable  # matplotlib only when a report is written
+    from rctad.reports.figures import make_figures  # matplotlib only when a report is written
 
     figures, fig_notes = make_figures(runset, fig_dir)
     parts = [_summary(runset, run_dirs)]
@@ -36,7 +36,6 @@ def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) ->
     parts.append(_robustness_section(runset))
     parts.append(_figures_section(figures, fig_notes, out.parent))
     atomic_write_text(out, "\n\n".join(p for p in parts if p) + "\n")
-    make_readable(out)
     return out
 
 

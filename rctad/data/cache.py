@@ -12,7 +12,6 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ import numpy as np
 from rctad.config import MAP_CLASSES, DataConfig
 from rctad.data.nusc import source_signature
 from rctad.data.records import Boxes, SampleRecord
+from rctad.utils.io import atomic_path
 
 CODE_VERSION = 1  # bump whenever record contents change meaning
 log = logging.getLogger(__name__)
@@ -80,11 +80,8 @@ def save(path: Path, key: dict, records: list[SampleRecord]) -> None:
     meta["key"] = key
     arrays["__meta__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
-        with os.fdopen(fd, "wb") as f:
+        with atomic_path(path, ".npz") as tmp, open(tmp, "wb") as f:
             np.savez(f, **arrays)
-        os.replace(tmp, path)
     except OSError as err:
         log.warning("could not write record cache %s (%s); set data.cache_dir to a writable folder", path, err)
         return

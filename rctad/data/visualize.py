@@ -8,8 +8,6 @@ polylines, box footprints with their velocities, the ego box, its GT future and 
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -19,6 +17,7 @@ from rctad.config import CAMERAS, COMMANDS, DETECTION_CLASSES, MAP_CLASSES, SEG_
 from rctad.data.images import ImageTransform, read_jpeg
 from rctad.data.records import SampleRecord
 from rctad.geometry import BevGrid, bev_to_image, box_corners, box_footprint, project_to_image
+from rctad.utils.io import atomic_path
 
 LAYOUT = (("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT"), ("CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"))
 CLASS_RGB = np.array([(255, 158, 0), (255, 99, 71), (233, 150, 70), (255, 69, 0), (255, 140, 0), (112, 128, 144),
@@ -121,11 +120,8 @@ def render_sample(rec: SampleRecord, dataroot: str | Path, out_png: str | Path, 
     fig.suptitle(f"{rec.scene_name} #{rec.index_in_scene}  sample {rec.token}  ({rec.location}, {len(rec.boxes)} boxes)",
                  fontsize=10)
     out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".tmp-", suffix=".png")
-    with os.fdopen(fd, "wb") as f:
-        fig.savefig(f, format="png", bbox_inches="tight")
-    os.replace(tmp, out)
+    with atomic_path(out, ".png") as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
     return out
 
 

@@ -33,6 +33,7 @@ from rctad.synth.maps import write_maps
 from rctad.synth.motion import command_of
 from rctad.synth.render import SceneRenderer, agent_solids, ego_to_global
 from rctad.synth.rig import lidar_to_ego
+from rctad.utils.io import atomic_write_text
 from rctad.synth.tables import annotated, build_tables, data_filename, log_info
 from rctad.synth.texture import build_texture
 from rctad.synth.world import LOCATIONS, build_world
@@ -141,10 +142,7 @@ def _render_scene(i: int) -> dict:
 
 
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh, indent=None, separators=(",", ":"))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=None, separators=(",", ":")))
 
 
 def summarize(scenes, tables: dict, splits: dict, seconds: float, params: dict) -> dict:

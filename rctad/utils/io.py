@@ -1,32 +1,49 @@
-"""Atomic writes: a temp file in the destination directory, flushed, then renamed over the target,
-so a killed process never leaves a half-written result."""
+"""Atomic writes, the one helper every writer uses: a temp file in the destination directory, flushed,
+given the mode a plain `open()` would give (0666 less the umask; mkstemp makes 0600), then renamed over
+the target, so a killed process never leaves a half-written result. On failure the temp file is removed.
+
+    atomic_write_bytes / _text / _json(path, data)      # data in memory
+    with atomic_path(path) as tmp: writer(tmp)           # writers that need a file name (savefig, imwrite)
+"""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
+from pathlib import Path
+from typing import Any, Iterator
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
-from pathlib import Path
-from typing import Any
+FILE_MODE = 0o666 & ~_UMASK   # what open() gives a new file
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temp path beside `path` (ending in `suffix`, default the target's own suffix, so writers
+    that pick a format by extension work); when the block ends without error it is synced, given
+    FILE_MODE and renamed over `path`; otherwise it is removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=(path.suffix if suffix is None else suffix) or ".tmp",
+                                dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, FILE_MODE)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are ordinary files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    with atomic_path(path, ".tmp") as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
