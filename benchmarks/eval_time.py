@@ -18,7 +18,7 @@ import torch
 from rctad.config import build_config
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.model import build_model
-from rctad.train import checkpoint as ckpt_io
+from rctad.runtime import checkpoint as ckpt_io
 
 
 def fresh_checkpoint(path: Path) -> Path:

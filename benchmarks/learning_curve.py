@@ -25,7 +25,7 @@ from rctad.config import build_config, parse_sets
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.model import build_model
 from rctad.pipeline import ensure_dataroot
-from rctad.train.checkpoint import atomic_save, load_checkpoint
+from rctad.runtime.checkpoint import atomic_save, load_checkpoint
 from rctad.train.loop import settle_statistics, snapshot_path, train
 from rctad.utils.io import atomic_write_text
 

@@ -31,7 +31,7 @@ from rctad.evaluation.segmentation import SegmentationAccumulator
 from rctad.model.det_head import segmentation_head
 from rctad.model.perception_loss import segmentation_loss
 from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
-from rctad.train.checkpoint import atomic_save
+from rctad.runtime.checkpoint import atomic_save
 
 
 def head_inputs(model, cfg, dataroot, split: str) -> dict:

@@ -18,7 +18,7 @@ import torch
 from rctad.config import build_config, parse_sets
 from rctad.model import build_model
 from rctad.pipeline import build_train_stream, ensure_dataroot
-from rctad.train.distributed import DistInfo
+from rctad.runtime.distributed import DistInfo
 from rctad.train.loop import StageStatus, _amp_settings, _optimiser_step
 from rctad.train.optim import build_optimizer, build_scheduler
 

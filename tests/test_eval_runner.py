@@ -101,7 +101,7 @@ def test_bad_eval_input_is_one_line(args, needle, tmp_path):
 
 def test_training_calibrates_rca_cues_on_clean_frames(small_checkpoint):
     import math
-    from rctad.train.checkpoint import load_checkpoint
+    from rctad.runtime.checkpoint import load_checkpoint
     weights = load_checkpoint(small_checkpoint)["model"]
     ref, floor = weights["rca.cue_reference"].tolist(), weights["rca.cue_floor"].tolist()
     assert len(ref) == 5 and all(math.isfinite(v) and 0 <= v <= 1 for v in ref), ref

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from rctad.config import build_config, parse_sets
-from rctad.train.checkpoint import load_checkpoint
+from rctad.runtime.checkpoint import load_checkpoint
 
 from conftest import small_overrides
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}

@@ -22,7 +22,7 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     from rctad.evaluation.runner import load_model_for_eval
     from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
-    from rctad.train.distributed import init_distributed, to_device
+    from rctad.runtime.distributed import init_distributed, to_device
 
     info = init_distributed(device)
     model, cfg = load_model_for_eval(Path(checkpoint), dict(overrides or {}), info.device)

@@ -23,7 +23,7 @@ import torch
 from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
-from rctad.train.distributed import to_device
+from rctad.runtime.distributed import to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
@@ -53,7 +53,7 @@ class EvalRequest:
 def load_model_for_eval(checkpoint: Path, overrides: dict[str, Any], device: torch.device):
     """Checkpoint -> (model in eval mode, its config with the inference-time overrides applied)."""
     from rctad.model import build_model
-    from rctad.train.checkpoint import load_checkpoint
+    from rctad.runtime.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(checkpoint)
     trained = config_from_dict(ckpt["config"])
@@ -81,7 +81,7 @@ def evaluate(req: EvalRequest) -> dict:
     from rctad.evaluation.planning import resolve_protocol
     from rctad.evaluation.predictions import score_predictions, write_predictions
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
-    from rctad.train.distributed import init_distributed
+    from rctad.runtime.distributed import init_distributed
 
     info = init_distributed(req.device)
     torch.manual_seed(req.seed)

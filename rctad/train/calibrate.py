@@ -40,7 +40,7 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
 
 def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: int) -> torch.Tensor:
     """(5,) median of each raw cue over `frames` training frames (averaged over ranks)."""
-    from rctad.train.distributed import DistInfo, all_reduce_mean
+    from rctad.runtime.distributed import DistInfo, all_reduce_mean
     from rctad.train.frame_pass import play_training_frames
 
     device = model.rca.cue_reference.device

@@ -21,7 +21,7 @@ def play_training_frames(model, cfg, dataroot, frames: int, *, min_run: int = 8,
     steps (not yielded): SyncBatchNorm reduces across ranks in every forward, so every rank must step."""
     from rctad.data.streams import spread_subset
     from rctad.pipeline import build_eval_stream, split_records
-    from rctad.train.distributed import to_device
+    from rctad.runtime.distributed import to_device
 
     device = next(model.parameters()).device
     records = spread_subset(split_records(cfg, dataroot, cfg.data.train_split), frames, min_run=min_run)

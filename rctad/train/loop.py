@@ -23,10 +23,10 @@ from torch.nn.parallel import DistributedDataParallel
 
 from rctad.config import Config, to_toml
 from rctad.errors import UserError
-from rctad.train import checkpoint as ckpt_io
+from rctad.runtime import checkpoint as ckpt_io
 from rctad.train.calibrate import calibrate_reliability
 from rctad.train.precise_bn import recompute_batchnorm_stats
-from rctad.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown, to_device
+from rctad.runtime.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown, to_device
 from rctad.train.optim import build_optimizer, build_scheduler
 from rctad.train.progress import TrainProgress
 from rctad.train.state_io import from_plain, to_plain

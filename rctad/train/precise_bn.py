@@ -61,7 +61,7 @@ def _play(model, cfg, dataroot, rank: int, world: int, frames: int) -> int:
 
 def _average_over_ranks(norms: list[nn.Module], played: int, rank: int, world: int) -> None:
     """Frame-weighted mean over ranks (a rank without frames contributes nothing)."""
-    from rctad.train.distributed import DistInfo, all_reduce_mean
+    from rctad.runtime.distributed import DistInfo, all_reduce_mean
 
     info = DistInfo(rank=rank, world=world, device=norms[0].running_mean.device)
     n = torch.tensor([float(played)], dtype=torch.float64, device=info.device)
