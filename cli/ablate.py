@@ -35,8 +35,8 @@ def ablate(
     device: str = typer.Option("auto", "--device"),
 ) -> None:
     """Each variant becomes a run directory under --out; ablation.json summarises them."""
-    from rctad.evaluation.ablate import run_ablation
-    from rctad.evaluation.ablation_request import build_variants, corruption_for, train_variant
+    from rctad.ablation.request import build_variants, corruption_for, train_variant
+    from rctad.ablation.run import format_summary, run_ablation
     from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg
 
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
@@ -46,7 +46,5 @@ def ablate(
                        corruption=schedule, corruption_info=info)
     summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(checkpoint, device),
                            on_variant=lambda v: typer.echo(f"variant {v.name}: {v.description}"))
-    for row in summary["variants"]:
-        nds = "-" if row["NDS"] is None else f"{row['NDS']:.3f}"
-        typer.echo(f"  {row['variant']:<16} NDS {nds}  ({row['how']})")
+    typer.echo(format_summary(summary))
     typer.echo(f"ablation directory: {out}")

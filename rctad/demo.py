@@ -43,7 +43,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
              log: Callable[[str], None] = print) -> Path:
     """Every step of the module docstring; returns the report's path."""
     from rctad.ablation import no_filo, no_rca, tau_sweep
-    from rctad.evaluation.ablate import run_ablation
+    from rctad.ablation.run import run_ablation
     from rctad.evaluation.bench import run_bench
     from rctad.evaluation.grid import GridSpec, evaluate_grid
     from rctad.evaluation.runner import EvalRequest

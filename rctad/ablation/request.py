@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rctad import ablation
+from rctad.ablation import variants as ablation
 from rctad.errors import UserError
 
 
@@ -38,7 +38,7 @@ def train_variant(checkpoint: str | None, device: str):
     """Retrain a learned variant with the checkpoint's config plus the variant's overrides."""
     def run(overrides: dict, run_dir: Path) -> Path:
         from rctad.config import config_from_dict
-        from rctad.train.checkpoint import load_checkpoint
+        from rctad.runtime.checkpoint import load_checkpoint
         from rctad.train.loop import train
 
         base = config_from_dict(load_checkpoint(checkpoint)["config"])

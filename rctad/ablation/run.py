@@ -1,11 +1,11 @@
-"""`rctad ablate`: each variant of `rctad.ablation` evaluated (and, for learned switches with
+"""`rctad ablate`: each variant of `rctad.ablation.variants` evaluated (and, for learned switches with
 `retrain`, trained) into its own run directory under one parent, summarised in ablation.json."""
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
 
-from rctad.ablation import Variant
+from rctad.ablation.variants import Variant
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
 
@@ -50,3 +50,12 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
     summary = {"checkpoint": str(base.checkpoint), "variants": rows}
     atomic_write_json(out / "ablation.json", summary)
     return summary
+
+
+def format_summary(summary: dict) -> str:
+    """One line per variant of an ablation.json summary: name, NDS and how it was obtained."""
+    lines = []
+    for row in summary["variants"]:
+        nds = "-" if row["NDS"] is None else f"{row['NDS']:.3f}"
+        lines.append(f"  {row['variant']:<16} NDS {nds}  ({row['how']})")
+    return "\n".join(lines)
