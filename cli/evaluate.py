@@ -34,7 +34,8 @@ def eval_command(
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
     from rctad.evaluation.grid import GridSpec, evaluate_grid
     from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg, evaluate
-    from rctad.evaluation.summary import format_metrics, format_robustness, parse_severities
+    from rctad.corruptions.request import parse_severities
+    from rctad.evaluation.summary import format_metrics, format_robustness
 
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,

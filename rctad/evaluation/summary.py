@@ -7,18 +7,6 @@ from rctad.errors import UserError
 from rctad.utils.io import atomic_write_json
 
 
-def parse_severities(text: str) -> tuple[int, ...]:
-    if text.strip().lower() == "all":
-        return (1, 2, 3, 4, 5)
-    try:
-        values = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        values = ()
-    if not values or any(v < 1 or v > 5 for v in values):
-        raise UserError(f"--severity must be 1..5, a list like 1,3,5, or 'all'; got '{text}'")
-    return values
-
-
 def _get(d: dict | None, *keys):
     for k in keys:
         if not isinstance(d, dict) or d.get(k) is None:
