@@ -30,20 +30,22 @@ def ablate(
     cameras: str = typer.Option("all", "--cameras"),
     overrides: Optional[list[str]] = options.SET,
     seed: int = typer.Option(0, "--seed"),
-    out: str = typer.Option("runs/ablate", "--out"),
+    out: Optional[str] = typer.Option(None, "--out", help="Ablation directory to write (default: the first free runs/ablate[-CORRUPT][-N])."),
     device: str = typer.Option("auto", "--device"),
 ) -> None:
     """Each variant becomes a run directory under --out; ablation.json summarises them."""
     from rctad.evaluation.ablate import run_ablation
     from rctad.evaluation.ablation_request import build_variants, corruption_for, train_variant
     from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg
+    from rctad.rundirs import default_out
 
+    out = out or str(default_out("ablate", corrupt))
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
     schedule, info = corruption_for(corrupt, severity, frames, cameras, seed)
     base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
                        split=split, overrides=list(overrides or []), seed=seed, device=device,
                        corruption=schedule, corruption_info=info)
-    summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(checkpoint, device),
+    summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(str(base.checkpoint), device),
                            on_variant=lambda v: typer.echo(f"variant {v.name}: {v.description}"))
     for row in summary["variants"]:
         nds = "-" if row["NDS"] is None else f"{row['NDS']:.3f}"

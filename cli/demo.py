@@ -16,11 +16,13 @@ def demo(
     quick: bool = typer.Option(False, "--quick", help="A few minutes: tiny budgets everywhere (numbers of an under-trained model)."),
     dataroot: Optional[str] = options.DATAROOT,
     overrides: Optional[list[str]] = options.SET,
+    model: Optional[str] = typer.Option(None, "--model", help="Shipped model name or checkpoint to evaluate (default: the shipped tiny-synth)."),
     out: str = typer.Option("runs/demo", "--out", help="Where the runs and the report go."),
     device: str = typer.Option("auto", "--device"),
 ) -> None:
-    """Synthetic set (if absent) -> train tiny -> eval clean + corruption grid (RCA on/off) -> ablations -> report."""
+    """Synthetic set (if absent) -> short training run -> shipped model: clean + corruption grid (RCA on/off) -> ablations -> report."""
     from rctad.demo import run_demo
 
-    report = run_demo(out, quick=quick, dataroot=dataroot, overrides=overrides, device=device, log=typer.echo)
+    report = run_demo(out, quick=quick, dataroot=dataroot, overrides=overrides, device=device, model=model,
+                      log=typer.echo)
     typer.echo(f"report: {report}")

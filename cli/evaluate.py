@@ -27,14 +27,16 @@ def eval_command(
     overrides: Optional[list[str]] = options.SET,
     seed: int = typer.Option(0, "--seed", help="Seed of the corruption schedule."),
     planning_protocol: str = typer.Option("vad", "--planning-protocol", help="vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
-    out: str = typer.Option("runs/eval", "--out", help="Run directory to write."),
+    out: Optional[str] = typer.Option(None, "--out", help="Run directory to write (default: the first free runs/eval[-CORRUPT][-N])."),
     device: str = typer.Option("auto", "--device"),
 ) -> None:
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
     from rctad.evaluation.grid import GridSpec, evaluate_grid
     from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg, evaluate
     from rctad.evaluation.summary import format_metrics, format_robustness, parse_severities
+    from rctad.rundirs import default_out
 
+    out = out or str(default_out("eval", corrupt))
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
                       split=split, overrides=list(overrides or []), seed=seed, device=device,
                       planning_protocol=planning_protocol)

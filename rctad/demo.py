@@ -1,10 +1,15 @@
-"""`rctad demo`: the embedded default in one command.
+"""`rctad demo`: the embedded default in one command, on a model that sees.
 
-Writes the synthetic nuScenes-format set if absent, trains the tiny preset within its CPU budget,
-evaluates it clean and over a corruption grid with RCA on and off, runs the no-FILO / no-RCA / tau
-ablations, measures runtime, and writes the markdown report. `quick` shrinks every budget so the
-whole chain runs in a few minutes (what the test suite exercises); the numbers it gives are then
-those of an under-trained model, and the report says how many steps trained it.
+Writes the synthetic nuScenes-format set if absent, then:
+  1-2 evaluates the shipped model (rctad/zoo.py, `tiny-synth`) clean and over a corruption grid of
+      sensor faults and image degradations in bursts, with RCA on and off;
+  3   runs the no-FILO / no-RCA / tau / alpha ablations on it under the grid's strongest condition;
+  4   trains the tiny preset from scratch for a short budget and evaluates it clean, to show that
+      training works (the report labels it a short training run and draws its loss curve);
+  5   measures runtime and writes the markdown report.
+Without a shipped model (an installation that lacks rctad/weights) the short run's weights stand in
+for it and the log says so. `quick` shrinks every budget so the whole chain runs in a few minutes
+(what the test suite exercises).
 """
 from __future__ import annotations
 
@@ -19,36 +24,36 @@ from rctad.config import build_config
 
 @dataclass(frozen=True)
 class DemoPlan:
-    stage1_steps: int
+    stage1_steps: int         # the short training run
     stage2_steps: int
     time_budget_s: float
     corruptions: str          # comma-separated types for the grid
     severities: tuple[int, ...]
     taus: tuple[float, ...]
+    alpha_sweep: bool
+    ablate_on: str            # the grid's corruption type the ablations run under (at its top severity)
     frames: str               # schedule of the grid: intermittent degradation, as RCA's claim needs
     bench_iters: int
 
 
-# Budget arithmetic (2 CPU cores): training <= 6 min; one evaluation of the 80 mini_val samples
-# ~35-55 s; 10 grid runs + 3 ablation runs (two more are reused from the grids) ~8 min.
-FULL = DemoPlan(stage1_steps=260, stage2_steps=130, time_budget_s=360.0,
-                corruptions="motion_blur,low_light", severities=(2, 4),
-                taus=(0.65, 0.75, 0.85), frames="bursts:4:10", bench_iters=10)
-QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0,
-                 corruptions="motion_blur", severities=(2, 4), taus=(0.75, 0.85), frames="bursts:2:4", bench_iters=2)
+FULL = DemoPlan(stage1_steps=150, stage2_steps=50, time_budget_s=150.0,
+                corruptions="camera_crash,frame_lost,motion_blur,low_light", severities=(2, 4),
+                taus=(0.65, 0.75, 0.85), alpha_sweep=True, ablate_on="motion_blur", frames="bursts:4:10", bench_iters=10)
+DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
+QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, corruptions="motion_blur", severities=(2, 4),
+                 taus=(0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2)
 
 
 def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: str | None = None,
-             overrides: list[str] | None = None, device: str = "auto",
+             overrides: list[str] | None = None, device: str = "auto", model: str | None = None,
              log: Callable[[str], None] = print) -> Path:
-    """Every step of the module docstring; returns the report's path."""
-    from rctad.ablation import no_filo, no_rca, tau_sweep
-    from rctad.evaluation.ablate import run_ablation
+    """Every step of the module docstring; returns the report's path. `model`: a shipped model's name
+    or a checkpoint path to evaluate (default: the shipped `tiny-synth`)."""
     from rctad.evaluation.bench import run_bench
-    from rctad.evaluation.grid import GridSpec, evaluate_grid
-    from rctad.evaluation.runner import EvalRequest
+    from rctad.evaluation.runner import EvalRequest, evaluate
     from rctad.reports.markdown import write_report
     from rctad.train.loop import train
+    from rctad.zoo import DEFAULT_SHIPPED, resolve_checkpoint, shipped_names
 
     plan = QUICK if quick else FULL
     out = Path(out)
@@ -56,33 +61,58 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     sets = list(overrides or []) + [f"train.stage1_steps={plan.stage1_steps}", f"train.stage2_steps={plan.stage2_steps}"]
     if dataroot:
         sets.append(f"data.dataroot={dataroot}")
+    data_sets = [s for s in sets if s.split("=")[0].strip() in DATA_KEYS]   # where, not how: any model takes these
     cfg = build_config("tiny", overrides=sets)
 
-    log(f"[1/5] training the tiny preset (budget {plan.time_budget_s:.0f} s) -> {out / 'train'}")
+    log(f"[1/5] short training run: the tiny preset from scratch (budget {plan.time_budget_s:.0f} s) -> {out / 'train'}")
     result = train(cfg, out / "train", time_budget_s=plan.time_budget_s, device=device)
-    checkpoint = result.final_checkpoint
-    base = EvalRequest(checkpoint=checkpoint, out=out, device=device)
+    short = result.final_checkpoint
+    steps = "+".join(str(s.step) for s in result.stages)
+    evaluate(EvalRequest(checkpoint=short, out=out / "short_run", device=device,
+                         name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
+    if model or DEFAULT_SHIPPED in shipped_names():
+        resolved = resolve_checkpoint(model or DEFAULT_SHIPPED)
+        checkpoint, label = resolved.path, (resolved.card.name if resolved.card else str(resolved.path))
+        log(f"      {resolved.why}")
+    else:
+        checkpoint, label = short, "short training run"
+        log("      no shipped model in this installation: the short run's weights stand in for it")
+    base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets)
+    grids = _grids(base, plan, label, out, log)
+    _ablations(base, plan, out, log)
+    run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets)
+    log("[5/5] writing the report")
+    report = write_report([*grids, out / "short_run", out / "train", out / "ablate", out / "bench"], out / "report.md")
+    log(f"done in {time.monotonic() - t0:.0f} s")
+    return report
 
+
+def _grids(base, plan: DemoPlan, label: str, out: Path, log) -> list[Path]:
+    from rctad.evaluation.grid import GridSpec, evaluate_grid
     spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
-    log(f"[2/5] corruption grid with RCA ({plan.corruptions} x severities {plan.severities}, frames {plan.frames})")
-    evaluate_grid(dataclasses.replace(base, out=out / "grid_rca", name="RCT-AD"), spec, on_condition=lambda t: log(f"      {t}"))
-    log("[3/5] the same grid with RCA off")
-    evaluate_grid(dataclasses.replace(base, out=out / "grid_no_rca", name="RCT-AD (no RCA)", overrides=["rca.enabled=false"]),
+    log(f"[2/5] {label}: corruption grid with RCA ({plan.corruptions} x severities {plan.severities}, frames {plan.frames})")
+    evaluate_grid(dataclasses.replace(base, out=out / "grid_rca", name=label), spec, on_condition=lambda t: log(f"      {t}"))
+    log(f"[3/5] {label}: the same grid with RCA off")
+    evaluate_grid(dataclasses.replace(base, out=out / "grid_no_rca", name=f"{label} (no RCA)",
+                                      overrides=[*base.overrides, "rca.enabled=false"]),
                   spec, on_condition=lambda t: log(f"      {t}"))
-    # The ablations run under the grid's strongest condition of its first corruption (RCA only acts
-    # on unreliable frames); the no-RCA and tau = 0.85 rows are the grid runs of that condition.
-    name, severity = plan.corruptions.split(",")[0], max(plan.severities)
+    return [out / "grid_rca", out / "grid_no_rca"]
+
+
+def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
+    """No FILO, no RCA, tau and alpha under the grid's strongest condition of its image corruption
+    (RCA acts on unreliable frames only); the no-RCA and default rows are grid runs of that condition."""
+    from rctad.ablation import alpha_sweep, no_filo, no_rca, tau_sweep
+    from rctad.evaluation.ablate import run_ablation
+    from rctad.evaluation.grid import GridSpec, schedule_for
+    spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
+    name, severity = plan.ablate_on, max(plan.severities)
     tag = f"{name}-s{severity}"
-    log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep")
-    from rctad.evaluation.grid import schedule_for
+    log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep" + (", alpha sweep" if plan.alpha_sweep else ""))
     ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=schedule_for(spec, name, severity, base.seed),
                                       corruption_info={"type": name, "severity": severity, "frames": plan.frames,
                                                        "cameras": spec.cameras, "seed": base.seed})
-    reuse = {"no_rca": out / "grid_no_rca" / tag, f"tau_{0.85:.2f}": out / "grid_rca" / tag}
-    run_ablation(ablate_base, [no_filo(), no_rca(), *tau_sweep(list(plan.taus))], reuse=reuse,
-                 on_variant=lambda v: log(f"      {v.name}"))
-    run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device)
-    log("[5/5] writing the report")
-    report = write_report([out / "grid_rca", out / "grid_no_rca", out / "ablate", out / "bench"], out / "report.md")
-    log(f"done in {time.monotonic() - t0:.0f} s")
-    return report
+    reuse = {"no_rca": out / "grid_no_rca" / tag, f"tau_{0.85:.2f}": out / "grid_rca" / tag,
+             "alpha_default": out / "grid_rca" / tag}
+    variants = [no_filo(), no_rca(), *tau_sweep(list(plan.taus)), *(alpha_sweep() if plan.alpha_sweep else [])]
+    run_ablation(ablate_base, variants, reuse=reuse, on_variant=lambda v: log(f"      {v.name}"))

@@ -34,6 +34,7 @@ def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) ->
     parts = [_summary(runset, run_dirs)]
     parts.append(_tables_section(runset, include_paper))
     parts.append(_robustness_section(runset))
+    parts.append(_training_section(runset, fig_dir, out.parent))
     parts.append(_figures_section(figures, fig_notes, out.parent))
     atomic_write_text(out, "\n\n".join(p for p in parts if p) + "\n")
     make_readable(out)
@@ -133,12 +134,27 @@ def _robustness_section(runset: RunSet) -> str:
     tables = robustness_tables(runset.grids)
     if not tables:
         return "## Robustness\n\nNo corruption grid given (a directory with grid.json): no robustness tables."
-    from rctad.reports.routing import routing_table
+    from rctad.reports.routing import rca_effect_table, routing_table
 
-    routing = routing_table(runset.grids)
+    extra = [t for t in (routing_table(runset.grids), rca_effect_table(runset.grids)) if t is not None]
     lines = ["## Robustness", ""]
-    for df in tables + ([routing] if routing is not None else []):
+    for df in tables + extra:
         lines += _table_block(df) + [""]
+    return "\n".join(lines)
+
+
+def _training_section(runset: RunSet, fig_dir: Path, base: Path) -> str:
+    """Training runs given to the report: steps per stage, how each stage ended, and the loss curve."""
+    if not runset.trainings:
+        return ""
+    from rctad.reports.figures import slug
+    from rctad.reports.training import loss_curve, training_table
+    lines = ["## Training runs", "", training_table(runset.trainings), ""]
+    for run in runset.trainings:
+        png = loss_curve(run, fig_dir / f"loss_{slug(run.label)}.png")
+        if png is not None:
+            rel = os.path.relpath(png, base).replace(os.sep, "/")
+            lines += [f"![Training loss of {run.label}]({rel})", ""]
     return "\n".join(lines)
 
 

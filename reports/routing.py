@@ -28,6 +28,10 @@ def _row(label: str, key: tuple[str, int], run) -> dict:
            "mean R_t": _number(rel.get("mean_R")), "mean iterations": _number(rel.get("mean_iters"))}
     row.update({r: (int(routes[r]) if r in routes else (0 if routes else None)) for r in ROUTES})
     row["AUROC (1 − R_t)"] = _number(rel.get("auroc"))
+    row["clean frames reliable"] = _number(rel.get("clean_reliable_share"))
+    corrupted = rel.get("routes_corrupted") if isinstance(rel.get("routes_corrupted"), dict) else None
+    row["corrupted frames: reliable / repaired / fallback"] = (
+        None if corrupted is None else " / ".join(str(int(corrupted.get(r, 0))) for r in ROUTES[1:]))
     return row
 
 
@@ -49,16 +53,51 @@ def routing_table(grids: list[Grid]) -> pd.DataFrame | None:
                 notes.append(f"run '{runs[key].label}' has no reliability block in metrics.json: shown as '-'")
     if any(r["Corruption"] == "clean" and r["AUROC (1 − R_t)"] is None for r in rows):
         notes.append("AUROC '-' on clean runs: no frame is corrupted, so there is nothing to detect")
-    columns = ["Grid", "Corruption", "Severity", "mean R_t", "mean iterations", *ROUTES, "AUROC (1 − R_t)"]
+    columns = ["Grid", "Corruption", "Severity", "mean R_t", "mean iterations", *ROUTES, "AUROC (1 − R_t)",
+               "clean frames reliable", "corrupted frames: reliable / repaired / fallback"]
     df = pd.DataFrame(rows, columns=columns, dtype=object)
     df = df.where(pd.notna(df), None)
     all_runs = [r for g, _ in on for r in g.runs]
     df.attrs.update(title="RCA routing per condition",
                     caption="Algorithm 1's route per frame (counts): first (empty bank), reliable (R_t ≥ τ), "
                             "repaired (meta-update reached τ), fallback (not within K_r); mean R_t before repair; "
-                            "AUROC of 1 − R_t for the run's corrupted frames.",
+                            "AUROC of 1 − R_t for the run's corrupted frames; the share of clean frames (scene-first "
+                            "frames aside) routed reliable; the routes of the corrupted frames.",
                     formats={"mean R_t": ".3f", "mean iterations": ".2f", **{r: ".0f" for r in ROUTES},
-                             "AUROC (1 − R_t)": ".3f"},
+                             "AUROC (1 − R_t)": ".3f", "clean frames reliable": ".3f"},
                     notes=notes, protocols=["reliability: Eq. 2 score R_t, Algorithm 1 routing (rctad.model.rca)"],
                     data=data_lines(all_runs, with_runs=False, corruption=False))
+    return df
+
+
+EFFECT_METRICS = {"NDS": ("detection", "NDS"), "mIoU": ("segmentation", "mIoU"), "L2 Avg": ("planning", "L2", "avg"),
+                  "Collision Avg": ("planning", "collision", "avg")}
+
+
+def rca_effect_table(grids: list[Grid]) -> pd.DataFrame | None:
+    """Per condition, NDS / mIoU / L2 / collision with RCA on beside RCA off: the first grid of each
+    kind; None unless one grid has RCA on and one off."""
+    on = next((g for g in grids if g.rca is True), None)
+    off = next((g for g in grids if g.rca is False), None)
+    if on is None or off is None:
+        return None
+    notes: list[str] = []
+    runs_on, runs_off = condition_runs(on, notes), condition_runs(off, notes)
+    rows = []
+    for key in sorted(set(runs_on) | set(runs_off), key=lambda k: (k[0] != "clean", k[0], k[1])):
+        row = {"Corruption": key[0], "Severity": key[1] if key[0] != "clean" else None}
+        for name, path in EFFECT_METRICS.items():
+            for side, runs in (("on", runs_on), ("off", runs_off)):
+                run = runs.get(key)
+                row[f"{name} RCA {side}"] = None if run is None or run.missing else _number(dig(run.metrics, *path))
+        rows.append(row)
+    columns = ["Corruption", "Severity"] + [f"{n} RCA {s}" for n in EFFECT_METRICS for s in ("on", "off")]
+    df = pd.DataFrame(rows, columns=columns, dtype=object)
+    df = df.where(pd.notna(df), None)
+    df.attrs.update(title=f"RCA on vs off: grids '{on.name}' and '{off.name}'",
+                    caption="Same checkpoint, same corruption schedule; RCA switched at inference. NDS ↑, mIoU ↑ "
+                            "(fractions), L2 Avg ↓ (m), collision Avg ↓ (%).",
+                    formats={c: ".3f" for c in columns[2:]}, notes=notes,
+                    protocols=["detection, segmentation and planning as in Tables I, III, IV"],
+                    data=data_lines(on.runs + off.runs, with_runs=False, corruption=False))
     return df

@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from rctad.config import RCAConfig
+from rctad.errors import UserError
+from rctad.reports.training import TrainingRun, is_training_run, read_training_run
 
 DEFAULT_RCA = RCAConfig()   # the paper's tau and alphas: what Tables VII-IX call the default
 TASK_SECTIONS = ("detection", "tracking", "planning", "motion", "segmentation", "mapping")
@@ -186,6 +188,7 @@ class RunSet:
     ablation_runs: list[Run] = field(default_factory=list)  # variants of ablation dirs (Tables VI-IX)
     grids: list[Grid] = field(default_factory=list)
     ablations: list[Path] = field(default_factory=list)
+    trainings: list[TrainingRun] = field(default_factory=list)   # `rctad train` directories (loss curves)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -241,7 +244,30 @@ def _kind(path: Path) -> str | None:
     for name, kind in (("metrics.json", "run"), ("grid.json", "grid"), ("ablation.json", "ablation")):
         if (path / name).is_file():
             return kind
-    return None
+    return "training" if is_training_run(path) else None
+
+
+def discover_runs(root: Path) -> list[Path]:
+    """Every run, corruption grid, ablation and training directory directly under `root`, newest first (by the
+    modification time of the file that marks its kind; ties by name)."""
+    if not root.is_dir():
+        return []
+    found = [(p, _kind(p)) for p in root.iterdir() if p.is_dir()]
+    marker = {"run": "metrics.json", "grid": "grid.json", "ablation": "ablation.json", "training": "summary.json"}
+    dated = [((p / marker[k]).stat().st_mtime, p.name, p) for p, k in found if k is not None]
+    return [p for _, _, p in sorted(dated, key=lambda t: (-t[0], t[1]))]
+
+
+DEFAULT_RUNS_ROOT = Path("runs")
+
+
+def default_report_runs(root: Path = DEFAULT_RUNS_ROOT) -> list[Path]:
+    """What `rctad report` without arguments reports: `discover_runs(runs/)`, refused when empty."""
+    found = discover_runs(root)
+    if not found:
+        raise UserError(f"nothing to report: no run, grid, ablation or training directory under '{root}/'; run `rctad eval` "
+                        f"first or name run directories (rctad report RUN...)")
+    return found
 
 
 def read_grid(path: Path, notes: list[str], group: str | None = None) -> Grid:
@@ -285,6 +311,8 @@ def _load_into(out: RunSet, path: Path, top: bool, group: str | None = None) -> 
         (out.runs if group is None else out.ablation_runs).append(run)
     elif kind == "grid":
         out.grids.append(read_grid(path, out.notes, group))
+    elif kind == "training":
+        out.trainings.append(read_training_run(path))
     elif kind == "ablation":
         out.ablations.append(path)
         entries = _ablation_entries(path, out.notes)

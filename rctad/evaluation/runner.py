@@ -80,11 +80,15 @@ def evaluate(req: EvalRequest) -> dict:
     from rctad.evaluation.predictions import score_predictions, write_predictions
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
     from rctad.train.distributed import init_distributed
+    from rctad.zoo import data_warning
 
     info = init_distributed(req.device)
     torch.manual_seed(req.seed)
     model, cfg = load_model_for_eval(Path(req.checkpoint), _data_overrides(req), info.device)
     dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
+    warning = data_warning(Path(req.checkpoint), dataroot, cfg.data.version) if info.is_main else None
+    if warning:
+        print(warning, flush=True)
     split = req.split or cfg.data.val_split
     records = split_records(cfg, dataroot, split)
     stream = build_eval_stream(cfg, dataroot, records, batch_size=req.batch_size, corruption=req.corruption,
@@ -175,8 +179,22 @@ def reliability_summary(preds: list[SamplePrediction]) -> dict:
         "mean_R": float(sum(float(r["R"]) for r in rows) / len(rows)),
         "mean_iters": float(sum(float(r.get("iters", 0)) for r in rows) / len(rows)),
         "routes": routes,
+        **routes_by_corruption(scored),
         "auroc": reliability_auroc([float(r["R"]) for r in rows], corrupted),
     }
+
+
+def routes_by_corruption(scored: list[SamplePrediction]) -> dict:
+    """Algorithm 1's routes of the clean and of the corrupted frames, and the share of clean frames
+    routed reliable among those that could be routed (a scene's first frame has no history: route "first")."""
+    split: dict[str, dict[str, int]] = {"routes_clean": {}, "routes_corrupted": {}}
+    for p in scored:
+        side = split["routes_corrupted" if any(p.corrupted) else "routes_clean"]
+        route = str(p.reliability.get("route", "none"))
+        side[route] = side.get(route, 0) + 1
+    routable = sum(n for r, n in split["routes_clean"].items() if r != "first")
+    share = split["routes_clean"].get("reliable", 0) / routable if routable else None
+    return {**split, "clean_reliable_share": share}
 
 
 def _finite(v) -> bool:
@@ -205,7 +223,11 @@ def _fmt(v) -> str:
     return f"{float(v):.5f}" if _finite(v) else ""
 
 
-def check_checkpoint_arg(checkpoint: str | None) -> Path:
-    if not checkpoint:
-        raise UserError("--checkpoint is required: pass a final.pt written by `rctad train`")
-    return Path(checkpoint)
+def check_checkpoint_arg(checkpoint: str | None, announce=print) -> Path:
+    """`--checkpoint` as typed (a path, a shipped model's name, or nothing: rctad/zoo.py
+    `resolve_checkpoint`) -> the checkpoint's path; `announce` gets one line saying which and why."""
+    from rctad.zoo import resolve_checkpoint
+    resolved = resolve_checkpoint(checkpoint)
+    if announce is not None:
+        announce(resolved.why)
+    return resolved.path

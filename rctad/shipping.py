@@ -1,0 +1,219 @@
+"""Making a shipped model (rctad/zoo.py): fp16 weights, the probe, and the model card.
+
+- `write_fp16_weights`: a trained checkpoint -> an rctad checkpoint with fp16 floating-point weights
+  and the training config only (about half the size, no optimiser or stream state);
+- the probe: the network inputs of the first `PROBE_FRAMES` frames of the first val scene, saved beside
+  the weights, and the model's outputs on them recorded in the card. `run_probe` replays them through
+  the model in stream order; `compare_probe` says whether two probe outputs agree. It lets a test and
+  `rctad models --verify` check the installed weights in seconds, without the dataset;
+- `card_markdown`: the card as a short page for people.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from rctad.train.checkpoint import FORMAT_VERSION, atomic_save, load_checkpoint
+
+PROBE_FRAMES = 3
+PROBE_KEYS = ("intrinsics", "cam_to_ego", "ego_to_global", "is_first", "valid", "command",
+              "ego_history", "ego_history_mask")
+PROBE_ATOL = 2e-3   # fp32 on another CPU's kernels moves outputs by ~1e-5; a different weight moves them by far more
+
+
+def write_fp16_weights(checkpoint: Path, out: Path) -> Path:
+    """Trained checkpoint -> weights-only checkpoint with floating tensors in fp16."""
+    ckpt = load_checkpoint(checkpoint)
+    weights = {k: (v.half() if v.is_floating_point() else v) for k, v in ckpt["model"].items()}
+    slim = {"format_version": FORMAT_VERSION, "model": weights, "config": ckpt["config"],
+            "stage": ckpt.get("stage"), "step": ckpt.get("step")}
+    return atomic_save(slim, out)
+
+
+def probe_inputs(dataset, frames: int = PROBE_FRAMES) -> dict[str, Any]:
+    """The first `frames` records of `dataset` (a rctad.data.frames.FrameDataset in eval order) as
+    uint8 network-size images (T, 6, H, W, 3) BGR plus the stacked forward inputs (T, ...)."""
+    import numpy as np
+    images, items = [], []
+    for i in range(frames):
+        item, imgs = dataset.frame(i, None, corrupt=False)
+        images.append(torch.from_numpy(np.stack(imgs)))                          # (6, H, W, 3) uint8
+        items.append(item)
+    probe = {k: torch.stack([it[k] for it in items]) for k in PROBE_KEYS}
+    probe["images_u8"] = torch.stack(images)                                      # (T, 6, H, W, 3)
+    probe["sample_token"] = [it["sample_token"] for it in items]
+    return probe
+
+
+@torch.no_grad()
+def run_probe(model, probe: dict[str, Any]) -> list[dict[str, Any]]:
+    """Replay the probe frames through `model` (eval mode, one stream) -> per frame: the ten highest
+    detection scores, the mean segmentation probability per class, the selected plan (6 x 2) and R_t."""
+    from rctad.data.images import normalise
+    model.eval()
+    state = model.init_state(1)
+    outputs = []
+    for t in range(probe["images_u8"].shape[0]):
+        imgs = [img.numpy() for img in probe["images_u8"][t]]
+        batch = {k: probe[k][t:t + 1] for k in PROBE_KEYS}
+        batch["images"] = torch.from_numpy(normalise(imgs))[None]                 # (1, 6, 3, H, W)
+        batch["sample_token"] = [probe["sample_token"][t]]
+        out, state = model(batch, state)
+        outputs.append(_summary(out))
+    return outputs
+
+
+def _summary(out: dict) -> dict[str, Any]:
+    summary: dict[str, Any] = {"plan": [[round(float(v), 5) for v in xy] for xy in out["plan_selected"][0]]}
+    if "det_logits" in out:
+        scores = out["det_logits"][0].sigmoid().max(-1).values
+        summary["det_top10"] = [round(float(s), 5) for s in scores.sort(descending=True).values[:10]]
+    if "seg_logits" in out:
+        summary["seg_mean"] = [round(float(p), 5) for p in out["seg_logits"][0].sigmoid().mean((-1, -2))]
+    r = out["reliability"][0].get("R_final", math.nan)
+    summary["R_final"] = None if r is None or not math.isfinite(float(r)) else round(float(r), 5)
+    return summary
+
+
+def compare_probe(expected: list[dict], actual: list[dict], atol: float = PROBE_ATOL) -> list[str]:
+    """Differences larger than `atol` between two probe outputs, one line each (empty: they agree)."""
+    if len(expected) != len(actual):
+        return [f"probe has {len(actual)} frames, the card {len(expected)}"]
+    problems = []
+    for t, (e, a) in enumerate(zip(expected, actual)):
+        for key in e:
+            if key not in a:
+                problems.append(f"frame {t}: output '{key}' missing")
+                continue
+            worst = _max_abs_diff(e[key], a[key])
+            if worst > atol:
+                problems.append(f"frame {t}: '{key}' differs by {worst:.2e} (tolerance {atol:.0e})")
+    return problems
+
+
+def _max_abs_diff(x, y) -> float:
+    if x is None or y is None:
+        return 0.0 if x is None and y is None else math.inf
+    tx, ty = torch.as_tensor(x, dtype=torch.float64), torch.as_tensor(y, dtype=torch.float64)
+    if tx.shape != ty.shape:
+        return math.inf
+    return float((tx - ty).abs().max()) if tx.numel() else 0.0
+
+
+CARD_METRICS = {   # card key -> path in metrics.json
+    "mAP": ("detection", "mAP"), "NDS": ("detection", "NDS"), "AMOTA": ("tracking", "AMOTA"),
+    "mIoU": ("segmentation", "mIoU"), "map_mAP": ("mapping", "mAP"),
+    "car_minADE": ("motion", "car", "minADE"), "L2_avg": ("planning", "L2", "avg"),
+    "collision_avg": ("planning", "collision", "avg"), "cv_L2_avg": ("planning", "baseline_cv", "L2", "avg"),
+    "cv_collision_avg": ("planning", "baseline_cv", "collision", "avg"), "mean_R": ("reliability", "mean_R"),
+}
+
+
+def headline(metrics: dict) -> dict[str, float | None]:
+    """The card's metrics of one run: `CARD_METRICS` read from its metrics.json, per-class IoU beside."""
+    out: dict[str, Any] = {}
+    for key, path in CARD_METRICS.items():
+        value: Any = metrics
+        for part in path:
+            value = value.get(part) if isinstance(value, dict) else None
+        out[key] = None if value is None else round(float(value), 4)
+    per_class = (metrics.get("segmentation") or {}).get("IoU") or {}
+    out["IoU"] = {k: round(float(v), 4) for k, v in per_class.items() if v is not None}
+    return out
+
+
+def card_markdown(card: dict) -> str:
+    """The card for people: what it is, how it was made, what it scores."""
+    t, d, clean = card["training"], card["data"], card["metrics"]["clean"]
+    lines = [f"# Model card: {card['name']}", "", card.get("summary", ""), "",
+             "| field | value |", "|---|---|",
+             f"| weights | `{card['weights']}` ({card['bytes'] / 2**20:.1f} MiB, fp16), sha256 `{card['sha256']}` |",
+             f"| training command | `{card['command']}` |",
+             f"| code | rctad {card['code_version']}, trained at commit `{card['code_commit']}` |",
+             f"| training | {t['steps']} steps in {t['wall_s'] / 60:.0f} min ({t['machine']}) |",
+             f"| training data | {d['description']}; splits {d['train_split']} / {d['val_split']} |",
+             f"| data fingerprint | `{d['fingerprint']['sha256']}` ({d['fingerprint']['files']} files) |", "",
+             "## Clean val metrics (`rctad eval --checkpoint " + card["name"] + "`)", "",
+             "| mAP | NDS | AMOTA | mIoU | map mAP | L2 avg (m) | collision avg (%) | const. velocity L2 / collision |",
+             "|---|---|---|---|---|---|---|---|",
+             "| " + " | ".join(_fmt(clean.get(k)) for k in ("mAP", "NDS", "AMOTA", "mIoU", "map_mAP", "L2_avg",
+                                                            "collision_avg"))
+             + f" | {_fmt(clean.get('cv_L2_avg'))} / {_fmt(clean.get('cv_collision_avg'))} |", ""]
+    if clean.get("IoU"):
+        lines += ["IoU per class: " + ", ".join(f"{k} {_fmt(v)}" for k, v in clean["IoU"].items()), ""]
+    grid = card["metrics"].get("grid") or {}
+    if grid:
+        lines += ["## Under the demo's corruption grid", "",
+                  "| condition | RCA | NDS | mIoU | L2 avg | collision avg | AUROC of 1 - R_t | clean frames reliable |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for tag, row in grid.items():
+            lines.append(f"| {row['condition']} | {row['rca']} | {_fmt(row.get('NDS'))} | {_fmt(row.get('mIoU'))} | "
+                         f"{_fmt(row.get('L2_avg'))} | {_fmt(row.get('collision_avg'))} | {_fmt(row.get('auroc'))} | "
+                         f"{_fmt(row.get('clean_reliable'))} |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+
+
+def grid_rows(grid_dir: Path) -> dict:
+    """Rows of the card's grid table from a `rctad demo` output: per condition, RCA on and off."""
+    import json
+    rows = {}
+    for sub, rca in (("grid_rca", "on"), ("grid_no_rca", "off")):
+        grid = json.loads((grid_dir / sub / "grid.json").read_text())
+        for tag, cond in grid["conditions"].items():
+            m = json.loads((grid_dir / sub / cond["dir"] / "metrics.json").read_text())
+            head, rel = headline(m), m.get("reliability") or {}
+            rows[f"{tag}/{rca}"] = {"condition": tag, "rca": rca, "NDS": head["NDS"], "mIoU": head["mIoU"],
+                                    "L2_avg": head["L2_avg"], "collision_avg": head["collision_avg"],
+                                    "auroc": rel.get("auroc"), "clean_reliable": rel.get("clean_reliable_share"),
+                                    "routes_corrupted": rel.get("routes_corrupted")}
+    return rows
+
+
+def ship_model(checkpoint: Path, name: str, out_dir: Path, *, command: str, commit: str, machine: str,
+               train_info: dict | None = None, summary: str = "", grid_dir: Path | None = None) -> dict:
+    """Write NAME.pt (fp16), NAME.probe.pt, NAME.json and NAME.md into `out_dir`; returns the card.
+    The card's clean metrics come from `rctad eval` of the fp16 weights on the checkpoint's val split."""
+    import tempfile
+
+    from rctad import __version__
+    from rctad.data.fingerprint import dataroot_fingerprint
+    from rctad.data.frames import FrameDataset
+    from rctad.evaluation.runner import EvalRequest, evaluate, load_model_for_eval
+    from rctad.pipeline import ensure_dataroot, split_records
+    from rctad.utils.io import atomic_write_json, atomic_write_text
+    from rctad.zoo import sha256_file
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    weights = write_fp16_weights(checkpoint, out_dir / f"{name}.pt")
+    model, cfg = load_model_for_eval(weights, [], torch.device("cpu"))
+    root = ensure_dataroot(cfg.data)
+    with tempfile.TemporaryDirectory() as tmp:
+        clean = evaluate(EvalRequest(checkpoint=weights, out=Path(tmp) / "clean", device="cpu"))
+    probe = probe_inputs(FrameDataset(split_records(cfg, root, cfg.data.val_split), root, tuple(cfg.data.image_hw)))
+    probe_path = atomic_save(probe, out_dir / f"{name}.probe.pt")
+    info = dict(train_info or {})
+    card = {
+        "name": name, "weights": weights.name, "sha256": sha256_file(weights), "bytes": weights.stat().st_size,
+        "code_version": __version__, "code_commit": commit, "preset": cfg.preset, "command": command,
+        "summary": summary,
+        "training": {"steps": info.get("steps", "?"), "wall_s": float(info.get("wall_s", 0.0)), "machine": machine,
+                     "log": info},
+        "data": {"description": "the embedded default (`rctad synth` defaults: seed 0, 10 scenes x 40 samples, "
+                                "1600x900)" if not cfg.data.dataroot else f"dataroot {cfg.data.dataroot}",
+                 "version": cfg.data.version, "train_split": cfg.data.train_split, "val_split": cfg.data.val_split,
+                 "fingerprint": dataroot_fingerprint(root, cfg.data.version, "all")},
+        "metrics": {"clean": headline(clean), "grid": grid_rows(grid_dir) if grid_dir else {}},
+        "probe": {"inputs": probe_path.name, "sha256": sha256_file(probe_path), "tokens": probe["sample_token"],
+                  "outputs": run_probe(model, probe)},
+    }
+    atomic_write_json(out_dir / f"{name}.json", card)
+    atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
+    return card

@@ -1,0 +1,209 @@
+"""Shipped models: trained weights that come with the package, named, carded and verified by hash.
+
+A shipped model NAME is three files in `rctad/weights/`:
+- `NAME.pt`: an rctad checkpoint (`rctad.train.checkpoint` format) holding fp16 weights and the
+  training config, nothing else (no optimiser, no stream state);
+- `NAME.json`: its model card (`ModelCard`): the exact training command, code version and commit, the
+  fingerprint of the training data, wall time, machine, the weights' sha256 and the metrics that
+  `rctad eval` gives with these weights, clean and under the demo's corruption grid;
+- `NAME.md`: the same card for people.
+
+`resolve_checkpoint("NAME")` returns the weights' path after checking that the card is of this code
+version and that the file's sha256 is the card's; anything else is refused with one line (exit 2).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rctad import __version__
+from rctad.errors import UserError
+
+WEIGHTS_DIR = Path(__file__).parent / "weights"
+WEIGHTS_DIR_ENV = "RCTAD_WEIGHTS_DIR"   # another folder of shipped models (a site-wide one, or a test's)
+DEFAULT_TRAIN_CHECKPOINT = Path("runs") / "train" / "final.pt"   # where `rctad train` writes by default
+DEFAULT_SHIPPED = "tiny-synth"
+
+
+@dataclass(frozen=True)
+class ModelCard:
+    """The card of one shipped model (NAME.json), as written by `benchmarks/ship_model.py`."""
+    name: str
+    weights: str                 # file name inside WEIGHTS_DIR
+    sha256: str
+    code_version: str            # rctad.__version__ the weights were carded with
+    data: dict[str, Any]         # what it was trained and scored on (dataroot, version, splits, fingerprint)
+    fields: dict[str, Any]       # everything else of the card (command, commit, wall, machine, metrics, probe)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "ModelCard":
+        core = {k: d[k] for k in ("name", "weights", "sha256", "code_version", "data")}
+        return cls(**core, fields={k: v for k, v in d.items() if k not in core})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "weights": self.weights, "sha256": self.sha256,
+                "code_version": self.code_version, "data": self.data, **self.fields}
+
+
+def shipped_dir(weights_dir: Path | None = None) -> Path:
+    """`weights_dir`, else $RCTAD_WEIGHTS_DIR, else the package's rctad/weights."""
+    return Path(weights_dir or os.environ.get(WEIGHTS_DIR_ENV) or WEIGHTS_DIR)
+
+
+def shipped_names(weights_dir: Path | None = None) -> list[str]:
+    """Names of the models whose card lies in `weights_dir`, sorted."""
+    weights_dir = shipped_dir(weights_dir)
+    return sorted(p.stem for p in weights_dir.glob("*.json")) if weights_dir.is_dir() else []
+
+
+def read_card(name: str, weights_dir: Path | None = None) -> ModelCard:
+    weights_dir = shipped_dir(weights_dir)
+    path = weights_dir / f"{name}.json"
+    if not path.is_file():
+        known = ", ".join(shipped_names(weights_dir)) or "none"
+        raise UserError(f"no shipped model named '{name}' (shipped: {known}; `rctad models` lists them); "
+                        f"or pass the path of a final.pt written by `rctad train`")
+    try:
+        return ModelCard.from_dict(json.loads(path.read_text()))
+    except (ValueError, KeyError, TypeError) as err:
+        raise UserError(f"model card '{path}' is not a valid card ({type(err).__name__}: {err}); "
+                        f"reinstall the package") from None
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def verified_weights(name: str, weights_dir: Path | None = None) -> tuple[Path, ModelCard]:
+    """The weights file of shipped model `name`, after the code-version and sha256 checks."""
+    weights_dir = shipped_dir(weights_dir)
+    card = read_card(name, weights_dir)
+    if card.code_version != __version__:
+        raise UserError(f"shipped model '{name}' was carded with rctad {card.code_version}, this is rctad "
+                        f"{__version__}; re-card it (benchmarks/ship_model.py) or install rctad {card.code_version}")
+    path = weights_dir / card.weights
+    if not path.is_file():
+        raise UserError(f"shipped model '{name}': weights file '{path}' is missing; reinstall the package")
+    actual = sha256_file(path)
+    if actual != card.sha256:
+        raise UserError(f"shipped model '{name}': weights file '{path}' has sha256 {actual[:12]}..., its card "
+                        f"says {card.sha256[:12]}...; the file is damaged or replaced, reinstall the package")
+    return path, card
+
+
+def is_model_name(spec: str) -> bool:
+    """A spec without a path separator or a file suffix names a shipped model."""
+    return "/" not in spec and "\\" not in spec and not Path(spec).suffix
+
+
+@dataclass(frozen=True)
+class ResolvedCheckpoint:
+    path: Path
+    card: ModelCard | None       # set for a shipped model
+    why: str                     # one line for the user: which checkpoint and why
+
+
+def resolve_checkpoint(spec: str | None, weights_dir: Path | None = None) -> ResolvedCheckpoint:
+    """`--checkpoint` as typed: a shipped model's name, a path, or nothing (then `runs/train/final.pt`
+    where `rctad train` has written it, else the default shipped model)."""
+    weights_dir = shipped_dir(weights_dir)
+    if spec:
+        if is_model_name(spec) and not Path(spec).exists():
+            path, card = verified_weights(spec, weights_dir)
+            return ResolvedCheckpoint(path, card, f"checkpoint: shipped model '{spec}' (sha256 verified)")
+        return ResolvedCheckpoint(Path(spec), None, f"checkpoint: {spec}")
+    if DEFAULT_TRAIN_CHECKPOINT.is_file():
+        return ResolvedCheckpoint(DEFAULT_TRAIN_CHECKPOINT, None,
+                                  f"checkpoint: {DEFAULT_TRAIN_CHECKPOINT} (no --checkpoint given; written by `rctad train`)")
+    if DEFAULT_SHIPPED in shipped_names(weights_dir):
+        path, card = verified_weights(DEFAULT_SHIPPED, weights_dir)
+        return ResolvedCheckpoint(path, card, f"checkpoint: shipped model '{DEFAULT_SHIPPED}' (no --checkpoint given "
+                                              f"and no {DEFAULT_TRAIN_CHECKPOINT}; sha256 verified)")
+    raise UserError(f"--checkpoint is required: pass a final.pt written by `rctad train` or a shipped model's name "
+                    f"(none found at {DEFAULT_TRAIN_CHECKPOINT})")
+
+
+def describe_shipped(weights_dir: Path | None = None) -> str:
+    """One block per shipped model: name, file, size, hash, training and clean val metrics."""
+    weights_dir = shipped_dir(weights_dir)
+    names = shipped_names(weights_dir)
+    if not names:
+        return "no shipped models in this installation"
+    lines = []
+    for name in names:
+        card = read_card(name, weights_dir)
+        f = card.fields
+        clean = (f.get("metrics") or {}).get("clean") or {}
+        heads = ", ".join(f"{k} {clean[k]:.3f}" for k in ("mAP", "NDS", "mIoU", "L2_avg") if clean.get(k) is not None)
+        lines += [f"{name}  ({card.weights}, {f.get('bytes', 0) / 2**20:.1f} MiB, sha256 {card.sha256[:12]}..., "
+                  f"rctad {card.code_version})",
+                  f"  trained: {f.get('command', '?')}",
+                  f"  clean {card.data.get('val_split', 'val')}: {heads or '-'}",
+                  f"  card: {weights_dir / (name + '.md')}"]
+    return "\n".join(lines)
+
+
+def verify_shipped(name: str, weights_dir: Path | None = None) -> str:
+    """sha256 and code version (verified_weights), then the probe frames replayed against the card."""
+    weights_dir = shipped_dir(weights_dir)
+    import torch
+
+    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.shipping import compare_probe, run_probe
+
+    path, card = verified_weights(name, weights_dir)
+    probe_card = card.fields.get("probe") or {}
+    probe_path = weights_dir / probe_card.get("inputs", f"{name}.probe.pt")
+    if not probe_path.is_file() or sha256_file(probe_path) != probe_card.get("sha256"):
+        raise UserError(f"shipped model '{name}': probe file '{probe_path}' is missing or does not match its card; "
+                        f"reinstall the package")
+    model, _ = load_model_for_eval(path, [], torch.device("cpu"))
+    probe = torch.load(probe_path, map_location="cpu", weights_only=True)
+    problems = compare_probe(probe_card.get("outputs") or [], run_probe(model, probe))
+    if problems:
+        raise UserError(f"shipped model '{name}' does not reproduce its card on the probe frames: {problems[0]}"
+                        f"{f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''}")
+    return (f"{name}: sha256 {card.sha256[:12]}... verified; {len(probe_card['outputs'])} probe frames match "
+            f"the card")
+
+
+def card_for_weights(path: Path, weights_dir: Path | None = None) -> ModelCard | None:
+    """The card of a shipped weights file (a path inside `weights_dir` named by a card), else None."""
+    weights_dir = shipped_dir(weights_dir)
+    path = Path(path).resolve()
+    for name in shipped_names(weights_dir):
+        card = read_card(name, weights_dir)
+        if (weights_dir / card.weights).resolve() == path:
+            return card
+    return None
+
+
+_FINGERPRINTS: dict[tuple[str, str], str] = {}
+
+
+def data_warning(checkpoint: Path, dataroot: Path, version: str, weights_dir: Path | None = None) -> str | None:
+    """A warning line when a shipped model is scored on a dataroot of its card's version whose
+    fingerprint differs from the card's (its metrics are then not the card's); None otherwise."""
+    weights_dir = shipped_dir(weights_dir)
+    from rctad.data.fingerprint import dataroot_fingerprint
+
+    card = card_for_weights(checkpoint, weights_dir)
+    recorded = (card.data.get("fingerprint") or {}) if card else {}
+    if not recorded.get("sha256") or version != card.data.get("version"):
+        return None
+    key = (str(Path(dataroot).resolve()), version)
+    if key not in _FINGERPRINTS:
+        _FINGERPRINTS[key] = dataroot_fingerprint(dataroot, version, recorded.get("scope", "all"))["sha256"]
+    if _FINGERPRINTS[key] == recorded["sha256"]:
+        return None
+    return (f"warning: dataroot '{dataroot}' differs from the data shipped model '{card.name}' was carded on "
+            f"(fingerprint {_FINGERPRINTS[key][:12]}... vs {recorded['sha256'][:12]}...); its metrics will not be "
+            f"the card's (another rctad synth seed or version, or another OpenCV JPEG encoder?)")

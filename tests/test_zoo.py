@@ -1,0 +1,128 @@
+"""Shipped models (rctad/zoo.py, rctad/shipping.py): carding a small checkpoint, resolving it by name,
+the probe replay, and the refusals (unknown name, damaged weights, another code version, a card the
+weights no longer reproduce); the package's own shipped model against its card."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from rctad import __version__
+from rctad.errors import UserError
+from rctad.shipping import compare_probe, ship_model, write_fp16_weights
+from rctad import zoo
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def carded(small_checkpoint, tmp_path_factory):
+    """A weights folder holding the small checkpoint shipped as 'small-test'."""
+    folder = tmp_path_factory.mktemp("weights")
+    card = ship_model(small_checkpoint, "small-test", folder, command="pytest", commit="0" * 40, machine="test")
+    return folder, card
+
+
+def _copy(folder, tmp_path):
+    dst = tmp_path / "weights"
+    shutil.copytree(folder, dst)
+    return dst
+
+
+def test_fp16_weights_halve_floats_and_keep_the_rest(small_checkpoint, tmp_path):
+    out = write_fp16_weights(small_checkpoint, tmp_path / "w.pt")
+    slim = torch.load(out, weights_only=True)
+    full = torch.load(small_checkpoint, weights_only=True)
+    assert set(slim) == {"format_version", "model", "config", "stage", "step"}
+    for k, v in full["model"].items():
+        assert slim["model"][k].dtype == (torch.float16 if v.is_floating_point() else v.dtype), k
+        assert torch.equal(slim["model"][k], v.half() if v.is_floating_point() else v), k
+
+
+def test_card_records_hash_version_fingerprint_and_probe(carded):
+    folder, card = carded
+    assert card["sha256"] == zoo.sha256_file(folder / "small-test.pt")
+    assert card["code_version"] == __version__
+    assert card["data"]["fingerprint"]["files"] > 0 and len(card["data"]["fingerprint"]["sha256"]) == 64
+    assert len(card["probe"]["outputs"]) == 3 and set(card["probe"]["outputs"][0]) >= {"plan", "det_top10", "seg_mean"}
+    assert card["metrics"]["clean"]["NDS"] is not None
+    assert (folder / "small-test.md").read_text().startswith("# Model card: small-test")
+
+
+def test_resolve_by_name_and_verify(carded):
+    folder, card = carded
+    resolved = zoo.resolve_checkpoint("small-test", folder)
+    assert resolved.path == folder / "small-test.pt" and resolved.card.sha256 == card["sha256"]
+    assert "sha256 verified" in resolved.why
+    assert "3 probe frames match" in zoo.verify_shipped("small-test", folder)
+
+
+def test_unknown_name_lists_the_shipped_ones(carded):
+    folder, _ = carded
+    with pytest.raises(UserError, match="no shipped model named 'nope' \\(shipped: small-test"):
+        zoo.resolve_checkpoint("nope", folder)
+
+
+def test_damaged_weights_are_refused(carded, tmp_path):
+    folder = _copy(carded[0], tmp_path)
+    data = bytearray((folder / "small-test.pt").read_bytes())
+    data[-10] ^= 0xFF
+    (folder / "small-test.pt").write_bytes(bytes(data))
+    with pytest.raises(UserError, match="has sha256 .* its card says"):
+        zoo.resolve_checkpoint("small-test", folder)
+
+
+def test_card_of_another_code_version_is_refused(carded, tmp_path):
+    folder = _copy(carded[0], tmp_path)
+    card = json.loads((folder / "small-test.json").read_text())
+    card["code_version"] = "0.0.1"
+    (folder / "small-test.json").write_text(json.dumps(card))
+    with pytest.raises(UserError, match="carded with rctad 0.0.1, this is rctad"):
+        zoo.resolve_checkpoint("small-test", folder)
+
+
+def test_probe_mismatch_is_reported(carded, tmp_path):
+    folder = _copy(carded[0], tmp_path)
+    card = json.loads((folder / "small-test.json").read_text())
+    card["probe"]["outputs"][1]["plan"][2][0] += 0.01
+    (folder / "small-test.json").write_text(json.dumps(card))
+    with pytest.raises(UserError, match="frame 1: 'plan' differs by 1.00e-02"):
+        zoo.verify_shipped("small-test", folder)
+
+
+def test_compare_probe_boundaries():
+    base = [{"plan": [[0.0, 0.0]], "R_final": None}]
+    assert compare_probe(base, [{"plan": [[0.002, 0.0]], "R_final": None}], atol=2e-3) == []
+    assert compare_probe(base, [{"plan": [[0.0021, 0.0]], "R_final": None}], atol=2e-3)
+    assert compare_probe(base, [{"plan": [[0.0, 0.0]], "R_final": 0.5}])      # None vs a value
+    assert compare_probe(base, [])                                            # frame count
+
+
+def test_data_warning_only_when_the_fingerprint_differs(carded, small_dataroot, tmp_path):
+    folder, card = carded
+    weights = folder / "small-test.pt"
+    assert zoo.data_warning(weights, small_dataroot, card["data"]["version"], folder) is None
+    other = tmp_path / "other"
+    shutil.copytree(small_dataroot, other, ignore=shutil.ignore_patterns(".rctad_cache"))
+    first = sorted((other / "samples" / "CAM_FRONT").iterdir())[0]
+    first.write_bytes(first.read_bytes() + b"\0")
+    assert "differs from the data shipped model 'small-test'" in zoo.data_warning(weights, other, card["data"]["version"], folder)
+    assert zoo.data_warning(tmp_path / "not-shipped.pt", other, card["data"]["version"], folder) is None
+
+
+def test_cli_refuses_unknown_and_damaged_models_with_one_line(carded, tmp_path):
+    folder = _copy(carded[0], tmp_path)
+    env = {**ENV, zoo.WEIGHTS_DIR_ENV: str(folder)}
+    res = subprocess.run([sys.executable, "-m", "rctad", "eval", "--checkpoint", "nope", "--out", str(tmp_path / "e")],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "no shipped model named 'nope'" in res.stderr
+    listing = subprocess.run([sys.executable, "-m", "rctad", "models"], env=env, capture_output=True, text=True, timeout=120)
+    assert listing.returncode == 0 and listing.stdout.startswith("small-test  (small-test.pt")
+    (folder / "small-test.pt").write_bytes(b"x")
+    res = subprocess.run([sys.executable, "-m", "rctad", "models", "--verify", "small-test"], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "has sha256" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "e").exists()
