@@ -204,8 +204,9 @@ def ship_model(checkpoint: Path, name: str, out_dir: Path, *, command: str, comm
         "name": name, "weights": weights.name, "sha256": sha256_file(weights), "bytes": weights.stat().st_size,
         "code_version": __version__, "code_commit": commit, "preset": cfg.preset, "command": command,
         "summary": summary,
-        "training": {"steps": info.get("steps", "?"), "wall_s": float(info.get("wall_s", 0.0)), "machine": machine,
-                     "log": info},
+        "training": {"steps": " + ".join(str(st.get("step")) for st in info.get("stages", [])) or "?",
+                     "wall_s": float(info.get("wall_s", 0.0)), "machine": machine,
+                     "stages": info.get("stages", []), "last_losses": info.get("last_losses", {})},
         "data": {"description": "the embedded default (`rctad synth` defaults: seed 0, 10 scenes x 40 samples, "
                                 "1600x900)" if not cfg.data.dataroot else f"dataroot {cfg.data.dataroot}",
                  "version": cfg.data.version, "train_split": cfg.data.train_split, "val_split": cfg.data.val_split,
