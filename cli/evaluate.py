@@ -8,6 +8,8 @@ import typer
 
 from rctad.cli import options
 
+PROTOCOL_OPTION = typer.Option("vad", "--protocol", help="Reference protocol(s) to score side by side: vad (Table I, default), uniad, sparsedrive, rctad, comma-separated, or all (docs/protocols.md).")
+
 
 def register(app: typer.Typer) -> None:
     app.command("eval")(eval_command)
@@ -26,18 +28,20 @@ def eval_command(
     baseline: Optional[str] = typer.Option(None, "--baseline", help="Grid directory of a baseline model, for CE / mCE."),
     overrides: Optional[list[str]] = options.SET,
     seed: int = typer.Option(0, "--seed", help="Seed of the corruption schedule."),
-    planning_protocol: str = typer.Option("vad", "--planning-protocol", help="vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
+    planning_protocol: str = typer.Option("vad", "--planning-protocol", help="Reduction of the ego-frame 'planning' block: vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
+    protocol: str = PROTOCOL_OPTION,
     out: str = typer.Option("runs/eval", "--out", help="Run directory to write."),
     device: str = typer.Option("auto", "--device"),
 ) -> None:
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
     from rctad.evaluation.grid import GridSpec, evaluate_grid
+    from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg, evaluate
     from rctad.evaluation.summary import format_metrics, format_robustness, parse_severities
 
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
                       split=split, overrides=list(overrides or []), seed=seed, device=device,
-                      planning_protocol=planning_protocol)
+                      planning_protocol=planning_protocol, protocols=parse_protocols(protocol))
     if corrupt is None:
         typer.echo(format_metrics(evaluate(req)))
         typer.echo(f"run directory: {out}")
@@ -54,8 +58,12 @@ def score_command(
     version: str = typer.Option("v1.0-mini", "--version"),
     split: str = typer.Option("mini_val", "--split"),
     out: Optional[str] = typer.Option(None, "--out", help="Write metrics.json here (default: print only)."),
+    protocol: str = PROTOCOL_OPTION,
+    allow_missing: bool = typer.Option(False, "--allow-missing", help="Score files that lack some samples of the split (the count is reported) instead of refusing them."),
 ) -> None:
-    """Recompute every metric from saved predictions, without the model (both planning protocols)."""
+    """Recompute every metric from saved predictions (a folder may hold only some tasks), without the model."""
+    from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.summary import format_metrics, score_saved
 
-    typer.echo(format_metrics(score_saved(predictions, dataroot, version, split, out)))
+    typer.echo(format_metrics(score_saved(predictions, dataroot, version, split, out,
+                                          protocols=parse_protocols(protocol), allow_missing=allow_missing)))

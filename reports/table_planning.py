@@ -3,8 +3,10 @@
 protocol), "baseline_cv" (constant velocity: "protocol", "L2", "collision"), "per_step", "num_samples",
 "num_skipped", "num_missing", "planner_inputs" (a sentence set by rctad.evaluation.runner)}.
 
-Rows per run: the default protocol (VAD/ST-P3, averaged over steps 1..2t), the other protocol (UniAD,
-value at step 2t) where present, and the constant-velocity baseline where present. The baseline is no
+Rows per run: one per reference protocol in `protocols.planning` (vad first: the paper's Table I
+protocol; docs/protocols.md), then the toolkit's own ego-frame block (its averaged and at-step
+reductions), and the constant-velocity baseline where present; the last column says whether CAN-bus ego
+status was a planner input. The baseline is no
 network, so its Backbone is "-", and its collision columns are filled only from
 `baseline_cv.collision` ("-" with a note where metrics.json gives L2 only).
 """
@@ -18,6 +20,7 @@ from rctad.reports.runs import Run, dig
 HORIZONS = ("1s", "2s", "3s", "avg")
 UNIAD_PROTOCOL = "UniAD (value at t)"
 CV_LABEL = "constant-velocity baseline"
+EGO_STATUS = "Ego status used"
 
 
 def _col(metric: str, horizon: str) -> str:
@@ -63,15 +66,35 @@ def _cv_row(run: Run, miss: Missing, l2_only: list[str]) -> dict:
     return row
 
 
+def _protocol_rows(run: Run, miss: Missing) -> list[dict]:
+    """One row per reference protocol of metrics.json `protocols.planning` (rctad.evaluation.protocols),
+    the default (vad, the paper's Table I protocol) first, each labelled with its protocol."""
+    blocks = dig(run.metrics, "protocols", "planning") or {}
+    rows = []
+    for name in sorted(blocks, key=lambda n: (n != "vad", n)):
+        row = {**head(run), "Protocol": blocks[name].get("protocol") or name}
+        for metric, cols in (("L2", L2_COLUMNS), ("collision", COLLISION_COLUMNS)):
+            row.update({c: miss.value(run, "protocols", "planning", name, metric, h) for c, h in zip(cols, HORIZONS)})
+        rows.append(row)
+    return rows
+
+
+def _ego_status(run: Run) -> str | None:
+    flag = dig(run.metrics, "planning", "ego_status_input")
+    return None if flag is None else ("yes" if flag else "no")
+
+
 def _rows_of(run: Run, miss: Missing, l2_only: list[str]) -> list[dict]:
     plan = run.metrics.get("planning") or {}
-    rows = [_metric_row(run, miss, (), plan.get("protocol"))]
+    rows = _protocol_rows(run, miss) + [_metric_row(run, miss, (), plan.get("protocol"))]
     for other in ("uniad", "vad"):  # the second protocol, whichever is not the default
         if isinstance(plan.get(other), dict):
             proto = plan[other].get("protocol") or (UNIAD_PROTOCOL if other == "uniad" else other)
             rows.append(_metric_row(run, miss, (other,), proto))
+    for row in rows:
+        row[EGO_STATUS] = _ego_status(run)
     if isinstance(plan.get("baseline_cv"), dict) and plan["baseline_cv"].get("L2"):
-        rows.append(_cv_row(run, miss, l2_only))
+        rows.append({**_cv_row(run, miss, l2_only), EGO_STATUS: "no (past positions only)"})
     return rows
 
 
@@ -124,7 +147,7 @@ def planning_table(runs: list[Run]) -> pd.DataFrame:
     if any(r["Method"].endswith(CV_LABEL) for r in rows):
         notes.append(f"{CV_LABEL}: the ego displacement over the last 0.5 s (from the past ego positions) "
                      "repeated over the horizon; no network, hence no backbone")
-    df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS,
+    df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS + [EGO_STATUS],
                 title="Table I: open-loop planning",
                 caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three.",
                 formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS}, runs=runs, sections=("planning",),

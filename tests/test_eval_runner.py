@@ -41,7 +41,8 @@ def test_run_directory_has_every_file_and_protocol(eval_run):
     assert m["run"]["split"] == "synth_val" and m["run"]["preset"] == "tiny"
     for task in ("detection", "tracking", "planning", "motion", "segmentation", "mapping"):
         assert m[task] is not None and m[task]["protocol"], task
-    assert m["planning"]["protocol"].startswith("VAD") and "uniad" in m["planning"]
+    assert m["planning"]["protocol"].startswith("rctad") and "uniad" in m["planning"]
+    assert m["protocols"]["planning"]["vad"]["protocol"].startswith("VAD")
     assert m["planning"]["planner_inputs"]
     bands = m["segmentation"]["by_range"]["bands"]
     assert list(bands)[0].startswith("0-") and all(set(b) == {"IoU", "mIoU"} for b in bands.values())

@@ -19,7 +19,7 @@ from rctad.reports.paper import paper_data  # noqa: E402
 PAPER = "reported in the paper"
 TITLES = {
     "Table I: open-loop planning": ["Method", "Backbone", "Protocol", "L2 1s", "L2 2s", "L2 3s", "L2 Avg",
-                                    "Collision 1s", "Collision 2s", "Collision 3s", "Collision Avg"],
+                                    "Collision 1s", "Collision 2s", "Collision 3s", "Collision Avg", "Ego status used"],
     "Table II: motion prediction": ["Method", "Backbone", "ADE Car", "ADE Ped", "FDE Car", "FDE Ped", "EPA Car",
                                     "EPA Ped", "MR Car", "MR Ped"],
     "Table III: 3D detection": ["Method", "Backbone", "mAP", "NDS", "Car", "Truck", "Bus", "Trailer", "C. vehicle",

@@ -1,4 +1,6 @@
-"""Motion prediction metrics of Table II: minADE, minFDE, miss rate and EPA for car and pedestrian.
+"""Motion prediction metrics of Table II: minADE, minFDE, miss rate and EPA for car and pedestrian, the
+toolkit's own definitions ("rctad" protocol; metrics.json "motion" block). SparseDrive's exact
+computation is rctad.evaluation.protocols.motion_sparsedrive (docs/protocols.md).
 
 Protocol (../shared/notes/metrics.md, "Table II"), written from the definitions published with
 UniAD / ViP3D / SparseDrive:
@@ -46,7 +48,7 @@ SCORE_THRESHOLD = 0.2
 MATCH_DISTANCE = 2.0
 MISS_THRESHOLD = 2.0
 EPA_FDE_THRESHOLD = 2.0
-PROTOCOL = "UniAD/ViP3D motion (greedy by score, 2 m; plain mean over matches)"
+PROTOCOL = "rctad motion (greedy by score, 2 m; plain mean over matches with a future)"
 
 
 @dataclass

@@ -1,4 +1,8 @@
-"""Open-loop planning metrics of Table I: L2 and collision rate at 1 / 2 / 3 s.
+"""Open-loop planning metrics of Table I: L2 and collision rate at 1 / 2 / 3 s, the toolkit's own
+ego-frame definitions ("rctad" protocol; metrics.json "planning" block). They borrow the references'
+reductions and SparseDrive's collision test but are not any reference's computation: the frame, the
+sample set and the obstacles differ. The reference-exact protocols (vad, uniad, sparsedrive) live in
+rctad.evaluation.protocols (docs/protocols.md).
 
 Protocol (../shared/notes/metrics.md, "Table I"), written from the published definitions of
 ST-P3 / VAD / SparseDrive / UniAD:
@@ -6,8 +10,8 @@ ST-P3 / VAD / SparseDrive / UniAD:
 * Horizon: T_plan = 6 ego waypoints at 2 Hz in the current ego frame; 1 s, 2 s, 3 s are steps 2, 4, 6.
 * A sample counts only when all 6 GT future steps are valid (samples at the end of a scene are skipped).
 * Per-step values are averaged over the counted samples first. Two ways to read "the value at t":
-  - "VAD/ST-P3 (averaged)" (the default): the mean of the per-step values of steps 1..2t;
-  - "UniAD (at t)": the per-step value at step 2t.
+  - averaged (PROTOCOL_AVERAGED, the default): the mean of the per-step values of steps 1..2t;
+  - at t (PROTOCOL_AT_T): the per-step value at step 2t.
   "avg" is the mean of the 1 s, 2 s and 3 s values under the same protocol. Both are always computed.
 * L2: Euclidean distance between predicted and GT waypoint at each step (metres).
 * Collision (SparseDrive variant): the ego is a 4.084 m x 1.85 m box at each predicted waypoint, its yaw
@@ -42,8 +46,8 @@ LIDAR_FORWARD_OFFSET = 0.943  # LIDAR_TOP x in the nuScenes ego frame (rear axle
 EGO_CENTER_OFFSET = 0.5 + LIDAR_FORWARD_OFFSET  # SparseDrive's 0.5 m ahead of the lidar
 STATIC_MOVE_THRESHOLD = 0.5
 HORIZONS = {"1s": 2, "2s": 4, "3s": 6}  # name -> step count (2 Hz)
-PROTOCOL_AVERAGED = "VAD/ST-P3 (averaged)"
-PROTOCOL_AT_T = "UniAD (at t)"
+PROTOCOL_AVERAGED = "rctad ego frame, averaged over steps 1..2t (VAD/ST-P3 reduction)"
+PROTOCOL_AT_T = "rctad ego frame, value at step 2t (UniAD reduction)"
 COLLISION_VARIANT = "SparseDrive box-polygon"
 
 

@@ -137,6 +137,12 @@ def read_plans(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def _ego_plans(d: Path, has) -> bool:
+    """The ego-frame "planning" block needs ego-frame plans: a file with lidar-frame rows is scored by the
+    lidar-frame protocols only."""
+    return has("planning.jsonl") and all(r.get("frame", "ego") == "ego" for r in read_jsonl(d / "planning.jsonl"))
+
+
 def read_motion(path: Path) -> dict[str, list[motion.AgentPrediction]]:
     return {row["sample_token"]: motion.agents_from_json(row.get("agents", [])) for row in read_jsonl(path)}
 
@@ -174,8 +180,11 @@ def score_segmentation(path: Path, records: Sequence[SampleRecord]) -> dict | No
 
 def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dataroot: str | Path, version: str,
                       split: str, *, planning_protocol: str = planning.PROTOCOL_AVERAGED,
-                      ego_status_input: bool = False) -> dict:
-    """Every metric of the run from its prediction files; a task whose file is absent gets None."""
+                      ego_status_input: bool = False, protocols: Sequence[str] = ("vad",),
+                      allow_missing: bool = True) -> dict:
+    """Every metric of the run from its prediction files; a task whose file is absent gets None.
+    `protocols` (rctad.evaluation.protocols) are scored side by side into the "protocols" block; the
+    files are checked first (rctad.evaluation.inputs), samples without a row refused unless `allow_missing`."""
     d = Path(pred_dir)
     if not d.is_dir():
         raise UserError(f"predictions folder '{d}' does not exist; pass a run's predictions/ directory")
@@ -184,13 +193,21 @@ def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dat
     records = list(records)
     has = lambda name: (d / name).is_file()  # noqa: E731
     root = str(dataroot)
+    from rctad.evaluation.protocols.scoring import score_protocols
+    named, checked = score_protocols(d, records, root, version, protocols, allow_missing)
+    blocks = _task_blocks(d, has, records, root, version, split, planning_protocol, ego_status_input)
+    return {**blocks, "protocols": named, "inputs": checked}
+
+
+def _task_blocks(d: Path, has, records, root: str, version: str, split: str, planning_protocol: str,
+                 ego_status_input: bool) -> dict:
     return {
         "detection": detection.evaluate_detection(read_json(d / "detection.json"), root, version, split).to_dict()
         if has("detection.json") else None,
         "tracking": tracking.evaluate_tracking(read_json(d / "tracking.json"), root, version, split).to_dict()
         if has("tracking.json") else None,
         "planning": planning.evaluate_planning(records, read_plans(d / "planning.jsonl"), planning_protocol,
-                                               ego_status_input).to_dict() if has("planning.jsonl") else None,
+                                               ego_status_input).to_dict() if _ego_plans(d, has) else None,
         "motion": motion.evaluate_motion(records, read_motion(d / "motion.jsonl")).to_dict()
         if has("motion.jsonl") else None,
         "segmentation": score_segmentation(d / "segmentation.npz", records) if has("segmentation.npz") else None,

@@ -46,6 +46,7 @@ class EvalRequest:
     batch_size: int = 1
     name: str | None = None
     planning_protocol: str = "vad"                        # "vad" (averaged, default) or "uniad" (at t)
+    protocols: tuple = ("vad",)                           # rctad.evaluation.protocols names, side by side
 
 
 def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.device):
@@ -99,7 +100,7 @@ def evaluate(req: EvalRequest) -> dict:
     atomic_write_text(out / "config.toml", to_toml(cfg))
     write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
     metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
-                                planning_protocol=resolve_protocol(req.planning_protocol))
+                                planning_protocol=resolve_protocol(req.planning_protocol), protocols=req.protocols)
     if metrics.get("planning"):
         metrics["planning"]["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
     metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)

@@ -44,7 +44,8 @@ def format_metrics(m: dict) -> str:
         + (f"   const-velocity L2 avg {_f(_get(plan, 'baseline_cv', 'L2', 'avg'))} m" if _get(plan, 'baseline_cv') else ""),
         f"RCA        mean R {_f(_get(m, 'reliability', 'mean_R'))}  mean iters {_f(_get(m, 'reliability', 'mean_iters'), 2)}  routes {_get(m, 'reliability', 'routes') or {}}",
     ]
-    return "\n".join(lines)
+    from rctad.evaluation.protocols.summary import format_protocols
+    return "\n".join(lines + format_protocols(m))
 
 
 def _by_range(m: dict) -> str:
@@ -79,7 +80,8 @@ def _grid_of(pred_dir: Path) -> dict:
     return out
 
 
-def score_saved(predictions: str, dataroot: str | None, version: str, split: str, out: str | None) -> dict:
+def score_saved(predictions: str, dataroot: str | None, version: str, split: str, out: str | None,
+                protocols: tuple = ("vad",), allow_missing: bool = False) -> dict:
     from rctad.config import build_config
     from rctad.evaluation.predictions import score_predictions
     from rctad.pipeline import ensure_dataroot, split_records
@@ -93,7 +95,8 @@ def score_saved(predictions: str, dataroot: str | None, version: str, split: str
     cfg = build_config("tiny", overrides=sets)
     root = ensure_dataroot(cfg.data, announce=True)
     records = split_records(cfg, root, split)
-    metrics = score_predictions(pred_dir, records, root, version, split)
+    metrics = score_predictions(pred_dir, records, root, version, split, protocols=protocols,
+                                allow_missing=allow_missing)
     if out:
         atomic_write_json(Path(out), metrics)
     return metrics

@@ -1,0 +1,38 @@
+"""The sample loop every planning protocol runs: scene order, the GT ego future in the lidar frame,
+and the prediction (if any) moved into that frame."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator, Mapping
+
+import numpy as np
+
+from rctad.evaluation.protocols.common import STEPS, plan_in_lidar
+from rctad.evaluation.protocols.scene import ProtocolSample, ProtocolScene, ego_future_in_lidar
+
+
+@dataclass
+class PlanEntry:
+    """One planning.jsonl row: the plan and the frame it is written in ("ego" or "lidar")."""
+
+    plan: np.ndarray            # (T >= 6, 2)
+    frame: str = "ego"
+
+
+@dataclass
+class SampleView:
+    scene: ProtocolScene
+    index: int                  # position of the sample in its scene
+    sample: ProtocolSample
+    gt: np.ndarray              # (6, 2) future lidar origins, current lidar frame
+    gt_mask: np.ndarray         # (6,) bool
+    plan: np.ndarray | None     # (6, 2) in the current lidar frame, None without a prediction
+
+
+def samples(scenes: Mapping[str, ProtocolScene], plans: Mapping[str, PlanEntry]) -> Iterator[SampleView]:
+    for scene in scenes.values():
+        for k, s in enumerate(scene.samples):
+            gt, mask = ego_future_in_lidar(scene, k, STEPS)
+            entry = plans.get(s.token)
+            plan = None if entry is None else plan_in_lidar(entry.plan[:STEPS], entry.frame, s.lidar_to_ego)
+            yield SampleView(scene, k, s, gt, mask, plan)
