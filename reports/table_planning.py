@@ -5,8 +5,9 @@ protocol), "baseline_cv" (constant velocity: "protocol", "L2", "collision"), "pe
 
 Rows per run: one per reference protocol in `protocols.planning` (vad first: the paper's Table I
 protocol; docs/protocols.md), then the toolkit's own ego-frame block (its averaged and at-step
-reductions), and the constant-velocity baseline where present; the last column says whether CAN-bus ego
-status was a planner input. The baseline is no
+reductions), and the constant-velocity baseline where present. The last column says what ego status the
+planner saw: "yes" where velocity / acceleration were inputs (`ego_status_input`, e.g. the ego-status
+MLP baseline), "past positions only" where only past ego positions were. The baseline is no
 network, so its Backbone is "-", and its collision columns are filled only from
 `baseline_cv.collision` ("-" with a note where metrics.json gives L2 only).
 """
@@ -81,7 +82,7 @@ def _protocol_rows(run: Run, miss: Missing) -> list[dict]:
 
 def _ego_status(run: Run) -> str | None:
     flag = dig(run.metrics, "planning", "ego_status_input")
-    return None if flag is None else ("yes" if flag else "no")
+    return None if flag is None else ("yes" if flag else "past positions only")
 
 
 def _rows_of(run: Run, miss: Missing, l2_only: list[str]) -> list[dict]:
@@ -94,7 +95,7 @@ def _rows_of(run: Run, miss: Missing, l2_only: list[str]) -> list[dict]:
     for row in rows:
         row[EGO_STATUS] = _ego_status(run)
     if isinstance(plan.get("baseline_cv"), dict) and plan["baseline_cv"].get("L2"):
-        rows.append({**_cv_row(run, miss, l2_only), EGO_STATUS: "no (past positions only)"})
+        rows.append({**_cv_row(run, miss, l2_only), EGO_STATUS: "past positions only"})
     return rows
 
 

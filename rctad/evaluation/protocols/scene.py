@@ -42,6 +42,13 @@ class ProtocolSample:
     lidar_to_global: np.ndarray  # (4, 4)
     annotations: list[Annotation] = field(default_factory=list)
     lidar_to_ego: np.ndarray = field(default_factory=lambda: np.eye(4))  # (4, 4) calibrated_sensor
+    _by_instance: dict | None = field(default=None, repr=False)
+
+    def annotation_of(self, instance: str) -> Annotation | None:
+        """This sample's annotation of an instance (None where it is not annotated)."""
+        if self._by_instance is None:
+            self._by_instance = {a.instance: a for a in self.annotations}
+        return self._by_instance.get(instance)
 
 
 @dataclass

@@ -58,7 +58,7 @@ def occupancy(scene: ProtocolScene, k: int) -> np.ndarray:
     for a in gt_agents(cur):
         for t in range(1, STEPS + 1):
             fut = scene.future(k, t)
-            match = None if fut is None else next((b for b in fut.annotations if b.instance == a.instance), None)
+            match = None if fut is None else fut.annotation_of(a.instance)
             if match is None:
                 continue
             c = to_frame(match.center, cur.lidar_to_global)[0]
