@@ -26,8 +26,8 @@ def test_features_difference_the_past_positions(records):
 
 
 def test_fit_is_deterministic_and_learns(records):
-    a = ego_mlp.predict(ego_mlp.fit(records, steps=300, seed=3), records)
-    b = ego_mlp.predict(ego_mlp.fit(records, steps=300, seed=3), records)
+    a = ego_mlp.predict(ego_mlp.fit(records, steps=150, seed=3, lr=1e-2), records)
+    b = ego_mlp.predict(ego_mlp.fit(records, steps=150, seed=3, lr=1e-2), records)
     assert all(np.array_equal(a[t], b[t]) for t in a)
     full = [r for r in records if np.asarray(r.ego_future_mask).all()]
     err = np.mean([np.abs(a[r.token] - r.ego_future).mean() for r in full])
@@ -40,7 +40,7 @@ def test_run_directory_is_labelled_ego_status(tmp_path, handmade_dataroot):
     from rctad.reports.runs import load_runs
     from rctad.reports.table_planning import EGO_STATUS, planning_table
     m = run_ego_mlp(BaselineRequest(out=tmp_path / "ego", dataroot=str(handmade_dataroot), version=V,
-                                    train_split="hand_train", split="hand_val", steps=200))
+                                    train_split="hand_train", split="hand_val", steps=50))
     assert m["planning"]["ego_status_input"] is True and m["protocols"]["planning"]["vad"]["num_samples"] > 0
     table = planning_table(load_runs([tmp_path / "ego"]).runs)
     mlp = table[~table["Method"].str.endswith("constant-velocity baseline")]

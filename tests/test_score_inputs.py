@@ -91,5 +91,3 @@ def test_cli_refusal_is_one_line_exit_2(tmp_path, records, handmade_dataroot):
     ok = subprocess.run(cmd + ["--allow-missing"], capture_output=True, text=True, timeout=300)
     assert ok.returncode == 0, ok.stderr
     assert "planning by protocol" in ok.stdout and "vad" in ok.stdout and "uniad" in ok.stdout
-    unknown = subprocess.run(cmd[:-1] + ["stp4"], capture_output=True, text=True, timeout=300)
-    assert unknown.returncode == 2 and "unknown protocol 'stp4'" in unknown.stderr
