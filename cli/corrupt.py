@@ -1,18 +1,43 @@
-"""`rctad corrupt`: list the corruption types, corrupt one image, or write a contact sheet."""
+"""`rctad corrupt`: list the corruption types, corrupt one image, or write a contact sheet;
+`rctad corrupt export`: a corrupted nuScenes-C-layout copy of a split (cli/corrupt_export.py).
+
+`corrupt` is a command group whose default command is the single-image one: any arguments that do
+not start with a sub-command name (`export`) go to it, so `rctad corrupt IMAGE --type T --out O`,
+`rctad corrupt --list` and `rctad corrupt --sheet ...` work as before.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional
 
 import typer
+from typer.core import TyperGroup
 
 from rctad.errors import UserError
 
+_DEFAULT = "image"
+
+
+class _DefaultGroup(TyperGroup):
+    """Routes arguments that name no sub-command to the `image` command (hidden)."""
+
+    def parse_args(self, ctx, args):
+        if not args or (args[0] not in self.commands and args[0] not in ("--help", "-h")):
+            args = [_DEFAULT] + list(args)
+        return super().parse_args(ctx, args)
+
 
 def register(app: typer.Typer) -> None:
-    """Add the `corrupt` command to `app`."""
+    """Add the `corrupt` group (single image by default, `export`) to `app`."""
+    from rctad.cli import corrupt_export
 
-    @app.command("corrupt")
+    group = typer.Typer(cls=_DefaultGroup, no_args_is_help=False, add_completion=False,
+                        help="Corrupt one image: `rctad corrupt IMAGE --type T --severity S --out O` (or --sheet, --list); "
+                             "`rctad corrupt export ...`: a corrupted nuScenes-C-layout copy of a split.")
+    app.add_typer(group, name="corrupt")
+    corrupt_export.register(group)
+
+    @group.command(_DEFAULT, hidden=True)
     def corrupt_command(
         image: Optional[Path] = typer.Argument(None, help="input image (PNG/JPEG), read as BGR"),
         list_types: bool = typer.Option(False, "--list", help="list every type, its family and parameters"),
