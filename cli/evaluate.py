@@ -29,6 +29,8 @@ def eval_command(
     planning_protocol: str = typer.Option("vad", "--planning-protocol", help="vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
     out: str = typer.Option("runs/eval", "--out", help="Run directory to write."),
     device: str = typer.Option("auto", "--device"),
+    images_from: Optional[str] = typer.Option(None, "--images-from", help="Read camera images from a nuScenes-C "
+                                              "level folder (e.g. nuScenes-C/Fog/mid), or a root of them for a grid."),
 ) -> None:
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
     from rctad.evaluation.grid import GridSpec, evaluate_grid
@@ -38,6 +40,9 @@ def eval_command(
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
                       split=split, overrides=list(overrides or []), seed=seed, device=device,
                       planning_protocol=planning_protocol)
+    if images_from is not None:
+        _eval_images_from(req, images_from, corrupt, baseline, out)
+        return
     if corrupt is None:
         typer.echo(format_metrics(evaluate(req)))
         typer.echo(f"run directory: {out}")
@@ -46,6 +51,22 @@ def eval_command(
     robustness = evaluate_grid(req, spec, on_condition=lambda tag: typer.echo(f"evaluating {tag} ..."))
     typer.echo(format_robustness(robustness))
     typer.echo(f"grid directory: {out}")
+
+
+def _eval_images_from(req, images_from: str, corrupt: Optional[str], baseline: Optional[str], out: str) -> None:
+    from rctad.errors import UserError
+    from rctad.evaluation.nuscenes_c import evaluate_images_from, format_published
+    from rctad.evaluation.summary import format_metrics, format_robustness
+
+    if corrupt is not None:
+        raise UserError("--images-from reads images that are already corrupted; drop --corrupt")
+    result = evaluate_images_from(req, images_from, baseline, on_condition=lambda tag: typer.echo(f"evaluating {tag} ..."))
+    if "published_baseline" in result:
+        typer.echo(format_robustness(result))
+        typer.echo(format_published(result["published_baseline"]))
+    else:
+        typer.echo(format_metrics(result))
+    typer.echo(f"run directory: {out}")
 
 
 def score_command(

@@ -60,12 +60,14 @@ class EvalStream:
 
 
 def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int = 1, corruption=None,
-                      seed: int = 0, rank: int = 0, world: int = 1) -> EvalStream:
-    """Scenes in order (no shuffle), with the corruption schedule applied in the data layer's hook.
-    The schedule's own seed makes the corrupted images; `seed` only names the stream order."""
+                      seed: int = 0, rank: int = 0, world: int = 1, hook=None) -> EvalStream:
+    """Scenes in order (no shuffle), with the corruption schedule applied in the data layer's hook
+    (or the given `hook`, e.g. `rctad.data.images_from.ManifestFlags`). The schedule's own seed
+    makes the corrupted images; `seed` only names the stream order."""
     from rctad.data.corrupt import ScheduleCorruption
     from rctad.data.loader import SceneStreamLoader
-    hook = ScheduleCorruption(corruption, records) if corruption is not None else None
+    if hook is None and corruption is not None:
+        hook = ScheduleCorruption(corruption, records)
     loader = SceneStreamLoader(records, dataroot, tuple(cfg.data.image_hw), batch_size, shuffle=False, seed=seed,
                                rank=rank, world=world, num_workers=cfg.data.num_workers, corrupt=hook)
     return EvalStream(loader, batch_size)

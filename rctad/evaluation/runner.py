@@ -46,6 +46,7 @@ class EvalRequest:
     batch_size: int = 1
     name: str | None = None
     planning_protocol: str = "vad"                        # "vad" (averaged, default) or "uniad" (at t)
+    images_from: Path | None = None                       # a nuScenes-C level folder read instead of the dataroot's images
 
 
 def load_model_for_eval(checkpoint: Path, overrides: list[str], device: torch.device):
@@ -87,8 +88,9 @@ def evaluate(req: EvalRequest) -> dict:
     dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
     split = req.split or cfg.data.val_split
     records = split_records(cfg, dataroot, split)
+    records, hook = _images_from(req, records)
     stream = build_eval_stream(cfg, dataroot, records, batch_size=req.batch_size, corruption=req.corruption,
-                               seed=req.seed, rank=info.rank, world=info.world)
+                               seed=req.seed, rank=info.rank, world=info.world, hook=hook)
     t0 = time.monotonic()
     predictions = _run_model(model, stream, info.device)
     predictions = _gather(predictions, info)
@@ -107,6 +109,16 @@ def evaluate(req: EvalRequest) -> dict:
     atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, req.corruption_info))
     atomic_write_json(out / "metrics.json", metrics)
     return metrics
+
+
+def _images_from(req: EvalRequest, records):
+    """(records, stream hook): unchanged without --images-from, else read from that folder."""
+    if req.images_from is None:
+        return records, None
+    if req.corruption is not None:
+        raise UserError("--images-from reads images that are already corrupted; drop --corrupt")
+    from rctad.data.images_from import images_from
+    return images_from(Path(req.images_from), records)
 
 
 def _data_overrides(req: EvalRequest) -> list[str]:
@@ -151,6 +163,7 @@ def _run_info(req: EvalRequest, cfg: Config, dataroot: Path, split: str, device,
         "name": req.name or Path(req.out).name, "checkpoint": str(req.checkpoint), "preset": cfg.preset,
         "version": cfg.data.version, "split": split, "seed": req.seed,
         "device": str(device), "corruption": req.corruption_info, "wall_s": round(wall_s, 2),
+        "images_from": str(Path(req.images_from).resolve()) if req.images_from is not None else None,
         "dataroot": str(Path(dataroot).resolve()),
         "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
         "variant": {"rca": cfg.rca.enabled, "filo": cfg.rca.filo, "tau": cfg.rca.tau,

@@ -1,0 +1,128 @@
+"""Evaluating on nuScenes-C-layout folders (`rctad eval --images-from DIR`) and mCE / mRR against
+RoboBEV's published DETR3D numbers.
+
+`DIR` is one level folder (`<root>/<Type>/<level>`: one run, like a plain `rctad eval`) or a root
+holding level folders (a grid: the clean run plus one run per level folder, written in the layout of
+`rctad.evaluation.grid` so `rctad report` and `--baseline` work on it). A grid's robustness.json
+gains `published_baseline`: per nuScenes-C type the CE of NDS against DETR3D's published NDS
+(RoboBEV `docs/results/DETR3D.md`, shipped in `rctad/corruptions/nuscenes_c_detr3d.json`), their
+mean mCE and the mRR, both in percent as RoboBEV prints them (CE_c = (1 - NDS_c) / (1 - NDS_c of
+DETR3D), NDS_c the mean over easy / mid / hard; RR_c = NDS_c / NDS_clean). It is only comparable
+with RoboBEV's leaderboard on real nuScenes val with all 8 types at all 3 levels; otherwise
+`comparable` is false and `note` says why.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from importlib import resources
+from pathlib import Path
+
+from rctad.errors import UserError
+from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.utils.io import atomic_write_json
+
+BASELINE_FILE = "nuscenes_c_detr3d.json"
+
+
+def published_baseline() -> dict:
+    """RoboBEV's published DETR3D NDS per nuScenes-C type and level (labelled, with its source)."""
+    return json.loads(resources.files("rctad.corruptions").joinpath(BASELINE_FILE).read_text())
+
+
+def _info(folder: Path, type_: str, level: str) -> dict:
+    meta = folder / "export.json"
+    extra = json.loads(meta.read_text()) if meta.is_file() else {}
+    return {"type": type_, "severity": level, "images_from": str(folder.resolve()),
+            **{k: extra[k] for k in ("frames", "cameras", "seed") if k in extra}}
+
+
+def evaluate_images_from(base: EvalRequest, folder, baseline: str | None = None, on_condition=None) -> dict:
+    """One run (a level folder) or a grid (a root of level folders); returns metrics or robustness."""
+    from rctad.data.images_from import is_level_folder, level_folders
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserError(f"--images-from '{folder}' is not a directory; pass a nuScenes-C root or level folder")
+    if is_level_folder(folder):
+        info = _info(folder, folder.parent.name, folder.name)
+        return evaluate(dataclasses.replace(base, images_from=folder, corruption_info=info))
+    levels = level_folders(folder)
+    if not levels:
+        raise UserError(f"--images-from '{folder}' is not nuScenes-C layout: no <Type>/<level>/CAM_* folders in it")
+    return _grid(base, levels, baseline, on_condition)
+
+
+def _grid(base: EvalRequest, levels, baseline, on_condition) -> dict:
+    from rctad.evaluation.grid import summarise
+    out = Path(base.out)
+    todo = [("clean", None, None)] + [(f"{t}-{lv}", t, (lv, path)) for t, lv, path in levels]
+    runs = {}
+    for tag, type_, level in todo:
+        if on_condition is not None:
+            on_condition(tag)
+        info = None if type_ is None else _info(level[1], type_, level[0])
+        req = dataclasses.replace(base, out=out / tag, name=f"{base.name or out.name}/{tag}", corruption=None,
+                                  images_from=None if type_ is None else level[1], corruption_info=info)
+        runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
+    atomic_write_json(out / "grid.json", {"spec": {"images_from": str(Path(levels[0][2]).parent.parent)},
+                                          "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]}
+                                                         for t, r in runs.items()}})
+    robustness = summarise(runs, baseline)
+    robustness["published_baseline"] = against_published(runs)
+    atomic_write_json(out / "robustness.json", robustness)
+    return robustness
+
+
+def _nds(metrics: dict):
+    v = (metrics or {}).get("detection", {}) or {}
+    return None if v.get("NDS") is None else float(v["NDS"])
+
+
+def against_published(runs: dict) -> dict:
+    """CE / mCE and RR / mRR of NDS per nuScenes-C type against DETR3D's published numbers."""
+    pub = published_baseline()
+    clean = _nds(runs.get("clean", {}).get("metrics"))
+    by_type: dict[str, dict[str, float]] = {}
+    for r in runs.values():
+        c, nds = r.get("corruption"), _nds(r.get("metrics"))
+        if c and c["type"] in pub["per_corruption"] and nds is not None:
+            by_type.setdefault(c["type"], {})[str(c["severity"])] = nds
+    rows = {}
+    for t, vals in by_type.items():
+        m = sum(vals.values()) / len(vals)
+        rows[t] = {"NDS": m, "levels": sorted(vals),
+                   "CE_percent": 100.0 * (1.0 - m) / (1.0 - pub["per_corruption"][t]["mean"]),
+                   "RR_percent": None if not clean else 100.0 * m / clean}
+    ces = [v["CE_percent"] for v in rows.values()]
+    rrs = [v["RR_percent"] for v in rows.values() if v["RR_percent"] is not None]
+    return {"baseline": {k: pub[k] for k in ("label", "model", "source", "clean", "mCE_percent", "mRR_percent")},
+            "per_corruption": rows, "mCE_percent": sum(ces) / len(ces) if ces else None,
+            "mRR_percent": sum(rrs) / len(rrs) if rrs else None, **_comparable(runs, rows, pub)}
+
+
+def _comparable(runs: dict, rows: dict, pub: dict) -> dict:
+    run = (runs.get("clean", {}).get("metrics") or {}).get("run", {})
+    reasons = []
+    if run.get("dataroot") and (Path(run["dataroot"]) / "rctad_synth.json").is_file():
+        reasons.append("the dataroot is synthetic (rctad synth), not nuScenes")
+    if (run.get("version"), run.get("split")) != ("v1.0-trainval", "val"):
+        reasons.append(f"RoboBEV scores nuScenes v1.0-trainval val; this is {run.get('version')} {run.get('split')}")
+    missing = [t for t in pub["per_corruption"] if t not in rows or len(rows[t]["levels"]) != 3]
+    if missing:
+        reasons.append(f"types without all of easy / mid / hard: {', '.join(missing)}")
+    return {"comparable": not reasons,
+            "note": "comparable with the RoboBEV leaderboard" if not reasons else
+            "NOT comparable with RoboBEV's published DETR3D row: " + "; ".join(reasons)}
+
+
+def format_published(block: dict) -> str:
+    """A few lines: mCE / mRR against the published DETR3D row, per type CE, and whether comparable."""
+    def pct(v):
+        return "-" if v is None else f"{v:.2f}"
+    b = block["baseline"]
+    lines = [f"mCE {pct(block['mCE_percent'])} / mRR {pct(block['mRR_percent'])} (%, NDS) against {b['model']} "
+             f"({b['label']}: mCE {b['mCE_percent']:.2f}, mRR {b['mRR_percent']:.2f}; {b['source']})",
+             block["note"]]
+    lines += [f"  {t:<12} NDS {v['NDS']:.4f}  CE {pct(v['CE_percent'])}  RR {pct(v['RR_percent'])}"
+              for t, v in block["per_corruption"].items()]
+    return "\n".join(lines)
