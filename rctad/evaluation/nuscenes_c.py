@@ -7,7 +7,8 @@ holding level folders (a grid: the clean run plus one run per level folder, writ
 gains `published_baseline`: per nuScenes-C type the CE of NDS against DETR3D's published NDS
 (RoboBEV `docs/results/DETR3D.md`, shipped in `rctad/corruptions/nuscenes_c_detr3d.json`), their
 mean mCE and the mRR, both in percent as RoboBEV prints them (CE_c = (1 - NDS_c) / (1 - NDS_c of
-DETR3D), NDS_c the mean over easy / mid / hard; RR_c = NDS_c / NDS_clean). It is only comparable
+DETR3D), NDS_c the mean over the levels evaluated, DETR3D's over the same levels; RR_c =
+NDS_c / NDS_clean). It is only comparable
 with RoboBEV's leaderboard on real nuScenes val with all 8 types at all 3 levels; otherwise
 `comparable` is false and `note` says why.
 """
@@ -90,8 +91,10 @@ def against_published(runs: dict) -> dict:
     rows = {}
     for t, vals in by_type.items():
         m = sum(vals.values()) / len(vals)
-        rows[t] = {"NDS": m, "levels": sorted(vals),
-                   "CE_percent": 100.0 * (1.0 - m) / (1.0 - pub["per_corruption"][t]["mean"]),
+        ref = pub["per_corruption"][t]
+        b = sum(ref[lv] for lv in vals) / len(vals) if all(lv in ref for lv in vals) else ref["mean"]
+        rows[t] = {"NDS": m, "levels": sorted(vals), "baseline_NDS": b,
+                   "CE_percent": 100.0 * (1.0 - m) / (1.0 - b),
                    "RR_percent": None if not clean else 100.0 * m / clean}
     ces = [v["CE_percent"] for v in rows.values()]
     rrs = [v["RR_percent"] for v in rows.values() if v["RR_percent"] is not None]
