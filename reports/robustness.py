@@ -191,6 +191,11 @@ def resilience_table(grid: Grid) -> pd.DataFrame:
     notes += _undefined_notes(rows, runs)
     if grid.rca is False:
         notes.append("AUROC '-': RCA is off in this grid, so no R_t is scored (reliability.csv has empty R)")
+    pub = (rob or {}).get("published_baseline")
+    if pub:  # an `rctad eval --images-from` grid (rctad.evaluation.nuscenes_c)
+        notes.append(f"nuScenes-C: mCE {_pct(pub.get('mCE_percent'))} / mRR {_pct(pub.get('mRR_percent'))} (%, NDS) "
+                     f"against {pub['baseline']['model']} ({pub['baseline']['label']}; {pub['baseline']['source']}); "
+                     f"{pub['note']}")
     if rob and rob.get("baseline"):
         notes.append(f"CE baseline: {rob['baseline']}")
     elif all(r[f"CE {m}"] is None for r in rows for m in METRICS):
@@ -207,6 +212,10 @@ def resilience_table(grid: Grid) -> pd.DataFrame:
                     + protocols(grid.runs, "detection", "planning", with_runs=False),
                     data=data_lines(grid.runs, with_runs=False, corruption=False))
     return df
+
+
+def _pct(v) -> str:
+    return "-" if v is None else f"{v:.2f}"
 
 
 def _mean_row(rows: list[dict], rob: dict | None) -> dict:

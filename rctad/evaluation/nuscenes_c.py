@@ -3,7 +3,8 @@ RoboBEV's published DETR3D numbers.
 
 `DIR` is one level folder (`<root>/<Type>/<level>`: one run, like a plain `rctad eval`) or a root
 holding level folders (a grid: the clean run plus one run per level folder, written in the layout of
-`rctad.evaluation.grid` so `rctad report` and `--baseline` work on it). A grid's robustness.json
+`rctad.evaluation.grid` so `rctad report` and `--baseline` work on it; a run's corruption record holds
+`level` (the folder name) and `severity`, an integer: ours, or RoboBEV's for a nuScenes-C level). A grid's robustness.json
 gains `published_baseline`: per nuScenes-C type the CE of NDS against DETR3D's published NDS
 (RoboBEV `docs/results/DETR3D.md`, shipped in `rctad/corruptions/nuscenes_c_detr3d.json`), their
 mean mCE and the mRR, both in percent as RoboBEV prints them (CE_c = (1 - NDS_c) / (1 - NDS_c of
@@ -32,9 +33,18 @@ def published_baseline() -> dict:
 
 
 def _info(folder: Path, type_: str, level: str) -> dict:
+    """The run's corruption record: `severity` an integer (ours, or RoboBEV's 2 / 4 / 5 ... for a
+    nuScenes-C level, so tables and figures sort it), `level` the folder's own name."""
+    from rctad.corruptions import nuscenes_c
     meta = folder / "export.json"
     extra = json.loads(meta.read_text()) if meta.is_file() else {}
-    return {"type": type_, "severity": level, "images_from": str(folder.resolve()),
+    if level.isdigit():
+        severity = int(level)
+    elif type_ in nuscenes_c.LEVELS and level in nuscenes_c.LEVEL_NAMES:
+        severity = nuscenes_c.get(type_).severities[nuscenes_c.level_index(level)]
+    else:
+        severity = None
+    return {"type": type_, "severity": severity, "level": level, "images_from": str(folder.resolve()),
             **{k: extra[k] for k in ("frames", "cameras", "seed") if k in extra}}
 
 
@@ -87,7 +97,7 @@ def against_published(runs: dict) -> dict:
     for r in runs.values():
         c, nds = r.get("corruption"), _nds(r.get("metrics"))
         if c and c["type"] in pub["per_corruption"] and nds is not None:
-            by_type.setdefault(c["type"], {})[str(c["severity"])] = nds
+            by_type.setdefault(c["type"], {})[str(c.get("level", c["severity"]))] = nds
     rows = {}
     for t, vals in by_type.items():
         m = sum(vals.values()) / len(vals)
