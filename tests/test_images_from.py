@@ -9,6 +9,7 @@ import json
 import pytest
 
 from conftest import small_overrides
+from rctad.config import parse_sets
 from rctad.corrupt_export import ExportRequest, run_export
 from rctad.corruptions import nuscenes_c
 from rctad.corruptions.schedule import Schedule
@@ -20,7 +21,7 @@ TASKS = ("detection", "tracking", "segmentation", "mapping", "motion", "planning
 @pytest.fixture(scope="module")
 def base(small_checkpoint, small_dataroot, tmp_path_factory):
     from rctad.evaluation.runner import EvalRequest
-    sets = [s for s in small_overrides(small_dataroot) if s.startswith("data.")]
+    sets = {k: v for k, v in parse_sets(small_overrides(small_dataroot)).items() if k.startswith("data.")}
     return EvalRequest(checkpoint=small_checkpoint, out=tmp_path_factory.mktemp("ev") / "x", overrides=sets,
                        split="synth_val", seed=0)
 
