@@ -21,6 +21,7 @@ import torch
 from rctad.config import build_config
 from rctad.model.perception import Perception
 from rctad.model.params import model_params
+from rctad.runtime.precision import autocast_dtype
 
 PAPER = {"params_M": 99.56, "GFLOPs": 379.0}
 CAM_YAWS = (0.0, -0.96, -1.92, math.pi, 1.92, 0.96)
@@ -139,7 +140,7 @@ def gpu_amp(preset: str, iters: int) -> None:
     cfg = build_config(preset)
     model = Perception(model_params(cfg)).to(dev).train()
     batch = make_batch(cfg, 1, dev)
-    dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    dtype = autocast_dtype(dev)   # native bf16 only (V100 / T4 emulate it): fp16 there
 
     def step():
         model.zero_grad(set_to_none=True)

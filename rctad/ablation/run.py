@@ -25,11 +25,20 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
     `retrain` (with `train_fn(overrides, run_dir) -> checkpoint`), else evaluated on the shared
     checkpoint and marked "inference-time removal". `reuse` maps a variant name to a run directory
     already evaluated with exactly that variant's settings (same checkpoint, switches, corruption and
-    seed): it is copied instead of evaluated again, and the summary says so."""
+    seed): it is copied instead of evaluated again, and the summary says so. Under torchrun rank 0 alone
+    copies and writes; every rank returns the same summary."""
+    from rctad.runtime.distributed import session
+
+    with session(base.device) as info:
+        return _run_ablation(base, variants, retrain, train_fn, on_variant, reuse, info.is_main)
+
+
+def _run_ablation(base: EvalRequest, variants: list[Variant], retrain: bool, train_fn, on_variant,
+                  reuse: dict[str, Path] | None, is_main: bool) -> dict:
     out = Path(base.out)
     rows = []
     for v in variants:
-        if on_variant is not None:
+        if on_variant is not None and is_main:
             on_variant(v)
         checkpoint, how = base.checkpoint, "inference-time switch"
         if v.learned:
@@ -40,7 +49,8 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
         req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{out.name}/{v.name}",
                                   overrides={**base.overrides, **v.overrides})
         if reuse and v.name in reuse:
-            metrics, how = _copy_run(Path(reuse[v.name]), out / v.name), f"{how}; reused {reuse[v.name]}"
+            metrics = _copy_run(Path(reuse[v.name]), out / v.name) if is_main else {}
+            how = f"{how}; reused {reuse[v.name]}"
         else:
             metrics = evaluate(req)
         rows.append({"variant": v.name, "table": v.table, "description": v.description, "how": how,
@@ -48,7 +58,8 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
                      "dir": v.name,
                      "NDS": (metrics.get("detection") or {}).get("NDS"), "mAP": (metrics.get("detection") or {}).get("mAP")})
     summary = {"checkpoint": str(base.checkpoint), "variants": rows}
-    atomic_write_json(out / "ablation.json", summary)
+    if is_main:
+        atomic_write_json(out / "ablation.json", summary)
     return summary
 
 

@@ -36,12 +36,20 @@ def schedule_for(spec: GridSpec, name: str, severity: int, seed: int):
 
 
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
-    """Run every condition of the grid into `base.out` and write grid.json and robustness.json."""
+    """Run every condition of the grid into `base.out` and write grid.json and robustness.json (rank 0
+    writes them; under torchrun every rank returns the same summary)."""
+    from rctad.runtime.distributed import session
+
+    with session(base.device) as info:
+        return _evaluate_grid(base, spec, include_clean, on_condition, info.is_main)
+
+
+def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_condition, is_main: bool) -> dict:
     out = Path(base.out)
     runs: dict[str, dict] = {}
     todo = ([("clean", None, None)] if include_clean else []) + [(f"{n}-s{s}", n, s) for n, s in conditions(spec)]
     for tag, name, severity in todo:
-        if on_condition is not None:
+        if on_condition is not None and is_main:
             on_condition(tag)
         info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras, "seed": base.seed}
         req = dataclasses.replace(base, out=out / tag, name=f"{base.name or out.name}/{tag}",
@@ -49,9 +57,10 @@ def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = Tr
                                   corruption_info=info)
         runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
     grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
-    atomic_write_json(out / "grid.json", grid)
     robustness = summarise(runs, spec.baseline)
-    atomic_write_json(out / "robustness.json", robustness)
+    if is_main:
+        atomic_write_json(out / "grid.json", grid)
+        atomic_write_json(out / "robustness.json", robustness)
     return robustness
 
 

@@ -5,7 +5,9 @@ The loop plays the split's scenes in order as parallel streams (the model's temp
 and reset at scene starts, exactly as in training), decodes every sample's outputs, writes the
 prediction files and then scores them with `score_predictions`, the same code `rctad score` runs:
 every number in metrics.json is recomputed from what is on disk. Under torchrun the scenes are
-sharded over ranks and the predictions gathered on rank 0.
+sharded over ranks and the predictions gathered on rank 0, which alone writes and scores; the other
+ranks wait for its metrics in a gloo group with a long timeout (rctad.runtime.distributed.object_group:
+a full-val devkit TrackingEval can take longer than NCCL's 10-minute watchdog) and return them too.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ import torch
 from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
-from rctad.runtime.distributed import to_device
+from rctad.runtime.distributed import gather_to_main, session, share_from_main, to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
@@ -77,13 +79,18 @@ def load_weights_for_variant(model, weights: dict, checkpoint: Path) -> None:
 
 
 def evaluate(req: EvalRequest) -> dict:
-    """One evaluation (one condition) into `req.out`; returns the metrics dict written there."""
+    """One evaluation (one condition) into `req.out`; returns the metrics dict written there (on every
+    rank: rank 0 writes and scores, the others receive its metrics)."""
+    with session(req.device) as info:
+        metrics = _evaluate(req, info)
+        return share_from_main(metrics, info)
+
+
+def _evaluate(req: EvalRequest, info) -> dict:
     from rctad.evaluation.planning import resolve_protocol
     from rctad.evaluation.predictions import score_predictions, write_predictions
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
-    from rctad.runtime.distributed import init_distributed
 
-    info = init_distributed(req.device)
     torch.manual_seed(req.seed)
     model, cfg = load_model_for_eval(Path(req.checkpoint), _data_overrides(req), info.device)
     dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
@@ -139,9 +146,7 @@ def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
 def _gather(preds: list[SamplePrediction], info) -> list[SamplePrediction]:
     if info.world == 1:
         return preds
-    import torch.distributed as dist
-    parts: list = [None] * info.world if info.is_main else None
-    dist.gather_object(preds, parts, dst=0)
+    parts = gather_to_main(preds, info)
     if not info.is_main:
         return []
     merged = [p for part in parts for p in part]

@@ -32,7 +32,9 @@ HEAT_MIN_RADIUS = 1  # cells
 
 
 def sigmoid_focal(logits: torch.Tensor, target: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0):
-    """Elementwise sigmoid focal loss (RetinaNet), summed."""
+    """Elementwise sigmoid focal loss (RetinaNet), summed; in fp32 whatever the autocast dtype (in bf16,
+    1 - p_t of a confident query rounds to 0 or to steps of 1/128)."""
+    logits, target = logits.float(), target.float()
     p = logits.sigmoid()
     ce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
     p_t = p * target + (1 - p) * (1 - target)
@@ -46,7 +48,7 @@ def _cell_size(p: LossParams, device) -> torch.Tensor:
 
 def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, p: LossParams) -> dict:
     cell = _cell_size(p, out["det_logits"].device)
-    w = out["det_logits"].new_tensor(CODE_WEIGHTS)
+    w = torch.tensor(CODE_WEIGHTS, device=out["det_logits"].device)                  # fp32 under autocast too
     n_gt = global_count(sum(int(t["labels"].numel()) for t, v in zip(targets, valid) if v), w.device)
     layers = out["det_logits_layers"].shape[0]
     cls_total, box_total = 0.0, 0.0
@@ -56,7 +58,7 @@ def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, p: LossP
         for b, t in enumerate(targets):
             if not valid[b]:
                 continue
-            gt_boxes, gt_labels = t["boxes"].to(boxes), t["labels"].to(boxes.device).long()
+            gt_boxes, gt_labels = t["boxes"].to(boxes.device).float(), t["labels"].to(boxes.device).long()  # GT stays fp32
             q, g = match_detections(logits[b], boxes[b], out["query_valid"][b], gt_boxes, gt_labels, cell)
             q, g = q.to(boxes.device), g.to(boxes.device)
             target = torch.zeros_like(logits[b])
@@ -69,7 +71,7 @@ def detection_loss(out: dict, targets: list[dict], valid: torch.Tensor, p: LossP
                 vel = t.get("vel_valid")
                 if vel is not None:
                     mask[:, 8:10] = vel.to(boxes.device)[g].to(mask.dtype).unsqueeze(-1)
-                box_total = box_total + ((codes[b][q] - gt_code).abs() * w * mask).sum()
+                box_total = box_total + ((codes[b][q].float() - gt_code).abs() * w * mask).sum()
     cls_loss = CLS_COST * cls_total / (n_gt * layers)
     box_loss = BOX_COST * box_total / (n_gt * layers)
     zero = out["det_logits"].sum() * 0.0
@@ -127,20 +129,20 @@ def dense_box_loss(dense: torch.Tensor, targets: list[dict], centres, valid, p: 
     by the global number of centre cells."""
     b_, _, hb, wb = dense.shape
     cell = _cell_size(p, dense.device)
-    w = dense.new_tensor(CODE_WEIGHTS)
+    w = torch.tensor(CODE_WEIGHTS, device=dense.device)                              # fp32 under autocast too
     flat = dense.flatten(2).transpose(1, 2)                                  # (B, HbWb, 10)
     total, count = dense.sum() * 0.0, 0
     for b, (t, (cells, idx)) in enumerate(zip(targets, centres)):
         if not valid[b] or idx.numel() == 0:
             continue
-        boxes = t["boxes"].to(dense)[idx]
+        boxes = t["boxes"].to(dense.device).float()[idx]                     # GT in fp32, never the prediction dtype
         rows, cols = cells // wb, cells % wb
-        ref = (torch.stack([rows, cols], -1).to(dense.dtype) + 0.5) * cell - p.grid.range
+        ref = (torch.stack([rows, cols], -1).float() + 0.5) * cell - p.grid.range
         gt = encode_boxes(boxes, ref, cell)
         mask = torch.ones_like(gt)
         if t.get("vel_valid") is not None:
             mask[:, 8:10] = t["vel_valid"].to(dense.device)[idx].to(mask.dtype).unsqueeze(-1)
-        total = total + ((flat[b, cells] - gt).abs() * w * mask).sum()
+        total = total + ((flat[b, cells].float() - gt).abs() * w * mask).sum()
         count += idx.numel()
     return total / global_count(count, dense.device)
 
@@ -153,7 +155,7 @@ def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tenso
 
     The dice is per sample, not over the batch: a dice of batch sums does not decompose over ranks.
     """
-    logits, gt = logits[valid], gt[valid].to(logits.dtype)                   # (V, 6, Hb, Wb)
+    logits, gt = logits[valid].float(), gt[valid].float()                    # (V, 6, Hb, Wb) fp32 under autocast too
     n_slots = global_count(logits.shape[0], logits.device)
     per_slot = logits[0].numel() if logits.shape[0] else 1
     pw = None if pos_weight is None else torch.tensor(pos_weight, device=logits.device).view(-1, 1, 1)  # (6, 1, 1) fp32
@@ -166,13 +168,13 @@ def segmentation_loss(logits: torch.Tensor, gt: torch.Tensor, valid: torch.Tenso
 
 def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, p: LossParams) -> dict:
     logits, pts = out["map_logits"], out["map_points_norm"]
-    extent = pts.new_tensor(p.map_range_xy)
+    extent = torch.tensor(p.map_range_xy, device=pts.device)                        # fp32 under autocast too
     cls_total, pts_total, n_gt = logits.sum() * 0.0, pts.sum() * 0.0, 0
     for b, t in enumerate(targets):
         if not valid[b]:
             continue
         labels = t["map_labels"].to(logits.device).long()
-        gt_norm = ((t["map_points"].to(pts) / extent + 1) / 2).clamp(0.0, 1.0)  # (N, P, 2)
+        gt_norm = ((t["map_points"].to(pts.device).float() / extent + 1) / 2).clamp(0.0, 1.0)  # (N, P, 2) fp32
         orders = polyline_orders(gt_norm)                                    # (N, S, P, 2)
         q, g, o = match_polylines(logits[b], pts[b], labels, orders)
         q, g, o = q.to(pts.device), g.to(pts.device), o.to(pts.device)
@@ -180,7 +182,7 @@ def map_loss(out: dict, targets: list[dict], valid: torch.Tensor, p: LossParams)
         target[q, labels[g]] = 1.0
         cls_total = cls_total + sigmoid_focal(logits[b], target)
         if q.numel():
-            pts_total = pts_total + (pts[b][q] - orders[g, o]).abs().mean(dim=(-1, -2)).sum()
+            pts_total = pts_total + (pts[b][q].float() - orders[g, o]).abs().mean(dim=(-1, -2)).sum()
         n_gt += labels.numel()
     n_gt = global_count(n_gt, logits.device)
     return {"map_cls": CLS_COST * cls_total / n_gt, "map_pts": PTS_COST * pts_total / n_gt}

@@ -64,7 +64,9 @@ def trajectory_loss(logits, traj, state_logits, gt, mask, lam_cls: float, lam_re
     the global batch) and their weighted sum `total`. N may be 0 (the normalisers are still reduced).
     """
     zero = traj.sum() * 0.0
-    m = mask.to(traj.dtype)[..., None]                                              # (N, T, 1)
+    traj, gt = traj.float(), gt.float()              # fp32 under autocast: GT never in the prediction dtype
+    logits, state_logits = logits.float(), state_logits.float()
+    m = mask.float()[..., None]                                                     # (N, T, 1)
     with torch.no_grad():
         states = motion_state_labels(gt, mask).clamp_max(num_states - 1)            # (N,)
     keep = states >= 0
@@ -107,7 +109,7 @@ def motion_loss(out: dict, batch: dict, p: LossParams) -> dict:
         det_gt = trainable_boxes(t, p.grid.range)                  # the boxes L_det learns from
         if not bool(batch["valid"][b]) or det_gt["labels"].numel() == 0:
             continue
-        gt_boxes = det_gt["boxes"].to(out["det_boxes"])
+        gt_boxes = det_gt["boxes"].to(out["det_boxes"].device).float()          # GT stays fp32 under autocast
         with torch.no_grad():
             q, g = match_detections(out["det_logits"][b], out["det_boxes"][b], out["query_valid"][b], gt_boxes,
                                     det_gt["labels"].to(gt_boxes.device).long(), cell)
@@ -119,13 +121,13 @@ def motion_loss(out: dict, batch: dict, p: LossParams) -> dict:
         logits.append(out["motion_logits"][b, q])
         traj.append(out["motion"][b, q])
         states.append(out["motion_state_logits"][b, q])
-        gts.append(t["agent_future"].to(gt_boxes)[g_all] - gt_boxes[g, None, :2])
+        gts.append(t["agent_future"].to(gt_boxes.device).float()[g_all] - gt_boxes[g, None, :2])
         masks.append(fut_mask)
     if not traj:  # no GT agent here: empty (0, ...) inputs, so that the normalisers are still reduced
         horizon = out["motion"].shape[-2]
         logits, traj = [out["motion_logits"][0, :0]], [out["motion"][0, :0]]
         states = [out["motion_state_logits"][0, :0]]
-        gts = [out["motion"].new_zeros(0, horizon, 2)]
+        gts = [out["motion"].new_zeros(0, horizon, 2, dtype=torch.float32)]
         masks = [torch.zeros(0, horizon, dtype=torch.bool, device=out["motion"].device)]
     lw = p.weights
     return trajectory_loss(torch.cat(logits), torch.cat(traj), torch.cat(states), torch.cat(gts), torch.cat(masks),
@@ -137,7 +139,7 @@ def memory_loss(out: dict, batch: dict) -> torch.Tensor:
     previous frame's final BEV (detached) warped to this pose, where the previous frame was reliable and the
     warp covers the cell (`out["mem_mask"]` (B, 1, H, W), zero elsewhere); normalised by the global number
     of such cells."""
-    bev, target, m = out["bev"], out["mem_target"], out["mem_mask"]
+    bev, target, m = out["bev"].float(), out["mem_target"].float(), out["mem_mask"].float()   # fp32 under autocast
     valid = batch["valid"].to(bev.device).to(bev.dtype).view(-1, 1, 1, 1)
     m = m * valid
     cos = F.cosine_similarity(bev, target.detach(), dim=1, eps=1e-6).unsqueeze(1)  # (B, 1, H, W)

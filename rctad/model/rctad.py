@@ -49,6 +49,13 @@ def _frozen_norm(module: nn.Module):
             m.train()
 
 
+def _full_precision(like: torch.Tensor):
+    """Autocast off on `like`'s device (a no-op where it is off already, e.g. fp32 evaluation)."""
+    if not torch.is_autocast_enabled(like.device.type):
+        return contextlib.nullcontext()
+    return torch.autocast(like.device.type, enabled=False)
+
+
 class RCTAD(nn.Module):
     """Built by `rctad.model.build(cfg)` from its frozen ModelParams (params.py); keeps no Config."""
 
@@ -85,18 +92,20 @@ class RCTAD(nn.Module):
         return self._cue_rest(self._cue_first(bev))
 
     def _cue_first(self, bev: torch.Tensor) -> dict:
-        """The affine first layers (3x3 convolutions) of the heatmap and Eq. 14 heads."""
+        """The affine first layers (3x3 convolutions) of the heatmap and Eq. 14 heads. The cue heads run
+        in fp32 under autocast too, as in calibration and evaluation (same cues, same R_t and routes)."""
         if self.det_seg is None:
             return {}
-        with torch.no_grad():
+        with torch.no_grad(), _full_precision(bev):
+            bev = bev.float()
             return {"heat": self.det_seg.heatmap[0](bev), "seg": self.det_seg.seg_head[0](bev)}
 
     def _cue_rest(self, pre: dict) -> dict:
         if self.det_seg is None:
             return {}
-        with torch.no_grad(), _frozen_norm(self.det_seg):
-            return {"heatmap": self.det_seg.heatmap[1:](pre["heat"].clone()),
-                    "seg_logits": self.det_seg.seg_head[1:](pre["seg"].clone())}
+        with torch.no_grad(), _frozen_norm(self.det_seg), _full_precision(pre["heat"]):
+            return {"heatmap": self.det_seg.heatmap[1:](pre["heat"].float().clone()),
+                    "seg_logits": self.det_seg.seg_head[1:](pre["seg"].float().clone())}
 
     # ---- step 1 ---------------------------------------------------------------------------------
     def _begin(self, batch: dict, state: StreamState) -> list[torch.Tensor | None]:

@@ -7,7 +7,8 @@ batch never share state and a slot is reset at its scene boundary (`batch["is_fi
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import collections
+from dataclasses import dataclass, field, fields, is_dataclass
 
 import torch
 
@@ -66,3 +67,34 @@ def init_state(rca: RCAParams, track: TrackParams, batch_size: int) -> StreamSta
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     return StreamState([SlotState.create(rca, track) for _ in range(batch_size)])
+
+
+HOST_FIELDS = frozenset({"pose", "prev_pose"})   # ego-to-global poses: float64 on the host (rctad.py)
+
+
+def move_state(obj, device: torch.device | str):
+    """`obj` (a StreamState, a slot, or any part of one) with its tensors where a fresh run on `device`
+    keeps them: everything on `device` except what the model keeps on the host, namely the tracker's
+    InstanceMemory (it works on CPU tensors, tracker.py) and ego poses (HOST_FIELDS). Used on resume,
+    since a checkpoint is loaded onto the CPU. Moves in place and returns `obj`."""
+    device = torch.device(device)
+    return _move(obj, device, host=False)
+
+
+def _move(obj, device: torch.device, host: bool):
+    if torch.is_tensor(obj):
+        return obj.to("cpu" if host else device)
+    if isinstance(obj, InstanceMemory):
+        host = True
+    if isinstance(obj, list):
+        return [_move(v, device, host) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_move(v, device, host) for v in obj)
+    if isinstance(obj, collections.deque):
+        return collections.deque((_move(v, device, host) for v in obj), maxlen=obj.maxlen)
+    if isinstance(obj, dict):
+        return {k: _move(v, device, host) for k, v in obj.items()}
+    names = [f.name for f in fields(obj)] if is_dataclass(obj) else list(getattr(obj, "__dict__", {}))
+    for name in names:
+        object.__setattr__(obj, name, _move(getattr(obj, name), device, host or name in HOST_FIELDS))
+    return obj

@@ -45,8 +45,16 @@ def set_rng_state(state: dict[str, Any]) -> None:
     keys, pos, has_gauss, gauss = state["numpy"]
     np.random.set_state(("MT19937", keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
     torch.set_rng_state(state["torch"])
-    if state["cuda"] and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+    set_cuda_rng_states(state["cuda"])
+
+
+def set_cuda_rng_states(states: list) -> int:
+    """Restore the saved per-GPU generator states onto the GPUs visible now (as many as both have):
+    a resume with fewer visible GPUs than the run that saved them must not fail. Returns how many."""
+    count = torch.cuda.device_count() if (states and torch.cuda.is_available()) else 0
+    for index, s in enumerate(states[:count]):
+        torch.cuda.set_rng_state(s, index)
+    return min(len(states), count)
 
 
 def load_checkpoint(path: str | Path, *, preset: str | None = None) -> dict[str, Any]:

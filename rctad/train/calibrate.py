@@ -7,7 +7,8 @@ and a frame without signal near 0, with degraded frames in between.
 
 It plays 48 training key frames spread over the split in eval mode (rctad/train/frame_pass.py; the
 black frames need no RNG). Under DDP every rank measures its own scenes and the values are averaged
-over ranks, so every rank holds the same buffers.
+over the ranks that measured the cue (`mean_over_measuring_ranks`: with more ranks than calibration
+scenes the empty ranks' NaN medians are left out), so every rank holds the same buffers.
 """
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
 
 def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: int) -> torch.Tensor:
     """(5,) median of each raw cue over `frames` training frames (averaged over ranks)."""
-    from rctad.runtime.distributed import DistInfo, all_reduce_mean
+    from rctad.runtime.distributed import DistInfo
     from rctad.train.frame_pass import play_training_frames
 
     device = model.rca.cue_reference.device
@@ -55,5 +56,16 @@ def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: 
     med = torch.tensor([float(torch.tensor(v).median()) if v else float("nan") for v in values.values()],
                        dtype=torch.float64, device=device)
     if world > 1:
-        med = all_reduce_mean(med, DistInfo(rank=rank, world=world, device=device))
+        med = mean_over_measuring_ranks(med, DistInfo(rank=rank, world=world, device=device))
     return med
+
+
+def mean_over_measuring_ranks(values: torch.Tensor, info) -> torch.Tensor:
+    """(K,) per-rank values, NaN where a rank measured nothing -> the mean over the ranks that did
+    (NaN only where none did). Equal to the plain mean over ranks when every rank measured."""
+    from rctad.runtime.distributed import all_reduce_sum
+
+    have = torch.isfinite(values)
+    total = all_reduce_sum(torch.where(have, values, torch.zeros_like(values)), info)
+    count = all_reduce_sum(have.to(values.dtype), info)
+    return torch.where(count > 0, total / count.clamp_min(1.0), torch.full_like(values, float("nan")))

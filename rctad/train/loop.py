@@ -26,10 +26,13 @@ from rctad.errors import UserError
 from rctad.runtime import checkpoint as ckpt_io
 from rctad.train.calibrate import calibrate_reliability
 from rctad.train.precise_bn import recompute_batchnorm_stats
-from rctad.runtime.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown, to_device
+from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main, session,
+                                      to_device)
+from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler
 from rctad.train.progress import TrainProgress
-from rctad.train.state_io import from_plain, to_plain
+from rctad.model.state import move_state
+from rctad.train.state_io import from_plain, plain_to, to_plain
 from rctad.utils.io import atomic_write_text
 
 
@@ -64,51 +67,53 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: 
     whole call (split over the stages in proportion to their planned steps). `fail_at_step` injects a
     NaN loss at that global step (for the test of the non-finite guard).
     """
+    run_dir = Path(run_dir)
+    start = _resume_point(run_dir, cfg, resume)  # refuse a wrong checkpoint before any data work
+    with session(device) as info:   # nested in an ablation's session: that one destroys the group
+        return _train(cfg, run_dir, start, info, max_steps, time_budget_s, show_progress, fail_at_step)
+
+
+def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_steps: int | None,
+           time_budget_s: float | None, show_progress: bool, fail_at_step: int | None) -> TrainResult:
     from rctad.pipeline import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
     from rctad.model import build_model
 
-    run_dir = Path(run_dir)
-    start = _resume_point(run_dir, cfg, resume)  # refuse a wrong checkpoint before any data work
-    info = init_distributed(device)
-    try:
-        torch.manual_seed(cfg.train.seed)
-        dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
-        stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
-        model = build_model(cfg).to(info.device)
-        if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
-            init_weights(model, cfg)
-        # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
-        result = TrainResult(run_dir=run_dir)
-        if info.is_main:
-            run_dir.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(run_dir / "config.toml", to_toml(cfg))
-        budget = time_budget_s if time_budget_s is not None else (cfg.train.time_budget_s or None)
-        t0 = time.monotonic()
-        stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
-        planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}
-        for s in stages:
-            if start and s < start["stage"]:
-                result.stages.append(StageStatus(stage=s, step=planned[s], total=planned[s]))
-                continue
-            remaining = None if budget is None else budget - (time.monotonic() - t0)
-            share = None if remaining is None else remaining * planned[s] / max(1, sum(planned[x] for x in stages if x >= s))
-            status = _run_stage(model, stream, cfg, s, planned[s], run_dir, info, result,
-                                start if start and start["stage"] == s else None,
-                                share, show_progress, fail_at_step)
-            result.stages.append(status)
-            start = None
-            result.cue_reference = settle_statistics(model, cfg, dataroot, rank=info.rank, world=info.world)
-            if info.is_main and s == 1 and len(stages) > 1:
-                _save(run_dir / "stage1.pt", model, None, None, None, stream, cfg, status)
-        if info.is_main:
-            result.final_checkpoint = _save(run_dir / "final.pt", model, None, None, None, stream, cfg, result.stages[-1])
-        result.wall_s = time.monotonic() - t0
-        if info.is_main:
-            _write_summary(result)
-        barrier(info)
-        return result
-    finally:
-        shutdown(info)
+    torch.manual_seed(cfg.train.seed)
+    dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
+    stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
+    model = build_model(cfg).to(info.device)
+    if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
+        init_weights(model, cfg)
+    # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
+    result = TrainResult(run_dir=run_dir)
+    if info.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(run_dir / "config.toml", to_toml(cfg))
+    budget = time_budget_s if time_budget_s is not None else (cfg.train.time_budget_s or None)
+    t0 = time.monotonic()
+    stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
+    planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}
+    for s in stages:
+        if start and s < start["stage"]:
+            result.stages.append(StageStatus(stage=s, step=planned[s], total=planned[s]))
+            continue
+        remaining = None if budget is None else budget - (time.monotonic() - t0)
+        share = None if remaining is None else remaining * planned[s] / max(1, sum(planned[x] for x in stages if x >= s))
+        status = _run_stage(model, stream, cfg, s, planned[s], run_dir, info, result,
+                            start if start and start["stage"] == s else None,
+                            share, show_progress, fail_at_step)
+        result.stages.append(status)
+        start = None
+        result.cue_reference = settle_statistics(model, cfg, dataroot, rank=info.rank, world=info.world)
+        if info.is_main and s == 1 and len(stages) > 1:
+            _save(run_dir / "stage1.pt", model, None, None, None, stream, cfg, status)
+    if info.is_main:
+        result.final_checkpoint = _save(run_dir / "final.pt", model, None, None, None, stream, cfg, result.stages[-1])
+    result.wall_s = time.monotonic() - t0
+    if info.is_main:
+        _write_summary(result)
+    barrier(info)
+    return result
 
 
 def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int = 1) -> dict | None:
@@ -132,29 +137,31 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
     status = StageStatus(stage=stage, total=total)
     state = model.init_state(cfg.train.batch_size)
     if start is not None:
-        _restore(start, model, optimizer, scheduler, scaler, stream)
+        own = rank_entry(start, info)
+        _restore(start, own, model, optimizer, scheduler, scaler, stream)
         status.step = start["step"]
-        state = from_plain(start["stream_state"]) if start.get("stream_state") is not None else state
+        if own.get("stream_state") is not None:   # loaded onto the CPU: back where a fresh run keeps it
+            state = move_state(from_plain(own["stream_state"]), info.device)
     progress = TrainProgress(stage, total, enabled=show_progress and info.is_main, log_path=run_dir / "metrics.jsonl" if info.is_main else None)
     t0 = time.monotonic()
     set_train_mode(model, cfg)
     with progress:
         progress.advance_to(status.step)
         while status.step < total:
-            if budget_s is not None and time.monotonic() - t0 > budget_s:
-                status.stopped_by = "time_budget"
+            if budget_s is not None and any_rank(time.monotonic() - t0 > budget_s, info):
+                status.stopped_by = "time_budget"   # one decision for all ranks: none may stop alone
                 break
             losses, state = _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler,
                                             cfg, info, use_amp, amp_dtype, status, fail_at_step, run_dir)
             status.step += 1
             result.last_losses = losses
             progress.update(status.step, losses, scheduler.get_last_lr()[0])
-            if info.is_main and (status.step % cfg.train.ckpt_every == 0 or status.step == total):
-                _save(run_dir / "last.pt", model, optimizer, scheduler, scaler, stream, cfg, status, state)
+            if status.step % cfg.train.ckpt_every == 0 or status.step == total:
+                _save_last(run_dir, model, optimizer, scheduler, scaler, stream, cfg, status, state, info)
             if info.is_main and cfg.train.snapshot_every > 0 and status.step % cfg.train.snapshot_every == 0:
                 _save(snapshot_path(run_dir, stage, status.step), model, None, None, None, stream, cfg, status)
-    if status.stopped_by and info.is_main:
-        _save(run_dir / "last.pt", model, optimizer, scheduler, scaler, stream, cfg, status, state)
+    if status.stopped_by:
+        _save_last(run_dir, model, optimizer, scheduler, scaler, stream, cfg, status, state, info)
     return status
 
 
@@ -199,9 +206,13 @@ def _mean_over_ranks(values: dict[str, float], info: DistInfo) -> dict[str, floa
     return dict(zip(keys, vals.tolist()))
 
 
+def finite_flag(total: torch.Tensor, info: DistInfo) -> torch.Tensor:
+    """(1,) 1.0 where this rank's loss is finite, on the run's device (what the all-reduce is handed)."""
+    return torch.isfinite(total.detach()).float().reshape(1).to(info.device)
+
+
 def _check_finite(total: torch.Tensor, losses: dict, status: StageStatus, info: DistInfo, run_dir: Path) -> None:
-    ok = torch.isfinite(total.detach()).float().reshape(1).cpu()
-    ok = all_reduce_mean(ok, info)
+    ok = all_reduce_mean(finite_flag(total, info), info)
     if float(ok) < 1.0:
         bad = [k for k, v in losses.items() if not math.isfinite(float(v.detach()))] or ["total"]
         kept = run_dir / "last.pt"
@@ -238,7 +249,7 @@ def _amp_settings(cfg: Config, device: torch.device):
         return True, torch.bfloat16
     if not (cfg.train.amp and device.type == "cuda"):
         return False, torch.float32
-    return True, (torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16)
+    return True, autocast_dtype(device)
 
 
 def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
@@ -269,7 +280,8 @@ def snapshot_path(run_dir: Path, stage: int, step: int) -> Path:
     return Path(run_dir) / "snapshots" / f"stage{stage}_step{step:06d}.pt"
 
 
-def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus, state=None) -> Path:
+def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus, state=None,
+          ranks: list | None = None) -> Path:
     payload = {
         "format_version": ckpt_io.FORMAT_VERSION,
         "config": cfg.to_dict(),
@@ -284,7 +296,37 @@ def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, 
         payload.update(optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), scaler=scaler.state_dict())
     if state is not None:
         payload["stream_state"] = to_plain(state)
+    if ranks is not None:
+        payload["ranks"] = ranks
     return ckpt_io.atomic_save(payload, path)
+
+
+def _rank_part(stream, state) -> dict:
+    """What differs between ranks: the stream position, the RNG and the temporal state (on the CPU)."""
+    return {"sampler": stream.state_dict(), "rng": ckpt_io.rng_state(),
+            "stream_state": plain_to(to_plain(state), "cpu") if state is not None else None}
+
+
+def _save_last(run_dir: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus,
+               state, info: DistInfo) -> None:
+    """last.pt: rank 0's entries at the top level (as in a 1-process run) and, under DDP, every rank's
+    own stream position, RNG and temporal state in `ranks` (gathered; every rank calls this)."""
+    ranks = None
+    if info.world > 1:
+        ranks = gather_to_main(_rank_part(stream, state), info)
+    if info.is_main:
+        _save(run_dir / "last.pt", model, optimizer, scheduler, scaler, stream, cfg, status, state, ranks=ranks)
+
+
+def rank_entry(start: dict, info: DistInfo) -> dict:
+    """This rank's stream position, RNG and temporal state of a resume point; refuses a checkpoint
+    written by another number of ranks (the scenes are dealt to ranks by the world size)."""
+    ranks = start.get("ranks")
+    saved_world = len(ranks) if ranks else int(start.get("sampler", {}).get("world", 1))
+    if saved_world != info.world:
+        raise UserError(f"--resume: last.pt was written by {saved_world} rank(s), this run has {info.world}; "
+                        f"resume with --nproc-per-node {saved_world} or start a new --out")
+    return ranks[info.rank] if ranks else {k: start.get(k) for k in ("sampler", "rng", "stream_state")}
 
 
 def _resume_point(run_dir: Path, cfg: Config, resume: bool) -> dict | None:
@@ -297,14 +339,14 @@ def _resume_point(run_dir: Path, cfg: Config, resume: bool) -> dict | None:
     return start
 
 
-def _restore(start: dict, model, optimizer, scheduler, scaler, stream) -> None:
+def _restore(start: dict, own: dict, model, optimizer, scheduler, scaler, stream) -> None:
     model.load_state_dict(start["model"])
     if "optimizer" in start:
         optimizer.load_state_dict(start["optimizer"])
         scheduler.load_state_dict(start["scheduler"])
         scaler.load_state_dict(start["scaler"])
-    stream.load_state_dict(start["sampler"])
-    ckpt_io.set_rng_state(start["rng"])
+    stream.load_state_dict(own["sampler"])
+    ckpt_io.set_rng_state(own["rng"])
 
 
 def _write_summary(result: TrainResult) -> None:

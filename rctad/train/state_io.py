@@ -65,3 +65,15 @@ def from_plain(data: Any) -> Any:
             object.__setattr__(obj, k, from_plain(v))
         return obj
     raise ValueError(f"unknown entry in stored state: {sorted(data)}")
+
+
+def plain_to(data: Any, device: torch.device | str) -> Any:
+    """A copy of plain data (what `to_plain` returns) with every tensor on `device` (the live state is
+    not touched); e.g. onto the CPU before the ranks' states are gathered into one checkpoint."""
+    if torch.is_tensor(data):
+        return data.to(device)
+    if isinstance(data, list):
+        return [plain_to(v, device) for v in data]
+    if isinstance(data, dict):
+        return {k: plain_to(v, device) for k, v in data.items()}
+    return data
