@@ -20,12 +20,14 @@ def bench(
     overrides: Optional[list[str]] = options.SET,
     out: str = typer.Option("runs/bench", "--out"),
     device: str = typer.Option("auto", "--device"),
+    precision: str = typer.Option("fp32", "--precision", help="fp32, or amp: autocast in the device's native dtype (bf16 / fp16)."),
 ) -> None:
     """Parameters, GFLOPs, latency, FPS and peak memory at batch 1 (Table X), into <out>/metrics.json."""
     from rctad.evaluation.bench import run_bench
     from rctad.evaluation.runner import check_checkpoint_arg
 
-    m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=parse_sets(overrides))["runtime"]
+    m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=parse_sets(overrides),
+                  precision=precision)["runtime"]
     gflops = "-" if m.get("GFLOPs") is None else f"{m['GFLOPs']:.1f}"
-    typer.echo(f"{m['device']}: {m['params_M']:.2f} M params, {gflops} GFLOPs, {m['latency_ms']:.1f} ms, "
+    typer.echo(f"{m['device']} [{m['precision']}]: {m['params_M']:.2f} M params, {gflops} GFLOPs, {m['latency_ms']:.1f} ms, "
                f"{m['fps']:.2f} FPS, peak memory {m['peak_memory_GB']:.2f} GB ({m['memory_kind']})")

@@ -285,12 +285,13 @@ def runtime_table(runs: list[Run]) -> pd.DataFrame:
                      "Latency (ms)": miss.value(r, "runtime", "latency_ms"),
                      "GFLOPs": miss.value(r, "runtime", "GFLOPs"), "Params (M)": miss.value(r, "runtime", "params_M"),
                      "FPS": miss.value(r, "runtime", "fps"),
-                     "Device": dig(r.metrics, "runtime", "device") or dig(r.metrics, "run", "device")})
+                     "Device": dig(r.metrics, "runtime", "device") or dig(r.metrics, "run", "device"),
+                     "Precision": dig(r.metrics, "runtime", "precision") or "fp32 (not recorded)"})
         rt = r.metrics.get("runtime") or {}
         if rt.get("iters") is not None:
             how.setdefault(f"{rt.get('warmup', '?')} warm-up + {rt['iters']} timed frames, memory = "
                            f"{rt.get('memory_kind', 'peak')}", []).append(r.label)
-    cols = ["Memory (GB)", "Latency (ms)", "GFLOPs", "Params (M)", "FPS", "Device"]
+    cols = ["Memory (GB)", "Latency (ms)", "GFLOPs", "Params (M)", "FPS", "Device", "Precision"]
     df = finish(rows, ["Method", "Backbone"] + cols, title="Table X: runtime and memory",
                 caption="Batch size 1, six images = one frame; peak memory ↓, latency ↓, FPS ↑.",
                 formats={"Memory (GB)": ".2f", "Latency (ms)": ".1f", "GFLOPs": ".1f", "Params (M)": ".2f",

@@ -266,7 +266,8 @@ def write_bench(path: Path) -> Path:
         "run": {"name": path.name, "checkpoint": "runs/train/final.pt", "preset": "tiny", "backbone": "R18",
                 "input_hw": [128, 352], "device": "cpu", "batch_size": 1},
         "runtime": {"device": "cpu (2 threads)", "params_M": 14.2, "GFLOPs": 31.7, "latency_ms": 412.3, "fps": 2.43,
-                    "peak_memory_GB": 0.61, "memory_kind": "cpu_peak_rss", "warmup": 3, "iters": 10}})
+                    "peak_memory_GB": 0.61, "memory_kind": "cpu_peak_rss", "warmup": 3, "iters": 10,
+                    "precision": "bf16"}})
     return path
 
 

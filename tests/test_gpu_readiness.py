@@ -110,9 +110,8 @@ def test_heatmap_focal_is_finite_for_a_confident_bf16_heatmap():
     assert torch.isfinite(loss) and loss.dtype == torch.float32
 
 
-def _floats_to(out: dict, dtype) -> dict:
-    return {k: v.to(dtype) if torch.is_tensor(v) and v.is_floating_point() and v.dtype == torch.float32 else v
-            for k, v in out.items()}
+def _floats_to(out: dict, src, dst) -> dict:
+    return {k: v.to(dst) if torch.is_tensor(v) and v.dtype == src else v for k, v in out.items()}
 
 
 def test_losses_of_bf16_predictions_equal_the_fp32_losses_of_the_same_values():
@@ -129,8 +128,8 @@ def test_losses_of_bf16_predictions_equal_the_fp32_losses_of_the_same_values():
         t["map_points"][..., 0] += 0.013
     with torch.no_grad():
         out, _ = model(batch, state)
-    half = _floats_to(out, torch.bfloat16)
-    ref = model.loss(_floats_to(half, torch.float32), batch, stage=2)
+    half = _floats_to(out, torch.float32, torch.bfloat16)
+    ref = model.loss(_floats_to(half, torch.bfloat16, torch.float32), batch, stage=2)
     got = model.loss(half, batch, stage=2)
     for k in ref:
         assert torch.isfinite(got[k]) and got[k].dtype == torch.float32, k

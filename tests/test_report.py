@@ -34,7 +34,7 @@ TITLES = {
     "Table IX: sensitivity of α1 and α2": ["Method", "Backbone", "Variant", "α1 (IoU)", "α2 (Conf)", "α3 (1−H)",
                                            "α4 (S)", "α5 (P)", "NDS"],
     "Table X: runtime and memory": ["Method", "Backbone", "Memory (GB)", "Latency (ms)", "GFLOPs", "Params (M)", "FPS",
-                                    "Device"],
+                                    "Device", "Precision"],
     "Robustness: corruption x severity": ["Corruption", "Severity", "NDS (RCA)", "NDS (no RCA)", "L2 Avg (RCA)",
                                           "L2 Avg (no RCA)", "Collision Avg (RCA)", "Collision Avg (no RCA)"],
 }
@@ -352,6 +352,7 @@ def test_corrupted_runs_say_so_in_the_data_line_and_bench_is_a_bench(tmp_path, r
     assert bench[1] == "bench" and bench[9] == "-"
     table_x = section(md, "Table X: runtime and memory")
     assert "Protocol: runtime: batch size 1, 3 warm-up + 10 timed frames" in table_x
+    assert row_of(rows(table_x), "bench")[-1] == "bf16", "Table X names the precision measured"
     assert "left out" not in table_x and "left out" not in section(md, "Table I: open-loop planning")
 
 

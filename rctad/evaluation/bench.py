@@ -3,7 +3,9 @@
 Protocol (metrics.md, Table X): batch size 1, warm-up iterations first, the mean over many frames,
 the device synchronised before the clock is read; all six images count as one frame. The frames
 are real ones: the first frames of the val split, played in order with the temporal state carried,
-so RCA, the tracker and the planner do their per-frame work.
+so RCA, the tracker and the planner do their per-frame work. `precision`: "fp32" (no autocast, the
+default) or "amp" (autocast in the device's native dtype, rctad.runtime.precision: bf16 on CPUs and
+Ampere or later GPUs, fp16 before); the precision measured is recorded as `runtime.precision`.
 """
 from __future__ import annotations
 
@@ -17,14 +19,23 @@ from rctad.config import to_toml
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
 
+PRECISIONS = ("fp32", "amp")
+
+
 def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmup: int = 3,
-              device: str = "auto", overrides: dict | None = None, flops: bool = True) -> dict:
+              device: str = "auto", overrides: dict | None = None, flops: bool = True,
+              precision: str = "fp32") -> dict:
     from rctad.evaluation.runner import load_model_for_eval
     from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
+    from rctad.errors import UserError
     from rctad.runtime.distributed import init_distributed, to_device
+    from rctad.runtime.precision import autocast_dtype, precision_name
 
+    if precision not in PRECISIONS:
+        raise UserError(f"--precision '{precision}' is not one of {', '.join(PRECISIONS)}")
     info = init_distributed(device)
+    dtype = autocast_dtype(info.device) if precision == "amp" else None
     model, cfg = load_model_for_eval(Path(checkpoint), dict(overrides or {}), info.device)
     dataroot = ensure_dataroot(cfg.data, announce=True)
     records = split_records(cfg, dataroot, cfg.data.val_split)
@@ -35,7 +46,8 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     def step():
         batch = frames[state["i"] % len(frames)]
         state["i"] += 1
-        with torch.no_grad() if torch.is_grad_enabled() and not counting["on"] else contextlib.nullcontext():
+        with torch.no_grad() if torch.is_grad_enabled() and not counting["on"] else contextlib.nullcontext(), \
+                torch.autocast(info.device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
             _, state["s"] = model(batch, state["s"])
 
     counting = {"on": True}  # FLOPs of one frame (the scene's first) are counted with grad mode on
@@ -45,6 +57,7 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     state["s"], state["i"] = model.init_state(1), 0
     result = profile(step, model, info.device, warmup=warmup, iters=iters, flops=False)
     result.GFLOPs = gflops
+    result.precision = precision_name(dtype)
     metrics = {"run": {"name": Path(out).name, "checkpoint": str(checkpoint), "preset": cfg.preset,
                        "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
                        "device": result.device, "batch_size": 1},

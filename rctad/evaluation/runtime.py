@@ -33,6 +33,7 @@ class RuntimeResult:
     memory_kind: str            # "cuda_max_allocated" or "cpu_peak_rss"
     warmup: int
     iters: int
+    precision: str = "fp32"     # fp32, or the autocast dtype measured (bf16 / fp16): `rctad bench --precision`
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
