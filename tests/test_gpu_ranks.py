@@ -51,11 +51,15 @@ def _train_rank(rank, world, port, dataroot, run_dir, resume, result_dir):
     restored = []
     if resume:
         move = loop.move_state
-        loop.move_state = lambda state, device: restored.append(move(state, device)) or restored[-1]
+        def capture(state, device):         # the state object lives on: copy what it held at the restore
+            state = move(state, device)
+            restored.append([sl.prev_final.clone() for sl in state.slots])
+            return state
+        loop.move_state = capture
     result = loop.train(cfg, run_dir, resume=resume, time_budget_s=None if resume else 1e5, show_progress=False)
     s = result.stages[0]
     torch.save({"step": s.step, "stopped_by": s.stopped_by,
-                "prev_final": [sl.prev_final for sl in restored[0].slots] if restored else None},
+                "prev_final": restored[0] if restored else None},
                Path(result_dir) / f"rank{rank}_{int(resume)}.pt")
 
 

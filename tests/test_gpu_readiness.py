@@ -147,3 +147,22 @@ def test_cue_heads_run_in_fp32_under_autocast():
         got = model.cue_heads(bev)
     for k in ref:
         assert got[k].dtype == torch.float32 and torch.equal(got[k], ref[k]), k
+
+
+# ---- item 9: precise BN under SyncBatchNorm measures each rank's own frames ---------------------
+def test_sync_batchnorm_is_rank_local_during_the_precise_bn_pass(monkeypatch):
+    import torch.distributed as dist
+    from rctad.train.precise_bn import local_statistics
+
+    made = []
+    monkeypatch.setattr(dist, "new_group", lambda ranks: made.append(tuple(ranks)) or f"group{ranks[0]}")
+    model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(
+        torch.nn.Sequential(torch.nn.BatchNorm2d(3), torch.nn.Sequential(torch.nn.BatchNorm1d(4))))
+    syncs = [m for m in model.modules() if isinstance(m, torch.nn.SyncBatchNorm)]
+    assert len(syncs) == 2 and all(m.process_group is None for m in syncs)
+    with local_statistics(model, rank=1, world=3):
+        assert made == [(0,), (1,), (2,)], "every rank creates every one-rank group, in one order"
+        assert [m.process_group for m in syncs] == ["group1", "group1"]
+    assert all(m.process_group is None for m in syncs)
+    with local_statistics(model, rank=0, world=1):
+        assert len(made) == 3

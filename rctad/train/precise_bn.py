@@ -12,10 +12,14 @@ recomputing them over the training split with the same weights (docs/learning-bu
 The pass plays `frames` training key frames spread over the split (rctad/train/frame_pass.py), no
 gradients, every module in eval mode except the BatchNorm layers, which accumulate a cumulative
 (equal-weight) average. Under DDP every rank
-measures its own scenes and the statistics are averaged over ranks. Layers frozen by
-`model.norm_eval` keep their (ImageNet) statistics.
+measures its own scenes and the statistics are averaged over ranks (weighted by frames). Under
+SyncBatchNorm (DDP on GPUs) the layers measure each rank's own frames during the pass
+(`local_statistics`: a one-rank group each), so the zero-image padding steps of a rank that ran out of
+frames are neither needed nor counted. Layers frozen by `model.norm_eval` keep their (ImageNet) statistics.
 """
 from __future__ import annotations
+
+import contextlib
 
 import torch
 from torch import nn
@@ -50,13 +54,32 @@ def recompute_batchnorm_stats(model: nn.Module, cfg, dataroot, *, rank: int = 0,
 
 
 def _play(model, cfg, dataroot, rank: int, world: int, frames: int) -> int:
-    """Run the spread training frames (frame_pass.py); returns how many were valid. Under SyncBatchNorm
-    (DDP on GPUs) every rank also forwards its padding steps, since each forward reduces across ranks."""
+    """Run the spread training frames (frame_pass.py) with rank-local statistics; returns how many were valid."""
     from rctad.train.frame_pass import play_training_frames
 
-    in_step = any(isinstance(m, nn.SyncBatchNorm) for m in model.modules())
-    return sum(1 for _ in play_training_frames(model, cfg, dataroot, frames, rank=rank, world=world,
-                                               forward_padding=in_step))
+    with local_statistics(model, rank, world):
+        return sum(1 for _ in play_training_frames(model, cfg, dataroot, frames, rank=rank, world=world))
+
+
+@contextlib.contextmanager
+def local_statistics(model: nn.Module, rank: int, world: int):
+    """SyncBatchNorm layers of `model` reduce over this rank alone inside the block (a one-rank process
+    group: torch's SyncBatchNorm then runs plain batch_norm), their own groups restored after. Every rank
+    must enter it (creating a group is collective)."""
+    syncs = [m for m in model.modules() if isinstance(m, nn.SyncBatchNorm)]
+    if not syncs or world == 1:
+        yield
+        return
+    import torch.distributed as dist
+    groups = [dist.new_group([r]) for r in range(world)]   # all ranks create all groups, in one order
+    saved = [m.process_group for m in syncs]
+    for m in syncs:
+        m.process_group = groups[rank]
+    try:
+        yield
+    finally:
+        for m, group in zip(syncs, saved):
+            m.process_group = group
 
 
 def _average_over_ranks(norms: list[nn.Module], played: int, rank: int, world: int) -> None:
