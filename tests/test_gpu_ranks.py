@@ -14,6 +14,8 @@ import torch.multiprocessing as mp
 
 from conftest import small_overrides
 
+pytestmark = pytest.mark.multirank   # not in the default run: `pytest -m multirank` (README, "Set up")
+
 
 def _free_port() -> int:
     with socket.socket() as s:
