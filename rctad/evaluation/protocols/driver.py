@@ -36,3 +36,21 @@ def samples(scenes: Mapping[str, ProtocolScene], plans: Mapping[str, PlanEntry])
             entry = plans.get(s.token)
             plan = None if entry is None else plan_in_lidar(entry.plan[:STEPS], entry.frame, s.lidar_to_ego)
             yield SampleView(scene, k, s, gt, mask, plan)
+
+
+def score_complete_samples(scenes: Mapping[str, ProtocolScene], plans: Mapping[str, PlanEntry], collides):
+    """The VAD / SparseDrive sample rule: only samples whose GT future is complete are scored; each gives
+    its L2 row and its collision row, a step counting where the plan collides and the GT does not.
+    `collides(view, trajectory) -> (T,) bool`. Returns (l2 rows, collision rows, skipped, missing)."""
+    from rctad.evaluation.protocols.common import l2_masked
+    l2s, cols, skipped, missing = [], [], 0, 0
+    for v in samples(scenes, plans):
+        if not v.gt_mask.all():
+            skipped += 1
+            continue
+        if v.plan is None:
+            missing += 1
+            continue
+        l2s.append(l2_masked(v.plan, v.gt, v.gt_mask))
+        cols.append(collides(v, v.plan) & ~collides(v, v.gt))
+    return l2s, cols, skipped, missing

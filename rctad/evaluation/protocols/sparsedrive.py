@@ -23,8 +23,8 @@ from typing import Mapping
 import numpy as np
 from shapely.geometry import Polygon
 
-from rctad.evaluation.protocols.common import STEPS, ProtocolPlanning, l2_masked, mean_rows
-from rctad.evaluation.protocols.driver import PlanEntry, samples
+from rctad.evaluation.protocols.common import STEPS, ProtocolPlanning, mean_rows
+from rctad.evaluation.protocols.driver import PlanEntry, score_complete_samples
 from rctad.evaluation.protocols.raster import EGO_LENGTH, EGO_OFFSET, EGO_WIDTH, box_corners
 from rctad.evaluation.protocols.scene import ProtocolSample, ProtocolScene, to_frame, yaw_in_frame
 
@@ -68,17 +68,9 @@ def collisions(traj: np.ndarray, boxes: list[list[Polygon]]) -> np.ndarray:
 
 
 def evaluate(scenes: Mapping[str, ProtocolScene], plans: Mapping[str, PlanEntry]) -> ProtocolPlanning:
-    l2s, cols, skipped, missing = [], [], 0, 0
-    for v in samples(scenes, plans):
-        if not v.gt_mask.all():
-            skipped += 1
-            continue
-        if v.plan is None:
-            missing += 1
-            continue
-        boxes = [obstacles(v.scene.future(v.index, t), v.sample) for t in range(1, STEPS + 1)]
-        l2s.append(l2_masked(v.plan, v.gt, v.gt_mask))
-        cols.append(collisions(v.plan, boxes) & ~collisions(v.gt, boxes))
+    def collides(v, traj):
+        return collisions(traj, [obstacles(v.scene.future(v.index, t), v.sample) for t in range(1, STEPS + 1)])
+    l2s, cols, skipped, missing = score_complete_samples(scenes, plans, collides)
     return ProtocolPlanning("sparsedrive", LABEL, REFERENCE, mean_rows(l2s), mean_rows(cols, scale=100.0),
                            "averaged", len(l2s), skipped, missing,
                            collision_rule="ego box polygon (yaw from the trajectory, +0.5 m) vs GT box polygons")

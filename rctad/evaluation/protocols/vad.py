@@ -27,8 +27,8 @@ from typing import Mapping
 
 import numpy as np
 
-from rctad.evaluation.protocols.common import STEPS, ProtocolPlanning, l2_masked, mean_rows
-from rctad.evaluation.protocols.driver import PlanEntry, samples
+from rctad.evaluation.protocols.common import STEPS, ProtocolPlanning, mean_rows
+from rctad.evaluation.protocols.driver import PlanEntry, score_complete_samples
 from rctad.evaluation.protocols.raster import SIZE, box_corners, ego_collides, fill_box
 from rctad.evaluation.protocols.scene import ProtocolSample, ProtocolScene, to_frame, yaw_in_frame
 
@@ -68,17 +68,9 @@ def occupancy(scene: ProtocolScene, k: int) -> np.ndarray:
 
 
 def evaluate(scenes: Mapping[str, ProtocolScene], plans: Mapping[str, PlanEntry]) -> ProtocolPlanning:
-    l2s, cols, skipped, missing = [], [], 0, 0
-    for v in samples(scenes, plans):
-        if not v.gt_mask.all():
-            skipped += 1
-            continue
-        if v.plan is None:
-            missing += 1
-            continue
-        occ = occupancy(v.scene, v.index)
-        l2s.append(l2_masked(v.plan, v.gt, v.gt_mask))
-        cols.append(ego_collides(v.plan, occ, "vad") & ~ego_collides(v.gt, occ, "vad"))
+    def collides(v, traj):
+        return ego_collides(traj, occupancy(v.scene, v.index), "vad")
+    l2s, cols, skipped, missing = score_complete_samples(scenes, plans, collides)
     return ProtocolPlanning("vad", LABEL, REFERENCE, mean_rows(l2s), mean_rows(cols, scale=100.0), "averaged",
                            len(l2s), skipped, missing,
                            collision_rule="32 axis-aligned ego cells on a 200x200 0.5 m occupancy grid (VAD orientation)")
