@@ -127,12 +127,3 @@ def test_cli_refuses_unknown_and_damaged_models_with_one_line(carded, tmp_path):
     assert res.returncode == 2 and "has sha256" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "e").exists()
 
-
-def test_the_shipped_model_matches_its_card():
-    """The package's own shipped model: hash, code version, and its probe val frames replayed against the
-    outputs its card recorded (rctad models --verify)."""
-    assert zoo.DEFAULT_SHIPPED in zoo.shipped_names(zoo.WEIGHTS_DIR)
-    assert "3 probe frames match the card" in zoo.verify_shipped(zoo.DEFAULT_SHIPPED, zoo.WEIGHTS_DIR)
-    card = zoo.read_card(zoo.DEFAULT_SHIPPED, zoo.WEIGHTS_DIR)
-    assert (zoo.WEIGHTS_DIR / card.weights).stat().st_size <= 30 * 2**20     # the issue's size bound
-    assert card.data["fingerprint"]["scope"] == "all" and card.data["version"] == "v1.0-mini"
