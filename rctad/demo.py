@@ -36,9 +36,10 @@ class DemoPlan:
     bench_iters: int
 
 
-FULL = DemoPlan(stage1_steps=150, stage2_steps=50, time_budget_s=150.0,
-                corruptions="camera_crash,frame_lost,motion_blur,low_light", severities=(2, 4),
-                taus=(0.65, 0.75, 0.85), alpha_sweep=True, ablate_on="motion_blur", frames="bursts:4:10", bench_iters=10)
+FULL = DemoPlan(stage1_steps=260, stage2_steps=130, time_budget_s=360.0,
+                corruptions="motion_blur,low_light", severities=(2, 4),
+                taus=(0.65, 0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:4:10",
+                bench_iters=10)
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, corruptions="motion_blur", severities=(2, 4),
                  taus=(0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2)
@@ -68,9 +69,11 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     result = train(cfg, out / "train", time_budget_s=plan.time_budget_s, device=device)
     short = result.final_checkpoint
     steps = "+".join(str(s.step) for s in result.stages)
-    evaluate(EvalRequest(checkpoint=short, out=out / "short_run", device=device,
-                         name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
+    runs = [out / "train"]
     if model or DEFAULT_SHIPPED in shipped_names():
+        evaluate(EvalRequest(checkpoint=short, out=out / "short_run", device=device,
+                             name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
+        runs.append(out / "short_run")
         resolved = resolve_checkpoint(model or DEFAULT_SHIPPED)
         checkpoint, label = resolved.path, (resolved.card.name if resolved.card else str(resolved.path))
         log(f"      {resolved.why}")
@@ -82,7 +85,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     _ablations(base, plan, out, log)
     run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets)
     log("[5/5] writing the report")
-    report = write_report([*grids, out / "short_run", out / "train", out / "ablate", out / "bench"], out / "report.md")
+    report = write_report([*grids, *runs, out / "ablate", out / "bench"], out / "report.md")
     log(f"done in {time.monotonic() - t0:.0f} s")
     return report
 
