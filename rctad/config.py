@@ -129,6 +129,7 @@ class TrainConfig:
     lr: float = 1e-4
     weight_decay: float = 1e-3
     backbone_lr_mult: float = 0.1
+    stage2_perception_lr_mult: float = 1.0   # stage 2: lr factor of encoder and perception heads (not the planner, RCA)
     warmup_steps: int = 50
     grad_clip: float = 35.0
     accumulate: int = 1
@@ -178,12 +179,14 @@ _PRESETS: dict[str, dict[str, Any]] = {
     },
     # tiny-synth: the recipe of the shipped `tiny-synth` model (docs/learning-budget.md): tiny on a
     # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features, bf16 on
-    # CPU, pedestrian cells weighted in the Eq. 14 BCE, and a 150-minute two-stage schedule.
+    # CPU, pedestrian cells weighted in the Eq. 14 BCE, a 110-minute two-stage schedule, and stage 2
+    # fine-tuning perception at a tenth of the lr (the first run's stage 2 at the full lr undid detection).
     "tiny-synth": {
         "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
         "loss.det_2d": 1.0, "loss.seg_pos_weight": (1.0, 1.0, 1.0, 1.0, 1.0, 100.0),
         "data.bev_hw": (100, 100), "model.feature_stride": 4, "train.amp_cpu": True,
-        "train.stage1_steps": 5000, "train.stage2_steps": 2000, "train.time_budget_s": 9000.0,
+        "train.stage1_steps": 4500, "train.stage2_steps": 800, "train.stage2_perception_lr_mult": 0.1,
+        "train.time_budget_s": 6600.0,
         "train.snapshot_every": 1000,
     },
     "t": {
@@ -318,6 +321,10 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"model.backbone_depth must be 18, 34, 50 or 101, got {cfg.model.backbone_depth}")
     if cfg.model.feature_stride not in (4, 8):
         raise ConfigError(f"model.feature_stride must be 4 or 8, got {cfg.model.feature_stride}")
+    for key in ("lr", "backbone_lr_mult", "stage2_perception_lr_mult"):
+        value = getattr(cfg.train, key)
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"train.{key} must be a finite number >= 0, got {value}")
     if cfg.train.stage not in (0, 1, 2):
         raise ConfigError(f"train.stage must be 0 (both), 1 or 2, got {cfg.train.stage}")
 

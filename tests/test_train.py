@@ -135,3 +135,26 @@ def test_init_from_loads_the_weights_and_refuses_another_model(small_dataroot, s
         f"train.init_from={small_checkpoint}", "model.embed=32", "model.heads=4"])))
     with pytest.raises(UserError, match="does not fit this model"):
         init_weights(build_model(other), other)
+
+
+def test_stage2_perception_lr_mult_scales_perception_only_in_stage_2():
+    """train.stage2_perception_lr_mult: the encoder (backbone too) and perception heads at lr * mult in
+    stage 2; the planner and RCA keep the base lr; stage 1 is untouched."""
+    from rctad.model import build_model
+    from rctad.train.optim import build_optimizer
+
+    cfg = build_config("tiny", overrides={"train.stage2_perception_lr_mult": 0.1, "train.lr": 1e-3,
+                                          "train.backbone_lr_mult": 0.5})
+    model = build_model(cfg)
+    lr_of = {}
+    for stage in (1, 2):
+        groups = build_optimizer(model, cfg.train, stage).param_groups
+        lr_of[stage] = {id(p): g["lr"] for g in groups for p in g["params"]}
+    named = dict(model.named_parameters())
+    backbone = next(p for n, p in named.items() if ".backbone." in f".{n}")
+    head = next(p for n, p in named.items() if n.startswith("det_seg."))
+    planner = next(p for n, p in named.items() if n.startswith("planner."))
+    rca = next(p for n, p in named.items() if n.startswith("rca."))
+    assert lr_of[1][id(backbone)] == pytest.approx(5e-4) and lr_of[1][id(head)] == pytest.approx(1e-3)
+    assert lr_of[2][id(backbone)] == pytest.approx(5e-5) and lr_of[2][id(head)] == pytest.approx(1e-4)
+    assert lr_of[2][id(planner)] == pytest.approx(1e-3) and lr_of[2][id(rca)] == pytest.approx(1e-3)

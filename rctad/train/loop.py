@@ -130,7 +130,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
     """One stage: optimiser, schedule, the step loop, periodic checkpoints."""
     model.set_stage(stage)  # stage 1: RCA routes every frame as reliable; the loss leaves the planner out
     ddp = _wrap(model, info)
-    optimizer = build_optimizer(model, cfg.train)
+    optimizer = build_optimizer(model, cfg.train, stage)
     scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps)
     use_amp, amp_dtype = _amp_settings(cfg, info.device)
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)

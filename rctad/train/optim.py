@@ -1,5 +1,10 @@
 """AdamW with a backbone learning-rate multiplier and a cosine schedule with linear warm-up
-(Section IV-B: AdamW, lr 1e-4, weight decay 1e-3, cosine)."""
+(Section IV-B: AdamW, lr 1e-4, weight decay 1e-3, cosine).
+
+Stage 2 may fine-tune perception gentler than it trains what stage 1 left untrained (the planner and
+RCA's gate, bank and fusion): `stage2_perception_lr_mult` scales the lr of the BEV encoder (backbone
+included), the detection / segmentation head, the map head and the perspective auxiliary in stage 2
+only. Not in the paper (which gives one lr); the tiny-synth recipe uses it (docs/shipped-model.md)."""
 from __future__ import annotations
 
 import math
@@ -10,27 +15,30 @@ from torch import nn
 from rctad.config import TrainConfig
 
 
-def param_groups(model: nn.Module, cfg: TrainConfig) -> list[dict]:
-    """Backbone parameters at lr * backbone_lr_mult; norms and biases without weight decay."""
-    groups: dict[tuple[bool, bool], list[nn.Parameter]] = {}
+PERCEPTION_MODULES = ("encoder", "det_seg", "map_head", "perspective")   # top-level names in RCTAD
+
+
+def lr_multiplier(name: str, cfg: TrainConfig, stage: int) -> float:
+    """The factor on cfg.lr of the parameter `name` in `stage`."""
+    mult = cfg.backbone_lr_mult if ".backbone." in f".{name}" else 1.0
+    if stage == 2 and name.split(".", 1)[0] in PERCEPTION_MODULES:
+        mult *= cfg.stage2_perception_lr_mult
+    return mult
+
+
+def param_groups(model: nn.Module, cfg: TrainConfig, stage: int = 1) -> list[dict]:
+    """One group per (lr factor, decay): norms and biases without weight decay."""
+    groups: dict[tuple[float, bool], list[nn.Parameter]] = {}
     for name, p in model.named_parameters():
         if not p.requires_grad:
             continue
-        is_backbone = ".backbone." in f".{name}"
-        no_decay = p.ndim <= 1
-        groups.setdefault((is_backbone, no_decay), []).append(p)
-    out = []
-    for (is_backbone, no_decay), params in sorted(groups.items()):
-        out.append({
-            "params": params,
-            "lr": cfg.lr * (cfg.backbone_lr_mult if is_backbone else 1.0),
-            "weight_decay": 0.0 if no_decay else cfg.weight_decay,
-        })
-    return out
+        groups.setdefault((lr_multiplier(name, cfg, stage), p.ndim <= 1), []).append(p)
+    return [{"params": params, "lr": cfg.lr * mult, "weight_decay": 0.0 if no_decay else cfg.weight_decay}
+            for (mult, no_decay), params in sorted(groups.items())]
 
 
-def build_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
-    return torch.optim.AdamW(param_groups(model, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay)
+def build_optimizer(model: nn.Module, cfg: TrainConfig, stage: int = 1) -> torch.optim.Optimizer:
+    return torch.optim.AdamW(param_groups(model, cfg, stage), lr=cfg.lr, weight_decay=cfg.weight_decay)
 
 
 def cosine_with_warmup(step: int, total: int, warmup: int, floor: float = 0.01) -> float:
