@@ -178,14 +178,14 @@ _PRESETS: dict[str, dict[str, Any]] = {
         "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 430.0,
     },
     # tiny-synth: the recipe of the shipped `tiny-synth` model (docs/learning-budget.md): tiny on a
-    # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features, bf16 on
-    # CPU, pedestrian cells weighted in the Eq. 14 BCE, a 110-minute two-stage schedule, and stage 2
+    # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features (fp32: bf16
+    # autocast, `train.amp_cpu`, pays only on CPUs with AMX / AVX512-BF16), pedestrian cells weighted in the Eq. 14 BCE, a 110-minute two-stage schedule, and stage 2
     # fine-tuning perception at a tenth of the lr (the first run's stage 2 at the full lr undid detection).
     "tiny-synth": {
         "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
         "loss.det_2d": 1.0, "loss.seg_pos_weight": (1.0, 1.0, 1.0, 1.0, 1.0, 100.0),
-        "data.bev_hw": (100, 100), "model.feature_stride": 4, "train.amp_cpu": True,
-        "train.stage1_steps": 4500, "train.stage2_steps": 800, "train.stage2_perception_lr_mult": 0.1,
+        "data.bev_hw": (100, 100), "model.feature_stride": 4,
+        "train.stage1_steps": 2800, "train.stage2_steps": 400, "train.stage2_perception_lr_mult": 0.1,
         "train.time_budget_s": 6600.0,
         "train.snapshot_every": 1000,
     },

@@ -32,7 +32,14 @@ class TemporalEncoder(nn.Module):
         self.lstm = nn.LSTM(dim, dim, num_layers=1, batch_first=True)
 
     def forward(self, x: torch.Tensor, seqs: list[Sequence | None]) -> tuple[torch.Tensor, list[Sequence]]:
-        """x (N, S, C) current inputs of N sequences (S modes each) -> H (N, S, C) and updated sequences."""
+        """x (N, S, C) current inputs of N sequences (S modes each) -> H (N, S, C) and updated sequences.
+
+        The recurrence runs in fp32 outside autocast: oneDNN has no bf16 CPU LSTM for an fp32 carried
+        state, and a carried state rounded to bf16 at every frame would drift over a scene."""
+        with torch.autocast(x.device.type, enabled=False):
+            return self._forward(x.float(), seqs)
+
+    def _forward(self, x: torch.Tensor, seqs: list[Sequence | None]) -> tuple[torch.Tensor, list[Sequence]]:
         n, s, c = x.shape
         seqs = [q if q is not None else Sequence() for q in seqs]
         if n == 0:
