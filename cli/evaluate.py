@@ -22,7 +22,7 @@ def eval_command(
     dataroot: Optional[str] = options.DATAROOT,
     version: Optional[str] = options.VERSION,
     split: Optional[str] = typer.Option(None, "--split", help="Split to evaluate (default: the config's val split)."),
-    corrupt: Optional[str] = typer.Option(None, "--corrupt", help="Corruption type, family or 'all' (see `rctad corrupt --list`)."),
+    corrupt: Optional[str] = typer.Option(None, "--corrupt", help="Corruption type, family or 'all' (see `rctad corrupt --list`), or a list of them; TYPE:S runs that type at severity S only."),
     severity: str = typer.Option("3", "--severity", help="1..5, a list like 1,3,5, or 'all'."),
     cameras: str = typer.Option("all", "--cameras", help="all | CAM_FRONT,CAM_BACK | k:N (N cameras at random)."),
     frames: str = typer.Option("all", "--frames", help="all | a fraction like 0.3 | bursts:L:M (L frames every M)."),

@@ -36,9 +36,9 @@ class DemoPlan:
     bench_iters: int
 
 
-FULL = DemoPlan(stage1_steps=260, stage2_steps=130, time_budget_s=360.0,
-                corruptions="motion_blur,low_light", severities=(2, 4),
-                taus=(0.65, 0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:4:10",
+FULL = DemoPlan(stage1_steps=130, stage2_steps=65, time_budget_s=180.0,
+                corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(2, 4),
+                taus=(0.65, 0.75, 0.85), alpha_sweep=True, ablate_on="motion_blur", frames="bursts:4:10",
                 bench_iters=10)
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, corruptions="motion_blur", severities=(2, 4),

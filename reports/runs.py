@@ -104,6 +104,9 @@ class Run:
 
     @property
     def filo(self) -> bool | None:
+        """FILO (Eq. 5) lives inside RCA: off whenever RCA is off, whatever rca.filo says."""
+        if self.rca is False:
+            return False
         return self.variant("filo", ("rca", "filo"))
 
     @property

@@ -222,7 +222,9 @@ def rca_filo_table(runs: list[Run]) -> pd.DataFrame:
     rows = [{**head(r), "RCA": tick(r.rca), "FILO": tick(r.filo),
              "NDS": miss.value(r, "detection", "NDS", scale=100)} for r in runs]
     return finish(rows, ["Method", "Backbone", "RCA", "FILO", "NDS"], title="Table VII: RCA and FILO",
-                  caption="✓ on, × off; NDS ↑ in %.", formats={"NDS": ".1f"}, runs=runs,
+                  caption="✓ on, × off; NDS ↑ in %. The paper's middle row (RCA ×, FILO ✓) has no run: FILO "
+                          "(Eq. 5) buffers the frames RCA's routing accepts (Algorithm 1), so RCA off removes FILO too.",
+                  formats={"NDS": ".1f"}, runs=runs,
                   sections=("detection",), notes=notes + miss.notes())
 
 

@@ -208,7 +208,9 @@ def test_ablation_tables_select_their_variants(report):
     assert row_of(six, "ablate/rca_only")[2:5] == ["✓", "×", "×"] and row_of(six, "ablate/rca_only")[5:8] == ["-"] * 3
     assert "inference-time removal (not retrained)" in section(md, "Table VI: component-wise ablation")
     seven = measured(section(md, "Table VII: RCA and FILO"))
-    assert {(r[2], r[3]) for r in seven} == {("✓", "×"), ("×", "✓"), ("✓", "✓")}
+    # the no-RCA run is RCA x, FILO x (FILO lives inside RCA); the paper's RCA x / FILO check row has no run
+    assert {(r[2], r[3]) for r in seven} == {("✓", "×"), ("×", "×"), ("✓", "✓")}
+    assert "so RCA off removes FILO too" in section(md, "Table VII: RCA and FILO")
     assert [r[2] for r in measured(section(md, "Table VIII: reliability threshold"))] == ["0.65", "0.75", "0.85"]
     nine = measured(section(md, "Table IX: sensitivity of α1 and α2"))
     assert [r[2] for r in nine] == ["-α1", "+α1", "-α2", "+α2", "Selected (default)"]

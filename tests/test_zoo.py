@@ -127,3 +127,15 @@ def test_cli_refuses_unknown_and_damaged_models_with_one_line(carded, tmp_path):
     assert res.returncode == 2 and "has sha256" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "e").exists()
 
+
+
+def test_the_shipped_model_matches_its_card():
+    """The package's own tiny-synth: in the listing, hash and code version verified, its three probe val
+    frames replayed through the fp16 weights against the outputs its card recorded, within the size limit."""
+    assert zoo.DEFAULT_SHIPPED in zoo.shipped_names()
+    assert "3 probe frames match the card" in zoo.verify_shipped(zoo.DEFAULT_SHIPPED)
+    card = zoo.read_card(zoo.DEFAULT_SHIPPED)
+    assert (zoo.shipped_dir() / card.weights).stat().st_size <= 30 * 2**20
+    assert card.data["fingerprint"]["scope"] == "all" and card.data["version"] == "v1.0-mini"
+    clean = card.fields["metrics"]["clean"]
+    assert all(clean[k] is not None for k in ("mAP", "NDS", "mIoU", "L2_avg", "cv_L2_avg"))

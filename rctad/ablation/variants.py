@@ -25,10 +25,12 @@ class Variant:
 
 
 def rca_filo_variants() -> list[Variant]:
-    """Table VII: RCA without FILO, FILO without the reliability gate, both."""
+    """Table VII: RCA off, RCA without FILO, both on. The paper's "RCA off, FILO on" row has no variant:
+    FILO (Eq. 5) holds the frames RCA's routing accepted, so `rca.enabled=False` removes FILO as well
+    (the report's Table VII says so under the table)."""
     return [
+        Variant("no_rca", "VII", {"rca.enabled": False}, description="RCA off (FILO with it)"),
         Variant("rca_no_filo", "VII", {"rca.enabled": True, "rca.filo": False}, description="RCA on, FILO off"),
-        Variant("filo_no_rca", "VII", {"rca.enabled": False, "rca.filo": True}, description="RCA gate off, FILO on"),
         Variant("rca_filo", "VII", {"rca.enabled": True, "rca.filo": True}, description="RCA on, FILO on (default)"),
     ]
 

@@ -15,7 +15,7 @@ from rctad.utils.io import atomic_write_json
 
 @dataclasses.dataclass(frozen=True)
 class GridSpec:
-    corrupt: str                 # type, family, "all", or a comma-separated list of those
+    corrupt: str                 # type, family, "all", or a comma-separated list of those (TYPE:S: that severity only)
     severities: tuple[int, ...]  # 1..5
     frames: str = "all"          # all | fraction (e.g. 0.3) | bursts:L:M
     cameras: str = "all"         # all | CAM_A,CAM_B | k:N
@@ -23,11 +23,16 @@ class GridSpec:
 
 
 def conditions(spec: GridSpec) -> list[tuple[str, int]]:
+    """(type, severity) in order; a part `TYPE:S` (e.g. `camera_crash:3`) takes severity S alone
+    instead of `spec.severities`."""
+    from rctad.corruptions.request import parse_severities
     from rctad.corruptions import resolve
-    names: list[str] = []
+    out: list[tuple[str, int]] = []
     for part in spec.corrupt.split(","):
-        names += [n for n in resolve(part.strip()) if n not in names]
-    return [(name, s) for name in names for s in spec.severities]
+        name, _, level = part.strip().partition(":")
+        severities = parse_severities(level) if level else spec.severities
+        out += [(n, s) for n in resolve(name.strip()) for s in severities if (n, s) not in out]
+    return out
 
 
 def schedule_for(spec: GridSpec, name: str, severity: int, seed: int):
@@ -38,9 +43,10 @@ def schedule_for(spec: GridSpec, name: str, severity: int, seed: int):
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
     """Run every condition of the grid into `base.out` and write grid.json and robustness.json (rank 0
     writes them; under torchrun every rank returns the same summary)."""
+    from rctad.evaluation.encoder_cache import shared_encoder_outputs
     from rctad.runtime.distributed import session
 
-    with session(base.device) as info:
+    with session(base.device) as info, shared_encoder_outputs():   # clean frames recur in every condition
         return _evaluate_grid(base, spec, include_clean, on_condition, info.is_main)
 
 

@@ -144,8 +144,22 @@ def _data_overrides(req: EvalRequest) -> dict[str, Any]:
     return extra
 
 
-@torch.no_grad()
 def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
+    """Inference over the stream; encoder outputs come from the active shared cache, if any."""
+    from rctad.evaluation.encoder_cache import active_cache
+
+    cache = active_cache()
+    model.encoder_cache = cache
+    try:
+        return _predict(model, stream, device)
+    finally:
+        model.encoder_cache = None
+        if cache is not None:
+            cache.release(model.encoder)
+
+
+@torch.no_grad()
+def _predict(model, stream, device: torch.device) -> list[SamplePrediction]:
     state = model.init_state(stream.batch_size)
     preds: list[SamplePrediction] = []
     frame_of: dict[int, int] = {}

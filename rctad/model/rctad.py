@@ -214,11 +214,20 @@ class RCTAD(nn.Module):
         state.detach_()
 
     # ---- forward --------------------------------------------------------------------------------
+    encoder_cache = None   # an evaluation's rctad.evaluation.encoder_cache.EncoderCache; never in training
+
+    def _encode(self, batch: dict):
+        """Eq. 1: BEV (B, C, Hb, Wb) and FPN features, from the cache when an evaluation set one."""
+        args = (batch["images"], batch["intrinsics"], batch["cam_to_ego"])
+        if self.encoder_cache is not None and not self.training:
+            return self.encoder_cache.encode(self.encoder, *args)
+        return self.encoder.encode(*args)
+
     def forward(self, batch: dict, state: StreamState) -> tuple[dict, StreamState]:
         if len(state) != batch["images"].shape[0]:
             raise ValueError(f"state has {len(state)} slots but the batch {batch['images'].shape[0]}")
         deltas = self._begin(batch, state)
-        bev, feats = self.encoder.encode(batch["images"], batch["intrinsics"], batch["cam_to_ego"])  # (B, C, Hb, Wb)
+        bev, feats = self._encode(batch)                                                 # (B, C, Hb, Wb)
         final, traces = self._rca(bev, batch, state)                                     # (B, C, Hb, Wb)
         out = self._perceive(final, state)
         if self.perspective is not None and self.training:

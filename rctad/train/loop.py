@@ -1,7 +1,9 @@
 """The training loop of RCT-AD, top to bottom (Section IV-B: two stages, AdamW, cosine).
 
-Stage 1 trains perception only (backbone, BEV encoder, RCA, Detection and Segmentation Head, map
-head); stage 2 trains end to end (adds motion, planning and L_mem) from the stage-1 weights. Frames
+Stage 1 trains perception (backbone, BEV encoder, Detection and Segmentation Head, map head) and
+L_mem, with RCA routing every frame as reliable; stage 2 trains end to end from the stage-1 weights
+(adds motion and planning, RCA routes by tau; `train.stage2_perception_lr_mult` may slow perception
+down there). Frames
 arrive in scene order as B parallel streams per rank; the model's temporal state (RCA memory,
 tracker, planner LSTM) is carried between steps, detached, and reset at scene starts.
 
