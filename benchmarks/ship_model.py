@@ -3,6 +3,8 @@
     python benchmarks/ship_model.py --checkpoint RUN/final.pt --name tiny-synth \
         --command "rctad train --preset tiny-synth --out runs/tiny-synth" --commit COMMIT \
         --machine "..." [--grid-dir DEMO_OUT] [--summary "..."]
+    python benchmarks/ship_model.py --name tiny-synth --grid-dir DEMO_OUT --grid-only \
+        --checkpoint - --command - --commit -     # the grid rows of a later demo run, nothing else
 
 Steps: (1) fp16 weights into rctad/weights/NAME.pt; (2) `rctad eval` of those fp16 weights on the
 embedded default's val split (clean), so the card's metrics are what a user reproduces; (3) the probe
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from rctad.shipping import ship_model
+from rctad.shipping import add_grid_rows, ship_model
 from rctad.zoo import WEIGHTS_DIR
 
 
@@ -33,9 +35,14 @@ def main(argv=None) -> int:
     ap.add_argument("--machine", default=f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads")
     ap.add_argument("--train-log", default=None, help="the run's summary.json (steps, wall time)")
     ap.add_argument("--grid-dir", default=None, help="a `rctad demo` output run on the shipped weights")
+    ap.add_argument("--grid-only", action="store_true", help="only put --grid-dir's rows into the existing card")
     ap.add_argument("--summary", default="")
     ap.add_argument("--out-dir", default=str(WEIGHTS_DIR))
     args = ap.parse_args(argv)
+    if args.grid_only:
+        card = add_grid_rows(Path(args.out_dir), args.name, Path(args.grid_dir))
+        print(f"{args.name}: {len(card['metrics']['grid'])} grid rows from {args.grid_dir}")
+        return 0
     train_info = json.loads(Path(args.train_log).read_text()) if args.train_log else {}
     card = ship_model(Path(args.checkpoint), args.name, Path(args.out_dir), command=args.command, commit=args.commit,
                       machine=args.machine, train_info=train_info, summary=args.summary,

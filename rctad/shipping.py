@@ -218,3 +218,18 @@ def ship_model(checkpoint: Path, name: str, out_dir: Path, *, command: str, comm
     atomic_write_json(out_dir / f"{name}.json", card)
     atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
     return card
+
+
+def add_grid_rows(out_dir: Path, name: str, grid_dir: Path) -> dict:
+    """Put the corruption-grid rows of a `rctad demo` run on the shipped model into its card (NAME.json
+    and NAME.md); the weights, probe and clean metrics stay as carded. Returns the card."""
+    import json
+
+    from rctad.utils.io import atomic_write_json, atomic_write_text
+
+    card = json.loads((out_dir / f"{name}.json").read_text())
+    card["metrics"]["grid"] = grid_rows(grid_dir)
+    atomic_write_json(out_dir / f"{name}.json", card)
+    atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
+    return card
+

@@ -139,3 +139,24 @@ def test_the_shipped_model_matches_its_card():
     assert card.data["fingerprint"]["scope"] == "all" and card.data["version"] == "v1.0-mini"
     clean = card.fields["metrics"]["clean"]
     assert all(clean[k] is not None for k in ("mAP", "NDS", "mIoU", "L2_avg", "cv_L2_avg"))
+
+
+def test_grid_rows_of_a_demo_run_go_into_the_card(carded, tmp_path):
+    """benchmarks/ship_model.py --grid-only: the demo's grid rows (RCA on and off per condition) join the
+    card; weights, probe and clean metrics stay as carded."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    import run_factory as rf
+    from rctad.shipping import add_grid_rows
+
+    folder = _copy(carded[0], tmp_path)
+    before = json.loads((folder / "small-test.json").read_text())
+    demo = tmp_path / "demo"
+    rf.write_grid(demo / "grid_rca", "m", rca=True, severities=(2,))
+    rf.write_grid(demo / "grid_no_rca", "m", rca=False, severities=(2,))
+    card = add_grid_rows(folder, "small-test", demo)
+    assert set(card["metrics"]["grid"]) == {f"{t}/{r}" for t in ("clean", "motion_blur-s2", "low_light-s2") for r in ("on", "off")}
+    assert card["metrics"]["clean"] == before["metrics"]["clean"] and card["sha256"] == before["sha256"]
+    md = (folder / "small-test.md").read_text()
+    assert "## Under the demo's corruption grid" in md and "| motion_blur-s2 | off |" in md
