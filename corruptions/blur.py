@@ -38,6 +38,9 @@ def disk_kernel(radius: float, alias_sigma: float = 0.0) -> np.ndarray:
     k = _pool((x * x + y * y <= radius * radius).astype(np.float32), n)
     if alias_sigma > 0:
         k = cv2.GaussianBlur(k, (0, 0), alias_sigma)
+    if k.sum() <= 0:   # a disk far below one pixel (tiny images): no blur, not a division by zero
+        k = np.zeros_like(k)
+        k[n // 2, n // 2] = 1.0
     return k / k.sum()
 
 

@@ -238,12 +238,22 @@ def _coerce(value: Any, current: Any, key: str) -> Any:
         if isinstance(current, tuple):
             items = value.split(",") if isinstance(value, str) else list(value)
             kind = type(current[0]) if current else float
-            return tuple(kind(x) for x in items)
+            return _finite(tuple(kind(x) for x in items), key)
         if isinstance(current, (int, float, str)) and not isinstance(value, type(current)):
-            return type(current)(value)
-        return value
+            return _finite(type(current)(value), key)
+        return _finite(value, key)
+    except ConfigError:
+        raise
     except (TypeError, ValueError):
         raise ConfigError(f"config key '{key}' needs a value like {current!r}, got {value!r}") from None
+
+
+def _finite(value: Any, key: str) -> Any:
+    """NaN and inf are no setting of this config: refused here, not found as a NaN loss later."""
+    values = value if isinstance(value, tuple) else (value,)
+    if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+        raise ConfigError(f"config key '{key}' must be a finite number, got {value!r}")
+    return value
 
 
 def set_value(cfg: Config, key: str, value: Any) -> None:
@@ -272,10 +282,14 @@ def build_config(preset: str = "tiny", toml_path: str | Path | None = None,
 
 def load_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"config '{path}' is a folder; pass a .toml file (e.g. a run's config.toml)")
     if not path.is_file():
         raise ConfigError(f"config file '{path}' does not exist")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file '{path}' is not UTF-8 text; pass a TOML file") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"config file '{path}' is not valid TOML: {err}") from None
 
@@ -321,6 +335,11 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"model.backbone_depth must be 18, 34, 50 or 101, got {cfg.model.backbone_depth}")
     if cfg.model.feature_stride not in (4, 8):
         raise ConfigError(f"model.feature_stride must be 4 or 8, got {cfg.model.feature_stride}")
+    for key in ("image_hw", "bev_hw"):
+        hw = getattr(cfg.data, key)
+        if len(hw) != 2 or min(hw) < 1:
+            raise ConfigError(f"data.{key} must be H,W: two positive integers (e.g. 100,100), got "
+                              f"{','.join(str(v) for v in hw)}")
     for key in ("lr", "backbone_lr_mult", "stage2_perception_lr_mult"):
         value = getattr(cfg.train, key)
         if not (math.isfinite(value) and value >= 0):

@@ -130,8 +130,9 @@ def find_record(records: list[SampleRecord], sample: str) -> SampleRecord:
     from rctad.errors import UserError
     if sample.lstrip("-").isdigit():
         i = int(sample)
-        if not -len(records) <= i < len(records):
-            raise UserError(f"sample index {i} is outside the split's {len(records)} samples")
+        if not 0 <= i < len(records):
+            raise UserError(f"sample index {i} is outside the split's {len(records)} samples; pass 0..{len(records) - 1} "
+                            f"or a sample token")
         return records[i]
     for r in records:
         if r.token == sample:

@@ -71,6 +71,13 @@ def load_weights_for_variant(model, weights: dict, checkpoint: Path) -> None:
     """Load trained weights into a model whose inference-time switches may have removed modules
     (RCA off, Det&Seg head off, and with it the training-only perspective head): the removed modules' weights are the only keys allowed to be left
     over, and every weight the variant needs must be in the checkpoint."""
+    own = model.state_dict()
+    resized = [k for k, v in weights.items() if k in own and tuple(own[k].shape) != tuple(v.shape)]
+    if resized:
+        k = resized[0]
+        raise UserError(f"checkpoint '{checkpoint}' was trained with other model sizes ({len(resized)} tensors differ, "
+                        f"e.g. {k}: {tuple(weights[k].shape)} in the checkpoint, {tuple(own[k].shape)} here); "
+                        f"drop the --set model.* / data.*_hw overrides that change the network")
     missing, unexpected = model.load_state_dict(weights, strict=False)
     removed = [name for name in ("rca", "det_seg", "perspective") if getattr(model, name, 0) is None]
     stray = [k for k in unexpected if k.split(".", 1)[0] not in removed]

@@ -60,14 +60,19 @@ def set_cuda_rng_states(states: list) -> int:
 def load_checkpoint(path: str | Path, *, preset: str | None = None) -> dict[str, Any]:
     """Load safely; refuse a file that is missing, not ours, of another format version or preset."""
     path = Path(path)
+    if path.is_dir():
+        raise UserError(f"checkpoint '{path}' is a folder; pass a file in it such as {path / 'final.pt'}")
     if not path.is_file():
         raise UserError(f"checkpoint '{path}' does not exist; pass a file written by `rctad train`")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # a truncated or foreign file: say so in one line
+        if "Weights only load failed" in str(err):   # torch refused a pickled global: nothing in it ran
+            raise UserError(f"checkpoint '{path}' holds Python objects other than tensors and plain values; it "
+                            f"was not written by rctad and is refused without running it") from None
         raise UserError(f"checkpoint '{path}' cannot be read ({type(err).__name__}); it is truncated or not a torch file") from None
-    if not isinstance(ckpt, dict) or "model" not in ckpt or "config" not in ckpt:
-        raise UserError(f"checkpoint '{path}' is not an rctad checkpoint (no model/config entries)")
+    if not isinstance(ckpt, dict) or not isinstance(ckpt.get("model"), dict) or not isinstance(ckpt.get("config"), dict):
+        raise UserError(f"checkpoint '{path}' is not an rctad checkpoint (no model / config mappings)")
     version = ckpt.get("format_version")
     if version != FORMAT_VERSION:
         raise UserError(f"checkpoint '{path}' has format version {version}, this code reads {FORMAT_VERSION}; retrain or use the matching rctad version")

@@ -63,7 +63,9 @@ def scene_plan(scenes: int, version: str) -> tuple[list[tuple[str, str]], dict]:
     return plan, {"synth_train": train, "synth_val": val}
 
 
-def _check(out_dir: Path, scenes, samples_per_scene, image_hw, version, workers, overwrite) -> None:
+def _check(out_dir: Path, scenes, samples_per_scene, image_hw, version, workers, overwrite, seed: int = 0) -> None:
+    if seed < 0:
+        raise UserError(f"--seed must be a non-negative integer (numpy seeds), got {seed}")
     if not 1 <= scenes <= 9999:
         raise UserError(f"--scenes must be between 1 and 9999, got {scenes}")
     if not 2 <= samples_per_scene <= 1000:
@@ -165,7 +167,7 @@ def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, ima
     t0 = time.time()
     out_dir = Path(out_dir).expanduser().absolute()
     image_hw = tuple(int(v) for v in image_hw)
-    _check(out_dir, scenes, samples_per_scene, image_hw, version, workers, overwrite)
+    _check(out_dir, scenes, samples_per_scene, image_hw, version, workers, overwrite, seed)
     _, splits = scene_plan(scenes, version)
     worlds, textures, scene_objs = rebuild(scenes, samples_per_scene, seed, version)
     out_dir.parent.mkdir(parents=True, exist_ok=True)

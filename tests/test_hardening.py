@@ -1,0 +1,95 @@
+"""Bad input found by the issue-19 attack, each refused with one UserError that names the problem and
+the fix (the CLI turns it into one line and exit 2), before any work; and the corner cases that used
+to return garbage."""
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from rctad.config import ConfigError, build_config
+from rctad.errors import UserError
+
+
+class _Evil:
+    """A pickle that would create a file when unpickled by a full (unsafe) torch.load."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_a_crafted_pickle_is_refused_and_never_runs(tmp_path):
+    from rctad.runtime.checkpoint import load_checkpoint
+    path, marker = tmp_path / "evil.pt", tmp_path / "pwned"
+    torch.save({"model": {}, "config": {}, "x": _Evil(marker)}, path)
+    with pytest.raises(UserError, match="refused without running it"):
+        load_checkpoint(path)
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: p.mkdir(), "is a folder; pass a file in it"),
+    (lambda p: p.write_bytes(b"x" * 100), "truncated or not a torch file"),
+    (lambda p: torch.save({"model": {}, "config": "tiny"}, p), "not an rctad checkpoint"),
+])
+def test_checkpoints_that_are_not_ours(tmp_path, make, message):
+    from rctad.runtime.checkpoint import load_checkpoint
+    path = tmp_path / "c.pt"
+    make(path)
+    with pytest.raises(UserError, match=message):
+        load_checkpoint(path)
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("data.bev_hw", "50", r"data.bev_hw must be H,W: two positive integers"),
+    ("data.image_hw", "0,352", r"data.image_hw must be H,W"),
+    ("train.lr", "nan", "must be a finite number"),
+    ("rca.tau", "inf", "must be a finite number"),
+    ("train.backbone_lr_mult", "-1", "must be a finite number >= 0"),
+])
+def test_bad_settings_are_refused_at_the_config(key, value, message):
+    with pytest.raises(ConfigError, match=message):
+        build_config("tiny", overrides={key: value})
+
+
+def test_config_files_that_are_not_toml_text(tmp_path):
+    binary = tmp_path / "bad.toml"
+    binary.write_bytes(b"\xff\xfe[train]\n")
+    with pytest.raises(ConfigError, match="is not UTF-8 text"):
+        build_config("tiny", toml_path=binary)
+    with pytest.raises(ConfigError, match="is a folder"):
+        build_config("tiny", toml_path=tmp_path)
+
+
+def test_weights_of_other_sizes_name_the_tensor_not_a_dump(small_checkpoint):
+    from rctad.evaluation.runner import load_model_for_eval
+    with pytest.raises(UserError, match=r"trained with other model sizes .* drop the --set model"):
+        load_model_for_eval(small_checkpoint, {"model.embed": 48, "model.heads": 4}, torch.device("cpu"))
+
+
+def test_defocus_blur_on_a_tiny_image_is_not_black():
+    from rctad.corruptions import corrupt
+    img = np.full((8, 8, 3), 120, np.uint8)
+    out = corrupt(img, "defocus_blur", 1, seed=0)
+    assert out.shape == img.shape and out.mean() > 100
+
+
+def test_show_refuses_a_negative_sample_index():
+    from rctad.data.visualize import find_record
+    with pytest.raises(UserError, match="sample index -1 is outside the split's 2 samples; pass 0..1"):
+        find_record(["a", "b"], "-1")
+
+
+def test_synth_refuses_a_negative_seed(tmp_path):
+    from rctad.synth import write_dataset
+    with pytest.raises(UserError, match="--seed must be a non-negative integer"):
+        write_dataset(tmp_path / "s", seed=-1)
+    assert not (tmp_path / "s").exists()
+
+
+def test_finite_check_keeps_ordinary_values():
+    cfg = build_config("tiny", overrides={"train.lr": "2e-4", "data.bev_hw": "100,100"})
+    assert math.isclose(cfg.train.lr, 2e-4) and cfg.data.bev_hw == (100, 100)
