@@ -93,3 +93,34 @@ def test_synth_refuses_a_negative_seed(tmp_path):
 def test_finite_check_keeps_ordinary_values():
     cfg = build_config("tiny", overrides={"train.lr": "2e-4", "data.bev_hw": "100,100"})
     assert math.isclose(cfg.train.lr, 2e-4) and cfg.data.bev_hw == (100, 100)
+
+
+def test_eval_refuses_a_file_as_out_and_bad_grids_before_any_work(small_checkpoint, tmp_path):
+    from rctad.evaluation.grid import GridSpec, evaluate_grid
+    from rctad.evaluation.runner import EvalRequest, evaluate
+    target = tmp_path / "results.txt"
+    target.write_text("mine")
+    with pytest.raises(UserError, match="is a file; pass a folder path"):
+        evaluate(EvalRequest(checkpoint=small_checkpoint, out=target, device="cpu"))
+    assert target.read_text() == "mine"
+    with pytest.raises(UserError, match="unknown planning protocol"):
+        evaluate(EvalRequest(checkpoint=small_checkpoint, out=tmp_path / "e", planning_protocol="nope"))
+    for spec, message in ((GridSpec(corrupt="motion_blur", severities=(3,), frames="bursts:x"), "frames"),
+                          (GridSpec(corrupt="motion_blur", severities=(3,), baseline=str(tmp_path)), "no grid.json"),
+                          (GridSpec(corrupt="motion_blur:9", severities=(3,)), "--severity")):
+        with pytest.raises(UserError, match=message):
+            evaluate_grid(EvalRequest(checkpoint=small_checkpoint, out=tmp_path / "g", device="cpu"), spec)
+        assert not (tmp_path / "g").exists() and not (tmp_path / "e").exists()
+
+
+def test_a_rejected_train_changes_no_file(tmp_path):
+    from rctad.train.loop import train
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text("the earlier run's config")
+    with pytest.raises(UserError, match="stage 1 has no steps"):
+        train(build_config("tiny"), run, max_steps=0, show_progress=False)
+    assert [p.name for p in run.iterdir()] == ["config.toml"] and (run / "config.toml").read_text() == "the earlier run's config"
+    with pytest.raises(UserError, match="has no steps"):
+        train(build_config("tiny"), tmp_path / "new", max_steps=0, show_progress=False)
+    assert not (tmp_path / "new").exists()

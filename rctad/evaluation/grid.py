@@ -51,16 +51,21 @@ def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = Tr
 
 
 def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_condition, is_main: bool) -> dict:
+    from rctad.evaluation.runner import check_request
     out = Path(base.out)
     runs: dict[str, dict] = {}
     todo = ([("clean", None, None)] if include_clean else []) + [(f"{n}-s{s}", n, s) for n, s in conditions(spec)]
+    # every schedule, the baseline and the request are checked before the first condition runs
+    schedules = {tag: None if name is None else schedule_for(spec, name, severity, base.seed) for tag, name, severity in todo}
+    if spec.baseline:
+        _load_baseline(spec.baseline)
+    check_request(base)
     for tag, name, severity in todo:
         if on_condition is not None and is_main:
             on_condition(tag)
         info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras, "seed": base.seed}
         req = dataclasses.replace(base, out=out / tag, name=f"{base.name or out.name}/{tag}",
-                                  corruption=None if name is None else schedule_for(spec, name, severity, base.seed),
-                                  corruption_info=info)
+                                  corruption=schedules[tag], corruption_info=info)
         runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
     grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
     robustness = summarise(runs, spec.baseline)

@@ -95,12 +95,25 @@ def evaluate(req: EvalRequest) -> dict:
         return share_from_main(metrics, info)
 
 
+def check_request(req: EvalRequest) -> None:
+    """What can be wrong with the request itself, refused before the model loads or a frame runs:
+    the planning protocol, the seed, and the output folder (not a file, writable)."""
+    from rctad.evaluation.planning import resolve_protocol
+    from rctad.utils.io import check_writable_dir
+
+    resolve_protocol(req.planning_protocol)
+    if req.seed < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {req.seed}")
+    check_writable_dir(Path(req.out), "--out")
+
+
 def _evaluate(req: EvalRequest, info) -> dict:
     from rctad.evaluation.planning import resolve_protocol
     from rctad.evaluation.predictions import score_predictions, write_predictions
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
     from rctad.zoo import data_warning
 
+    check_request(req)
     torch.manual_seed(req.seed)
     model, cfg = load_model_for_eval(Path(req.checkpoint), _data_overrides(req), info.device)
     dataroot = ensure_dataroot(cfg.data, announce=info.is_main)

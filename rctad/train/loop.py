@@ -80,6 +80,8 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
     from rctad.pipeline import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
     from rctad.model import build_model
 
+    stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
+    planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}   # refused here: nothing written yet
     torch.manual_seed(cfg.train.seed)
     dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
     stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
@@ -93,8 +95,6 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
         atomic_write_text(run_dir / "config.toml", to_toml(cfg))
     budget = time_budget_s if time_budget_s is not None else (cfg.train.time_budget_s or None)
     t0 = time.monotonic()
-    stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
-    planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}
     for s in stages:
         if start and s < start["stage"]:
             result.stages.append(StageStatus(stage=s, step=planned[s], total=planned[s]))

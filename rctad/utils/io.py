@@ -59,3 +59,20 @@ def _jsonable(x: Any) -> Any:
     if hasattr(x, "tolist"):
         return x.tolist()
     raise TypeError(f"{type(x).__name__} is not JSON serialisable")
+
+
+def check_writable_dir(path: str | Path, what: str) -> None:
+    """Refuse, before any work, an output folder that is a file or that this user cannot create or
+    write (its nearest existing ancestor is checked when it does not exist yet)."""
+    from rctad.errors import UserError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UserError(f"{what} '{path}' is a file; pass a folder path (it is created if absent)")
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise UserError(f"{what} '{path}' lies under '{probe}', which is a file; pass another folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise UserError(f"{what} '{path}' cannot be written ('{probe}' is read-only for this user); pass another folder")
