@@ -17,6 +17,7 @@ def bench(
     checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
     iters: int = typer.Option(20, "--iters", help="Timed frames (after --warmup)."),
     warmup: int = typer.Option(3, "--warmup"),
+    dataroot: Optional[str] = options.DATAROOT,
     overrides: Optional[list[str]] = options.SET,
     out: str = typer.Option("runs/bench", "--out"),
     device: str = typer.Option("auto", "--device"),
@@ -26,7 +27,8 @@ def bench(
     from rctad.evaluation.bench import run_bench
     from rctad.evaluation.runner import check_checkpoint_arg
 
-    m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=parse_sets(overrides),
+    sets = {**parse_sets(overrides), **({"data.dataroot": dataroot} if dataroot else {})}
+    m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=sets,
                   precision=precision)["runtime"]
     gflops = "-" if m.get("GFLOPs") is None else f"{m['GFLOPs']:.1f}"
     typer.echo(f"{m['device']} [{m['precision']}]: {m['params_M']:.2f} M params, {gflops} GFLOPs, {m['latency_ms']:.1f} ms, "

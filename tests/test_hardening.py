@@ -124,3 +124,11 @@ def test_a_rejected_train_changes_no_file(tmp_path):
     with pytest.raises(UserError, match="has no steps"):
         train(build_config("tiny"), tmp_path / "new", max_steps=0, show_progress=False)
     assert not (tmp_path / "new").exists()
+
+
+def test_bench_refuses_bad_iterations_before_writing_data(small_checkpoint, tmp_path, monkeypatch):
+    from rctad.evaluation.bench import run_bench
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(UserError, match="--iters must be >= 1"):
+        run_bench(small_checkpoint, tmp_path / "b", iters=0)
+    assert list(tmp_path.iterdir()) == []

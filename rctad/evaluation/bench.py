@@ -32,8 +32,13 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     from rctad.runtime.distributed import init_distributed, to_device
     from rctad.runtime.precision import autocast_dtype, precision_name
 
+    from rctad.utils.io import check_writable_dir
+
     if precision not in PRECISIONS:
         raise UserError(f"--precision '{precision}' is not one of {', '.join(PRECISIONS)}")
+    if iters < 1 or warmup < 0:   # checked before the dataset is written or the model loads
+        raise UserError(f"--iters must be >= 1 and --warmup >= 0 (got {iters} and {warmup})")
+    check_writable_dir(Path(out), "--out")
     info = init_distributed(device)
     dtype = autocast_dtype(info.device) if precision == "amp" else None
     model, cfg = load_model_for_eval(Path(checkpoint), dict(overrides or {}), info.device)
