@@ -132,3 +132,15 @@ def test_bench_refuses_bad_iterations_before_writing_data(small_checkpoint, tmp_
     with pytest.raises(UserError, match="--iters must be >= 1"):
         run_bench(small_checkpoint, tmp_path / "b", iters=0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_leftovers_of_a_killed_synth_are_removed_and_live_ones_kept(tmp_path):
+    import os
+    from rctad.synth.writer import remove_stale_partials
+    dead = tmp_path / ".set.partial-999999999-1"
+    live = tmp_path / f".set.partial-{os.getpid()}-2"
+    other = tmp_path / ".other.partial-999999999-1"
+    for d in (dead, live, other):
+        (d / "samples").mkdir(parents=True)
+    assert remove_stale_partials(tmp_path / "set") == [dead]
+    assert not dead.exists() and live.exists() and other.exists()

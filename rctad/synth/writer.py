@@ -80,6 +80,30 @@ def _check(out_dir: Path, scenes, samples_per_scene, image_hw, version, workers,
         raise UserError(f"output folder '{out_dir}' exists and is not empty; remove it or pass --overwrite")
 
 
+def remove_stale_partials(out_dir: Path) -> list[Path]:
+    """Delete the hidden `.NAME.partial-PID-*` / `.NAME.old-PID` folders that a killed writer of
+    `out_dir` left beside it (its PID no longer runs); a live writer's folder is left alone."""
+    removed = []
+    for leftover in out_dir.parent.glob(f".{out_dir.name}.*"):
+        tag = leftover.name[len(out_dir.name) + 2:]                  # partial-PID-N | old-PID
+        kind, _, rest = tag.partition("-")
+        pid = rest.split("-")[0]
+        if kind in ("partial", "old") and pid.isdigit() and leftover.is_dir() and not _pid_alive(int(pid)):
+            shutil.rmtree(leftover, ignore_errors=True)
+            removed.append(leftover)
+    return removed
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def rebuild(scenes: int, samples_per_scene: int, seed: int, version: str, textures: bool = True):
     """The in-memory worlds, ground textures (of the locations in use) and scenes of a set, exactly as
     `write_dataset` builds them: (worlds {location: World}, textures {location: GroundTexture}, [Scene])."""
@@ -171,6 +195,7 @@ def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, ima
     _, splits = scene_plan(scenes, version)
     worlds, textures, scene_objs = rebuild(scenes, samples_per_scene, seed, version)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_partials(out_dir)
     root = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}-{time.time_ns() % 10**9}"
     try:
         for ch in tuple(CAMERAS) + ("LIDAR_TOP",):
