@@ -29,9 +29,9 @@ def tensor_digest(*tensors: torch.Tensor) -> str:
     """sha1 over dtype, shape and bytes of each tensor, in order."""
     h = hashlib.sha1()
     for t in tensors:
-        t = t.detach().contiguous().cpu()
+        t = t.detach().cpu().contiguous()
         h.update(f"{t.dtype}{tuple(t.shape)}".encode())
-        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")   # 0-dim too
     return h.hexdigest()
 
 
