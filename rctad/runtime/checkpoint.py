@@ -67,7 +67,7 @@ def load_checkpoint(path: str | Path, *, preset: str | None = None) -> dict[str,
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # a truncated or foreign file: say so in one line
-        if "Weights only load failed" in str(err):   # torch refused a pickled global: nothing in it ran
+        if "Unsupported global" in str(err):   # weights-only unpickling refused a global: nothing in it ran
             raise UserError(f"checkpoint '{path}' holds Python objects other than tensors and plain values; it "
                             f"was not written by rctad and is refused without running it") from None
         raise UserError(f"checkpoint '{path}' cannot be read ({type(err).__name__}); it is truncated or not a torch file") from None
