@@ -28,6 +28,8 @@ def _subpixel_grid(n: int) -> tuple[np.ndarray, np.ndarray]:
 def _pool(samples: np.ndarray, n: int) -> np.ndarray:
     """Average the supersampled coverage back to n x n pixels and normalise to sum 1. (n, n) f32"""
     k = samples.reshape(n, _SUPERSAMPLE, n, _SUPERSAMPLE).mean(axis=(1, 3)).astype(np.float32)
+    if k.sum() <= 0:   # a shape below one sub-pixel sample (tiny images): the identity, not 0 / 0
+        k[n // 2, n // 2] = 1.0
     return k / k.sum()
 
 
@@ -38,9 +40,6 @@ def disk_kernel(radius: float, alias_sigma: float = 0.0) -> np.ndarray:
     k = _pool((x * x + y * y <= radius * radius).astype(np.float32), n)
     if alias_sigma > 0:
         k = cv2.GaussianBlur(k, (0, 0), alias_sigma)
-    if k.sum() <= 0:   # a disk far below one pixel (tiny images): no blur, not a division by zero
-        k = np.zeros_like(k)
-        k[n // 2, n // 2] = 1.0
     return k / k.sum()
 
 
