@@ -25,10 +25,20 @@ PROBE_ATOL = 2e-3   # fp32 on another CPU's kernels moves outputs by ~1e-5; a di
 
 
 def write_fp16_weights(checkpoint: Path, out: Path) -> Path:
-    """Trained checkpoint -> weights-only checkpoint with floating tensors in fp16."""
+    """Trained checkpoint -> weights-only checkpoint with floating tensors in fp16. A model trained on
+    the embedded default through its explicit path keeps the embedded default (dataroot ""), so that it
+    evaluates from any folder and writes the set where it is absent."""
+    import copy
+
+    from rctad.pipeline import DEFAULT_DATAROOT
+
     ckpt = load_checkpoint(checkpoint)
     weights = {k: (v.half() if v.is_floating_point() else v) for k, v in ckpt["model"].items()}
-    slim = {"format_version": FORMAT_VERSION, "model": weights, "config": ckpt["config"],
+    config = copy.deepcopy(ckpt["config"])
+    root = config.get("data", {}).get("dataroot")
+    if root and Path(root).expanduser().resolve() == DEFAULT_DATAROOT.resolve():
+        config["data"]["dataroot"] = ""
+    slim = {"format_version": FORMAT_VERSION, "model": weights, "config": config,
             "stage": ckpt.get("stage"), "step": ckpt.get("step")}
     return atomic_save(slim, out)
 
