@@ -160,3 +160,16 @@ def test_grid_rows_of_a_demo_run_go_into_the_card(carded, tmp_path):
     assert card["metrics"]["clean"] == before["metrics"]["clean"] and card["sha256"] == before["sha256"]
     md = (folder / "small-test.md").read_text()
     assert "## Under the demo's corruption grid" in md and "| motion_blur-s2 | off |" in md
+
+
+def test_weights_trained_on_the_embedded_default_path_keep_the_embedded_default(small_checkpoint, tmp_path):
+    """A checkpoint whose dataroot is the embedded default's own path ships with dataroot "" (it then
+    evaluates from any folder, writing the set where it is absent); any other dataroot is kept."""
+    from rctad.pipeline import DEFAULT_DATAROOT
+    ckpt = torch.load(small_checkpoint, weights_only=True)
+    ckpt["config"]["data"]["dataroot"] = str(DEFAULT_DATAROOT)
+    torch.save(ckpt, tmp_path / "c.pt")
+    assert torch.load(write_fp16_weights(tmp_path / "c.pt", tmp_path / "w.pt"), weights_only=True)["config"]["data"]["dataroot"] == ""
+    original = torch.load(small_checkpoint, weights_only=True)["config"]["data"]["dataroot"]
+    kept = torch.load(write_fp16_weights(small_checkpoint, tmp_path / "w2.pt"), weights_only=True)
+    assert original and kept["config"]["data"]["dataroot"] == original
