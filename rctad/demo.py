@@ -36,7 +36,8 @@ class DemoPlan:
     bench_iters: int
 
 
-FULL = DemoPlan(stage1_steps=130, stage2_steps=65, time_budget_s=180.0,
+FULL = DemoPlan(stage1_steps=60, stage2_steps=100, time_budget_s=180.0,   # stage 1 ends by its steps: the BatchNorm
+                # and calibration pass after it (about a minute here) would otherwise eat stage 2's share
                 corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(2, 4),
                 taus=(0.65, 0.75, 0.85), alpha_sweep=True, ablate_on="motion_blur", frames="bursts:4:10",
                 bench_iters=10)

@@ -170,14 +170,15 @@ def draw_bev(run: Run, token: str, view: SampleView | None, path: Path) -> Path:
 
 
 def bev_runs(runset: RunSet) -> list[Run]:
-    runs = [r for r in runset.runs if not r.missing and r.predictions.is_dir()]
-    if not runs:
-        runs = [g.clean for g in runset.grids if g.clean is not None and g.clean.predictions.is_dir()]
+    """Up to MAX_RUNS runs with predictions: the clean run of each grid (the model a robustness study
+    is about; in `rctad demo` the shipped model), then the runs given directly."""
+    runs = [g.clean for g in runset.grids if g.clean is not None and g.clean.predictions.is_dir()]
+    runs += [r for r in runset.runs if not r.missing and r.predictions.is_dir()]
     return runs[:MAX_RUNS]
 
 
 def bev_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:
-    """A Fig. 6-style BEV panel for up to two runs given directly."""
+    """A Fig. 6-style BEV panel for up to two runs (`bev_runs`)."""
     figures, notes = [], []
     runs = bev_runs(runset)
     if not runs:
