@@ -9,7 +9,8 @@ Writes the synthetic nuScenes-format set if absent, then:
   5   measures runtime and writes the markdown report.
 Without a shipped model (an installation that lacks rctad/weights) the short run's weights stand in
 for it and the log says so. `quick` shrinks every budget so the whole chain runs in a few minutes
-(what the test suite exercises).
+(what the test suite exercises) and evaluates the short run's weights unless `model` is given (the
+shipped model's own test is tests/test_zoo.py).
 """
 from __future__ import annotations
 
@@ -71,7 +72,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     short = result.final_checkpoint
     steps = "+".join(str(s.step) for s in result.stages)
     runs = [out / "train"]
-    if model or DEFAULT_SHIPPED in shipped_names():
+    if model or (not quick and DEFAULT_SHIPPED in shipped_names()):   # --quick: the chain on the short run
         evaluate(EvalRequest(checkpoint=short, out=out / "short_run", device=device,
                              name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
         runs.append(out / "short_run")
@@ -80,7 +81,8 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         log(f"      {resolved.why}")
     else:
         checkpoint, label = short, "short training run"
-        log("      no shipped model in this installation: the short run's weights stand in for it")
+        log("      --quick: the short run's weights stand in for the shipped model" if quick and shipped_names()
+            else "      no shipped model in this installation: the short run's weights stand in for it")
     base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets)
     grids = _grids(base, plan, label, out, log)
     _ablations(base, plan, out, log)
