@@ -26,7 +26,7 @@ def test_overrides_are_typed():
     (["rca.alphas=0.5,0.5,0.5,0.5,0.5"], "summing to 1"),
     (["loss.seg_pos_weight=1,2"], "6 positive weights, one per class"),
     (["loss.seg_pos_weight=1,1,1,1,1,0"], "6 positive weights, one per class"),
-    (["loss.seg_pos_weight=1,1,1,1,1,nan"], "6 positive weights, one per class"),
+    (["loss.seg_pos_weight=1,1,1,1,1,nan"], "must be a finite number"),
 ])
 def test_bad_overrides_name_the_problem(bad, needle):
     with pytest.raises(ConfigError, match=needle):
