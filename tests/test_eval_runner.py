@@ -96,7 +96,12 @@ def test_two_process_evaluation_equals_one_process(small_checkpoint, small_datar
     (["eval", "-c", "x.pt", "--corrupt", "blur", "--severity", "7"], "--severity must be 1..5"),
 ])
 def test_bad_eval_input_is_one_line(args, needle, tmp_path):
-    res = _cli(args)
+    """Run where no runs/train/final.pt and no shipped model exist (else `rctad eval` alone evaluates the
+    shipped model, rctad/zoo.py)."""
+    (tmp_path / "no_weights").mkdir()
+    env = {**ENV, "RCTAD_WEIGHTS_DIR": str(tmp_path / "no_weights")}
+    res = subprocess.run([sys.executable, "-m", "rctad", *args], env=env, cwd=tmp_path, capture_output=True,
+                         text=True, timeout=600)
     assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, res.stderr
 
 
