@@ -95,6 +95,7 @@ class RCAConfig:
     topk_conf: int = 10             # Conf_t: mean of the top-k detection scores
     straight_through: bool = True   # training only: a fallback frame passes the gradient to f_t (value unchanged)
     route_in_stage1: bool = False   # stage-1 training routes every frame as reliable (RCA.warming_up)
+    reference_quantile: float = 0.05  # cue calibration: the clean reference is this quantile of the clean training frames' goodness
 
 
 @dataclass
@@ -168,6 +169,15 @@ class Config:
         return cfg
 
 
+_TINY_SYNTH: dict[str, Any] = {
+    "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
+    "loss.det_2d": 1.0, "loss.seg_pos_weight": (1.0, 1.0, 1.0, 1.0, 1.0, 100.0),
+    "data.bev_hw": (100, 100), "model.feature_stride": 4,
+    "train.stage1_steps": 2800, "train.stage2_steps": 400, "train.stage2_perception_lr_mult": 0.1,
+    "train.time_budget_s": 6600.0,
+    "train.snapshot_every": 1000,
+}
+
 _PRESETS: dict[str, dict[str, Any]] = {
     # tiny: trained from scratch on 2 CPU cores (no ImageNet file here): a higher lr, the backbone at
     # the full lr, one stream per step, and a budget that ends `rctad train` within 10 minutes
@@ -181,13 +191,17 @@ _PRESETS: dict[str, dict[str, Any]] = {
     # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features (fp32: bf16
     # autocast, `train.amp_cpu`, pays only on CPUs with AMX / AVX512-BF16), pedestrian cells weighted in the Eq. 14 BCE, a 110-minute two-stage schedule, and stage 2
     # fine-tuning perception at a tenth of the lr (the first run's stage 2 at the full lr undid detection).
-    "tiny-synth": {
-        "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
-        "loss.det_2d": 1.0, "loss.seg_pos_weight": (1.0, 1.0, 1.0, 1.0, 1.0, 100.0),
-        "data.bev_hw": (100, 100), "model.feature_stride": 4,
-        "train.stage1_steps": 2800, "train.stage2_steps": 400, "train.stage2_perception_lr_mult": 0.1,
-        "train.time_budget_s": 6600.0,
-        "train.snapshot_every": 1000,
+    "tiny-synth": _TINY_SYNTH,
+    # tiny-synth-planner: the shipped model's second piece, run from a tiny-synth run's weights
+    # (`--init-from`): 3200 more stage-2 steps (10 epochs of the embedded default's training split) with the
+    # encoder and perception heads frozen (`train.stage2_perception_lr_mult=0`), so that only the planner and
+    # RCA train and the frozen encoder's outputs are computed once per frame. Trained alone on frozen
+    # perception, the planner needs about 10 epochs to leave the constant-velocity prior
+    # (benchmarks/planner_probe.py); 400 end-to-end steps did not (docs/shipped-model.md).
+    "tiny-synth-planner": {
+        **_TINY_SYNTH,
+        "train.stage": 2, "train.stage2_steps": 3200, "train.stage2_perception_lr_mult": 0.0,
+        "train.time_budget_s": 2700.0,
     },
     "t": {
         "data.image_hw": (256, 704), "data.bev_hw": (100, 100),
@@ -340,6 +354,8 @@ def validate(cfg: Config) -> None:
         if len(hw) != 2 or min(hw) < 1:
             raise ConfigError(f"data.{key} must be H,W: two positive integers (e.g. 100,100), got "
                               f"{','.join(str(v) for v in hw)}")
+    if not (0.0 < cfg.rca.reference_quantile <= 0.5):
+        raise ConfigError(f"rca.reference_quantile must lie in (0, 0.5] (0.5: the median), got {cfg.rca.reference_quantile}")
     for key in ("lr", "backbone_lr_mult", "stage2_perception_lr_mult"):
         value = getattr(cfg.train, key)
         if not (math.isfinite(value) and value >= 0):

@@ -1,4 +1,4 @@
-"""The shared encoder cache (rctad/evaluation/encoder_cache.py): a grid and its RCA-off twin computed
+"""The shared encoder cache (rctad/runtime/encoder_cache.py): a grid and its RCA-off twin computed
 with it score exactly what uncached runs score, and the cache is really hit; training never uses it."""
 import dataclasses
 import json
@@ -6,7 +6,7 @@ import json
 import pytest
 import torch
 
-from rctad.evaluation.encoder_cache import EncoderCache, shared_encoder_outputs, weights_digest
+from rctad.runtime.encoder_cache import EncoderCache, shared_encoder_outputs, weights_digest
 from rctad.evaluation.grid import GridSpec, evaluate_grid, schedule_for
 from rctad.evaluation.runner import EvalRequest, evaluate
 

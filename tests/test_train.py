@@ -158,3 +158,31 @@ def test_stage2_perception_lr_mult_scales_perception_only_in_stage_2():
     assert lr_of[1][id(backbone)] == pytest.approx(5e-4) and lr_of[1][id(head)] == pytest.approx(1e-3)
     assert lr_of[2][id(backbone)] == pytest.approx(5e-5) and lr_of[2][id(head)] == pytest.approx(1e-4)
     assert lr_of[2][id(planner)] == pytest.approx(1e-3) and lr_of[2][id(rca)] == pytest.approx(1e-3)
+
+
+def test_stage2_perception_lr_mult_zero_freezes_perception(small_dataroot, small_checkpoint, tmp_path):
+    """train.stage2_perception_lr_mult=0: stage 2 leaves the encoder and perception heads exactly as they
+    were (weights and BatchNorm statistics before the end-of-stage settling) and trains the planner."""
+    from rctad.model import build_model
+    from rctad.train.loop import train
+    from rctad.train.optim import build_optimizer, freeze_for_stage
+
+    cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, [
+        "train.stage=2", "train.stage2_steps=3", "train.stage2_perception_lr_mult=0", "train.warmup_steps=0",
+        f"train.init_from={small_checkpoint}"])))
+    model = build_model(cfg)
+    freeze_for_stage(model, cfg.train, 2)
+    trained = {id(p) for g in build_optimizer(model, cfg.train, 2).param_groups for p in g["params"]}
+    names = {n for n, p in model.named_parameters() if id(p) in trained}
+    assert names and all(n.split(".", 1)[0] in ("planner", "rca") for n in names), sorted(names)[:5]
+    freeze_for_stage(model, cfg.train, 1)
+    assert all(p.requires_grad for p in model.parameters())
+
+    before = _weights(small_checkpoint)
+    result = train(cfg, tmp_path / "run", show_progress=False)
+    after = _weights(result.final_checkpoint)
+    perception = [k for k in before if k.split(".", 1)[0] in ("encoder", "det_seg", "map_head")
+                  and not k.endswith(("running_mean", "running_var", "num_batches_tracked"))]
+    assert perception and all(torch.equal(before[k], after[k]) for k in perception)
+    planner = [k for k in before if k.startswith("planner.")]
+    assert any(not torch.equal(before[k], after[k]) for k in planner)

@@ -43,7 +43,7 @@ def schedule_for(spec: GridSpec, name: str, severity: int, seed: int):
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
     """Run every condition of the grid into `base.out` and write grid.json and robustness.json (rank 0
     writes them; under torchrun every rank returns the same summary)."""
-    from rctad.evaluation.encoder_cache import shared_encoder_outputs
+    from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.runtime.distributed import session
 
     with session(base.device) as info, shared_encoder_outputs():   # clean frames recur in every condition

@@ -166,7 +166,7 @@ def _data_overrides(req: EvalRequest) -> dict[str, Any]:
 
 def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
     """Inference over the stream; encoder outputs come from the active shared cache, if any."""
-    from rctad.evaluation.encoder_cache import active_cache
+    from rctad.runtime.encoder_cache import active_cache
 
     cache = active_cache()
     model.encoder_cache = cache

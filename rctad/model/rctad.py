@@ -214,14 +214,19 @@ class RCTAD(nn.Module):
         state.detach_()
 
     # ---- forward --------------------------------------------------------------------------------
-    encoder_cache = None   # an evaluation's rctad.evaluation.encoder_cache.EncoderCache; never in training
+    encoder_cache = None   # an rctad.runtime.encoder_cache.EncoderCache: evaluations, frozen-encoder stages
 
     def _encode(self, batch: dict):
-        """Eq. 1: BEV (B, C, Hb, Wb) and FPN features, from the cache when an evaluation set one."""
+        """Eq. 1: BEV (B, C, Hb, Wb) and FPN features, from the cache when one is set and the encoder is
+        fixed: in eval mode, and either under no_grad or with every encoder parameter frozen (a stage
+        that does not train it, `train.stage2_perception_lr_mult=0`)."""
         args = (batch["images"], batch["intrinsics"], batch["cam_to_ego"])
-        if self.encoder_cache is not None and not self.training:
+        if self.encoder_cache is None or self.encoder.training:
+            return self.encoder.encode(*args)
+        if torch.is_grad_enabled() and any(p.requires_grad for p in self.encoder.parameters()):
+            return self.encoder.encode(*args)
+        with torch.no_grad():
             return self.encoder_cache.encode(self.encoder, *args)
-        return self.encoder.encode(*args)
 
     def forward(self, batch: dict, state: StreamState) -> tuple[dict, StreamState]:
         if len(state) != batch["images"].shape[0]:

@@ -1,8 +1,11 @@
 """Calibration of RCA's cues after a training stage (two points per cue, `cues.calibrate_cues`):
-- the reference: the median of each raw Eq. 2 cue over clean training frames (`RCA.cue_reference`);
+- the reference: the `rca.reference_quantile` quantile (default 0.05) of each Eq. 2 cue's goodness (the
+  cue; 1 - H for the entropy) over clean training frames (`RCA.cue_reference`), so that 95 % of the
+  clean training frames score 1 on each cue (the median, 0.5, put half of them below 1 on every cue,
+  and with tau 0.85 only 35 % of the clean val frames of the first shipped model passed);
 - the floor: the median over the same frames with every camera black (`camera_crash`), i.e. what the
   cue reads when the images carry no signal (`RCA.cue_floor`).
-Both are buffers saved with the weights. A clean frame then scores near 1 on every cue (R_t >= tau)
+Both are buffers saved with the weights. A clean frame then scores 1 on every cue (R_t >= tau)
 and a frame without signal near 0, with degraded frames in between.
 
 It plays 48 training key frames spread over the split in eval mode (rctad/train/frame_pass.py; the
@@ -31,16 +34,25 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
     rca.cue_reference.fill_(float("nan"))                      # measure the raw cues
     rca.cue_floor.fill_(float("nan"))
     model.eval()
-    ref = _median_cues(model, cfg, dataroot, None, rank, world, frames)
-    floor = _median_cues(model, cfg, dataroot, Schedule.parse(type="camera_crash", severity="5"), rank, world, frames)
+    ref = _cue_quantiles(model, cfg, dataroot, None, rank, world, frames, cfg.rca.reference_quantile)
+    floor = _cue_quantiles(model, cfg, dataroot, Schedule.parse(type="camera_crash", severity="5"), rank, world,
+                           frames, 0.5)
     model.train(was_training)
     rca.cue_reference.copy_(ref.to(rca.cue_reference.dtype))
     rca.cue_floor.copy_(floor.to(rca.cue_floor.dtype))
     return {"reference": dict(zip(CUE_KEYS, ref.tolist())), "floor": dict(zip(CUE_KEYS, floor.tolist()))}
 
 
-def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: int) -> torch.Tensor:
-    """(5,) median of each raw cue over `frames` training frames (averaged over ranks)."""
+def goodness_quantile(values: list[float], key: str, q: float) -> float:
+    """The raw cue value at goodness quantile q: the q quantile of the cue, the 1 - q quantile of the
+    entropy H (whose goodness is 1 - H); linear interpolation (torch.quantile). NaN for no values."""
+    if not values:
+        return float("nan")
+    return float(torch.tensor(values, dtype=torch.float64).quantile(1.0 - q if key == "entropy" else q))
+
+
+def _cue_quantiles(model, cfg, dataroot, schedule, rank: int, world: int, frames: int, q: float) -> torch.Tensor:
+    """(5,) goodness quantile q of each raw cue over `frames` training frames (averaged over ranks)."""
     from rctad.runtime.distributed import DistInfo
     from rctad.train.frame_pass import play_training_frames
 
@@ -53,8 +65,7 @@ def _median_cues(model, cfg, dataroot, schedule, rank: int, world: int, frames: 
             v = trace.get(k)
             if v is not None and math.isfinite(float(v)):
                 values[k].append(float(v))
-    med = torch.tensor([float(torch.tensor(v).median()) if v else float("nan") for v in values.values()],
-                       dtype=torch.float64, device=device)
+    med = torch.tensor([goodness_quantile(v, k, q) for k, v in values.items()], dtype=torch.float64, device=device)
     if world > 1:
         med = mean_over_measuring_ranks(med, DistInfo(rank=rank, world=world, device=device))
     return med

@@ -31,7 +31,7 @@ from rctad.train.precise_bn import recompute_batchnorm_stats
 from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main, session,
                                       to_device)
 from rctad.runtime.precision import autocast_dtype
-from rctad.train.optim import build_optimizer, build_scheduler
+from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
 from rctad.train.progress import TrainProgress
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
@@ -131,6 +131,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
                fail_at_step: int | None) -> StageStatus:
     """One stage: optimiser, schedule, the step loop, periodic checkpoints."""
     model.set_stage(stage)  # stage 1: RCA routes every frame as reliable; the loss leaves the planner out
+    freeze_for_stage(model, cfg.train, stage)   # before DDP: it registers only trainable parameters
     ddp = _wrap(model, info)
     optimizer = build_optimizer(model, cfg.train, stage)
     scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps)
@@ -146,8 +147,8 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
             state = move_state(from_plain(own["stream_state"]), info.device)
     progress = TrainProgress(stage, total, enabled=show_progress and info.is_main, log_path=run_dir / "metrics.jsonl" if info.is_main else None)
     t0 = time.monotonic()
-    set_train_mode(model, cfg)
-    with progress:
+    set_train_mode(model, cfg, stage)
+    with progress, _frozen_encoder_cache(model, cfg, stage):
         progress.advance_to(status.step)
         while status.step < total:
             if budget_s is not None and any_rank(time.monotonic() - t0 > budget_s, info):
@@ -223,9 +224,29 @@ def _check_finite(total: torch.Tensor, losses: dict, status: StageStatus, info: 
                             f"(terms: {', '.join(bad)}); {where}; lower train.lr or check the data")
 
 
-def set_train_mode(model, cfg: Config) -> None:
-    """train() everywhere, except BatchNorm layers under `model.norm_eval` (frozen statistics)."""
+@contextlib.contextmanager
+def _frozen_encoder_cache(model, cfg: Config, stage: int):
+    """A stage that does not train the encoder computes its output once per training frame: later epochs
+    look it up (rctad/runtime/encoder_cache.py; the same values, as in evaluation; LRU-bounded memory)."""
+    if "encoder" not in frozen_in_stage(cfg.train, stage):
+        yield
+        return
+    from rctad.runtime.encoder_cache import EncoderCache
+    model.encoder_cache = EncoderCache()
+    try:
+        yield
+    finally:
+        model.encoder_cache = None
+
+
+def set_train_mode(model, cfg: Config, stage: int) -> None:
+    """train() everywhere, except BatchNorm layers under `model.norm_eval` (frozen statistics) and the
+    modules this stage freezes (`train.optim.frozen_in_stage`: eval mode, so their statistics stay)."""
     model.train()
+    for name in frozen_in_stage(cfg.train, stage):
+        module = getattr(model, name, None)
+        if module is not None:
+            module.eval()
     if cfg.model.norm_eval:
         for m in model.modules():
             if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):

@@ -4,7 +4,9 @@
 Stage 2 may fine-tune perception gentler than it trains what stage 1 left untrained (the planner and
 RCA's gate, bank and fusion): `stage2_perception_lr_mult` scales the lr of the BEV encoder (backbone
 included), the detection / segmentation head, the map head and the perspective auxiliary in stage 2
-only. Not in the paper (which gives one lr); the tiny-synth recipe uses it (docs/shipped-model.md)."""
+only; at 0 they are frozen (`frozen_in_stage`: no gradient is computed and their BatchNorm
+statistics stay). Not in the paper (which gives one lr); the tiny-synth recipe uses it
+(docs/shipped-model.md)."""
 from __future__ import annotations
 
 import math
@@ -24,6 +26,19 @@ def lr_multiplier(name: str, cfg: TrainConfig, stage: int) -> float:
     if stage == 2 and name.split(".", 1)[0] in PERCEPTION_MODULES:
         mult *= cfg.stage2_perception_lr_mult
     return mult
+
+
+def frozen_in_stage(cfg: TrainConfig, stage: int) -> tuple[str, ...]:
+    """The top-level modules of RCTAD that `stage` does not train: the perception modules in stage 2
+    when `stage2_perception_lr_mult` is 0, none otherwise."""
+    return PERCEPTION_MODULES if stage == 2 and cfg.stage2_perception_lr_mult == 0 else ()
+
+
+def freeze_for_stage(model: nn.Module, cfg: TrainConfig, stage: int) -> None:
+    """requires_grad off on the modules `frozen_in_stage` names, on for every other parameter."""
+    frozen = frozen_in_stage(cfg, stage)
+    for name, p in model.named_parameters():
+        p.requires_grad_(name.split(".", 1)[0] not in frozen)
 
 
 def param_groups(model: nn.Module, cfg: TrainConfig, stage: int = 1) -> list[dict]:

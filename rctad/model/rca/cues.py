@@ -197,8 +197,9 @@ def calibrate_cues(cues: dict, reference: list[float], keys: tuple[str, ...],
     """Each cue mapped by this model's two calibration points, so that a typical clean frame scores 1
     on every cue and a frame with no usable signal 0 (the paper calibrates on the validation set).
 
-    With g the goodness of a cue (the cue itself; 1 - H for the entropy), g_ref its median over clean
-    training frames and g_0 its median over the same frames with every camera black (the floor):
+    With g the goodness of a cue (the cue itself; 1 - H for the entropy), g_ref its low quantile over
+    clean training frames (`rca.reference_quantile`, 5 %) and g_0 its median over the same frames with
+    every camera black (the floor):
     g' = clip((g - g_0) / (g_ref - g_0), 0, 1), and H' = 1 - g'. Without a floor (or when it is not
     below the reference) g_0 = 0, i.e. g' = min(1, g / g_ref). A cue whose clean reference is no better
     than its floor (g_ref <= g_0, e.g. S_t of a model that tracks nothing yet, g_ref = 0) has no
