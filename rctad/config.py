@@ -95,7 +95,6 @@ class RCAConfig:
     topk_conf: int = 10             # Conf_t: mean of the top-k detection scores
     straight_through: bool = True   # training only: a fallback frame passes the gradient to f_t (value unchanged)
     route_in_stage1: bool = False   # stage-1 training routes every frame as reliable (RCA.warming_up)
-    reference_quantile: float = 0.05  # cue calibration: the clean reference is this quantile of the clean training frames' goodness
 
 
 @dataclass
@@ -131,6 +130,7 @@ class TrainConfig:
     weight_decay: float = 1e-3
     backbone_lr_mult: float = 0.1
     stage2_perception_lr_mult: float = 1.0   # stage 2: lr factor of encoder and perception heads (not the planner, RCA)
+    cue_reference_quantile: float = 0.05     # RCA cue calibration after a stage: clean reference = this goodness quantile
     warmup_steps: int = 50
     grad_clip: float = 35.0
     accumulate: int = 1
@@ -354,8 +354,9 @@ def validate(cfg: Config) -> None:
         if len(hw) != 2 or min(hw) < 1:
             raise ConfigError(f"data.{key} must be H,W: two positive integers (e.g. 100,100), got "
                               f"{','.join(str(v) for v in hw)}")
-    if not (0.0 < cfg.rca.reference_quantile <= 0.5):
-        raise ConfigError(f"rca.reference_quantile must lie in (0, 0.5] (0.5: the median), got {cfg.rca.reference_quantile}")
+    if not (0.0 < cfg.train.cue_reference_quantile <= 0.5):
+        raise ConfigError("train.cue_reference_quantile must lie in (0, 0.5] (0.5: the median), got "
+                          f"{cfg.train.cue_reference_quantile}")
     for key in ("lr", "backbone_lr_mult", "stage2_perception_lr_mult"):
         value = getattr(cfg.train, key)
         if not (math.isfinite(value) and value >= 0):

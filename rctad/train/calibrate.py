@@ -1,5 +1,5 @@
 """Calibration of RCA's cues after a training stage (two points per cue, `cues.calibrate_cues`):
-- the reference: the `rca.reference_quantile` quantile (default 0.05) of each Eq. 2 cue's goodness (the
+- the reference: the `train.cue_reference_quantile` quantile (default 0.05) of each Eq. 2 cue's goodness (the
   cue; 1 - H for the entropy) over clean training frames (`RCA.cue_reference`), so that 95 % of the
   clean training frames score 1 on each cue (the median, 0.5, put half of them below 1 on every cue,
   and with tau 0.85 only 35 % of the clean val frames of the first shipped model passed);
@@ -34,7 +34,7 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
     rca.cue_reference.fill_(float("nan"))                      # measure the raw cues
     rca.cue_floor.fill_(float("nan"))
     model.eval()
-    ref = _cue_quantiles(model, cfg, dataroot, None, rank, world, frames, cfg.rca.reference_quantile)
+    ref = _cue_quantiles(model, cfg, dataroot, None, rank, world, frames, cfg.train.cue_reference_quantile)
     floor = _cue_quantiles(model, cfg, dataroot, Schedule.parse(type="camera_crash", severity="5"), rank, world,
                            frames, 0.5)
     model.train(was_training)

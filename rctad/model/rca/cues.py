@@ -198,7 +198,7 @@ def calibrate_cues(cues: dict, reference: list[float], keys: tuple[str, ...],
     on every cue and a frame with no usable signal 0 (the paper calibrates on the validation set).
 
     With g the goodness of a cue (the cue itself; 1 - H for the entropy), g_ref its low quantile over
-    clean training frames (`rca.reference_quantile`, 5 %) and g_0 its median over the same frames with
+    clean training frames (`train.cue_reference_quantile`, 5 %) and g_0 its median over the same frames with
     every camera black (the floor):
     g' = clip((g - g_0) / (g_ref - g_0), 0, 1), and H' = 1 - g'. Without a floor (or when it is not
     below the reference) g_0 = 0, i.e. g' = min(1, g / g_ref). A cue whose clean reference is no better
