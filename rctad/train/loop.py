@@ -285,8 +285,10 @@ def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
 
 
 def init_weights(model, cfg: Config) -> None:
-    """Load `train.init_from` (an rctad checkpoint of this preset, e.g. a stage1.pt) into the model."""
-    ckpt = ckpt_io.load_checkpoint(cfg.train.init_from, preset=cfg.preset)
+    """Load `train.init_from` (an rctad checkpoint of the same model, e.g. a stage1.pt, or a run of the
+    preset this one continues: tiny-synth-planner from tiny-synth) into the model; the shapes and
+    parameter names decide whether it fits, not the preset's name."""
+    ckpt = ckpt_io.load_checkpoint(cfg.train.init_from)
     try:
         missing, unexpected = model.load_state_dict(ckpt["model"], strict=False)
     except RuntimeError as err:                  # shapes differ: another embed width, grid, ...
