@@ -32,6 +32,7 @@ def ablate(
     overrides: Optional[list[str]] = options.SET,
     seed: int = typer.Option(0, "--seed"),
     out: Optional[str] = typer.Option(None, "--out", help="Ablation directory to write (default: the first free runs/ablate[-CORRUPT][-N])."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing run at --out as a whole (without it, an existing run is refused)."),
     device: str = typer.Option("auto", "--device"),
 ) -> None:
     """Each variant becomes a run directory under --out; ablation.json summarises them."""
@@ -43,7 +44,7 @@ def ablate(
     out = out or str(default_out("ablate", corrupt))
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
     schedule, info = corruption_for(corrupt, severity, frames, cameras, seed)
-    base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
+    base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                        split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                        corruption=schedule, corruption_info=info)
     summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(str(base.checkpoint), device),

@@ -32,6 +32,7 @@ def eval_command(
     planning_protocol: str = typer.Option("vad", "--planning-protocol", help="Reduction of the ego-frame 'planning' block: vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
     protocol: str = PROTOCOL_OPTION,
     out: Optional[str] = typer.Option(None, "--out", help="Run directory to write (default: the first free runs/eval[-CORRUPT][-N])."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing run at --out as a whole (without it, an existing run is refused)."),
     device: str = typer.Option("auto", "--device"),
     images_from: Optional[str] = typer.Option(None, "--images-from", help="Read camera images from a nuScenes-C "
                                               "level folder (e.g. nuScenes-C/Fog/mid), or a root of them for a grid."),
@@ -45,7 +46,7 @@ def eval_command(
     from rctad.rundirs import default_out
 
     out = out or str(default_out("eval", corrupt))
-    req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), dataroot=dataroot, version=version,
+    req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                       planning_protocol=planning_protocol, protocols=parse_protocols(protocol))
     if images_from is not None:

@@ -131,6 +131,7 @@ class TrainConfig:
     backbone_lr_mult: float = 0.1
     stage2_perception_lr_mult: float = 1.0   # stage 2: lr factor of encoder and perception heads (not the planner, RCA)
     cue_reference_quantile: float = 0.05     # RCA cue calibration after a stage: clean reference = this goodness quantile
+    frozen_encoder_cache_gib: float = 8.0    # a stage with a frozen encoder keeps its outputs (LRU, on the device); 0: off
     warmup_steps: int = 50
     grad_clip: float = 35.0
     accumulate: int = 1
@@ -193,14 +194,14 @@ _PRESETS: dict[str, dict[str, Any]] = {
     # fine-tuning perception at a tenth of the lr (the first run's stage 2 at the full lr undid detection).
     "tiny-synth": _TINY_SYNTH,
     # tiny-synth-planner: the shipped model's second piece, run from a tiny-synth run's weights
-    # (`--init-from`): 3200 more stage-2 steps (10 epochs of the embedded default's training split) with the
+    # (`--init-from`): 2000 more stage-2 steps (6 epochs of the embedded default's training split) with the
     # encoder and perception heads frozen (`train.stage2_perception_lr_mult=0`), so that only the planner and
     # RCA train and the frozen encoder's outputs are computed once per frame. Trained alone on frozen
     # perception, the planner needs about 10 epochs to leave the constant-velocity prior
     # (benchmarks/planner_probe.py); 400 end-to-end steps did not (docs/shipped-model.md).
     "tiny-synth-planner": {
         **_TINY_SYNTH,
-        "train.stage": 2, "train.stage2_steps": 3200, "train.stage2_perception_lr_mult": 0.0,
+        "train.stage": 2, "train.stage2_steps": 2000, "train.stage2_perception_lr_mult": 0.0,
         "train.time_budget_s": 2700.0,
     },
     "t": {
@@ -354,6 +355,8 @@ def validate(cfg: Config) -> None:
         if len(hw) != 2 or min(hw) < 1:
             raise ConfigError(f"data.{key} must be H,W: two positive integers (e.g. 100,100), got "
                               f"{','.join(str(v) for v in hw)}")
+    if not (math.isfinite(cfg.train.frozen_encoder_cache_gib) and cfg.train.frozen_encoder_cache_gib >= 0):
+        raise ConfigError(f"train.frozen_encoder_cache_gib must be a finite number >= 0, got {cfg.train.frozen_encoder_cache_gib}")
     if not (0.0 < cfg.train.cue_reference_quantile <= 0.5):
         raise ConfigError("train.cue_reference_quantile must lie in (0, 0.5] (0.5: the median), got "
                           f"{cfg.train.cue_reference_quantile}")

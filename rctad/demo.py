@@ -73,7 +73,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     steps = "+".join(str(s.step) for s in result.stages)
     runs = [out / "train"]
     if model or (not quick and DEFAULT_SHIPPED in shipped_names()):   # --quick: the chain on the short run
-        evaluate(EvalRequest(checkpoint=short, out=out / "short_run", device=device,
+        evaluate(EvalRequest(checkpoint=short, out=out / "short_run", device=device, overwrite=True,
                              name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
         runs.append(out / "short_run")
         resolved = resolve_checkpoint(model or DEFAULT_SHIPPED)
@@ -83,7 +83,8 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         checkpoint, label = short, "short training run"
         log("      --quick: the short run's weights stand in for the shipped model" if quick and shipped_names()
             else "      no shipped model in this installation: the short run's weights stand in for it")
-    base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets)
+    base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets,
+                       overwrite=True)   # a demo rerun replaces its own parts, each as a whole
     grids = _grids(base, plan, label, out, log)
     _ablations(base, plan, out, log)
     run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets)

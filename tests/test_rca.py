@@ -340,3 +340,30 @@ def test_cue_calibration_scales_each_cue_to_its_clean_reference():
     assert two["entropy"] == pytest.approx(1 - (0.4 - 0.1) / (0.8 - 0.1))   # goodness 1 - H, same map
     dead = calibrate_cues({"stability": 0.0, "entropy": 0.7}, [0.0, 0.7], ("stability", "entropy"), floor=[0.0, 0.7])
     assert dead == {"stability": 1.0, "entropy": 0.0}      # no signal on clean frames: neutral, never a penalty
+
+
+def test_cue_reference_is_the_low_goodness_quantile_of_clean_frames():
+    """train.cue_reference_quantile: the reference of a cue is its q quantile (linear interpolation), of the
+    entropy H its 1 - q quantile (goodness 1 - H), so that a share 1 - q of the clean frames scores 1."""
+    from rctad.model.rca.cues import calibrate_cues
+    from rctad.train.calibrate import goodness_quantile
+
+    values = [0.1 * k for k in range(11)]                      # 0.0 .. 1.0
+    assert goodness_quantile(values, "conf", 0.05) == pytest.approx(0.05)
+    assert goodness_quantile(values, "conf", 0.5) == pytest.approx(0.5)
+    assert goodness_quantile(values, "entropy", 0.05) == pytest.approx(0.95)
+    assert math.isnan(goodness_quantile([], "iou", 0.05))
+    keys = ("iou", "conf", "entropy", "stability", "clarity")
+    conf = [0.60 + 0.01 * k for k in range(21)]                # clean frames 0.60 .. 0.80
+    ref = goodness_quantile(conf, "conf", 0.05)                 # 0.61
+    scored = [calibrate_cues({"conf": c}, [float("nan"), ref, float("nan"), float("nan"), float("nan")], keys)["conf"]
+              for c in conf]
+    assert sum(s == 1.0 for s in scored) == 20                 # all but the lowest clean frame
+    assert scored[0] == pytest.approx(0.60 / 0.61)
+
+
+def test_cue_reference_quantile_is_validated():
+    from rctad.config import ConfigError, build_config
+    for bad in (0.0, 0.6, float("nan")):
+        with pytest.raises(ConfigError, match="cue_reference_quantile"):
+            build_config("tiny", overrides={"train.cue_reference_quantile": bad})

@@ -36,32 +36,40 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
 
 def _run_ablation(base: EvalRequest, variants: list[Variant], retrain: bool, train_fn, on_variant,
                   reuse: dict[str, Path] | None, is_main: bool) -> dict:
-    out = Path(base.out)
-    rows = []
-    for v in variants:
-        if on_variant is not None and is_main:
-            on_variant(v)
-        checkpoint, how = base.checkpoint, "inference-time switch"
-        if v.learned:
-            if retrain and train_fn is not None:
-                checkpoint, how = train_fn(dict(v.overrides), out / v.name / "train"), "retrained"
-            else:
-                how = "inference-time removal (not retrained)"
-        req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{out.name}/{v.name}",
-                                  overrides={**base.overrides, **v.overrides})
-        if reuse and v.name in reuse:
-            metrics = _copy_run(Path(reuse[v.name]), out / v.name) if is_main else {}
-            how = f"{how}; reused {reuse[v.name]}"
-        else:
-            metrics = evaluate(req)
-        rows.append({"variant": v.name, "table": v.table, "description": v.description, "how": how,
-                     "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
-                     "dir": v.name,
-                     "NDS": (metrics.get("detection") or {}).get("NDS"), "mAP": (metrics.get("detection") or {}).get("mAP")})
-    summary = {"checkpoint": str(base.checkpoint), "variants": rows}
-    if is_main:
-        atomic_write_json(out / "ablation.json", summary)
+    from rctad.evaluation.runner import check_request
+    from rctad.utils.rundir import run_directory
+
+    check_request(base)
+    with run_directory(Path(base.out), base.overwrite, enabled=is_main) as staged:   # the ablation is one unit
+        rows = [_variant_row(base, v, staged, retrain, train_fn, on_variant, reuse, is_main) for v in variants]
+        summary = {"checkpoint": str(base.checkpoint), "variants": rows}
+        if is_main:
+            atomic_write_json(staged / "ablation.json", summary)
     return summary
+
+
+def _variant_row(base: EvalRequest, v: Variant, out: Path, retrain: bool, train_fn, on_variant,
+                 reuse: dict[str, Path] | None, is_main: bool) -> dict:
+    """Evaluate (or retrain, or reuse) one variant into out / v.name; its row of ablation.json."""
+    if on_variant is not None and is_main:
+        on_variant(v)
+    checkpoint, how = base.checkpoint, "inference-time switch"
+    if v.learned:
+        if retrain and train_fn is not None:
+            checkpoint, how = train_fn(dict(v.overrides), out / v.name / "train"), "retrained"
+        else:
+            how = "inference-time removal (not retrained)"
+    req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{Path(base.out).name}/{v.name}",
+                              overrides={**base.overrides, **v.overrides})
+    if reuse and v.name in reuse:
+        metrics = _copy_run(Path(reuse[v.name]), out / v.name) if is_main else {}
+        how = f"{how}; reused {reuse[v.name]}"
+    else:
+        metrics = evaluate(req)
+    return {"variant": v.name, "table": v.table, "description": v.description, "how": how,
+            "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
+            "dir": v.name,
+            "NDS": (metrics.get("detection") or {}).get("NDS"), "mAP": (metrics.get("detection") or {}).get("mAP")}
 
 
 def format_summary(summary: dict) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
+from rctad.utils.rundir import run_directory
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,18 +61,19 @@ def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_co
     if spec.baseline:
         _load_baseline(spec.baseline)
     check_request(base)
-    for tag, name, severity in todo:
-        if on_condition is not None and is_main:
-            on_condition(tag)
-        info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras, "seed": base.seed}
-        req = dataclasses.replace(base, out=out / tag, name=f"{base.name or out.name}/{tag}",
-                                  corruption=schedules[tag], corruption_info=info)
-        runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
-    grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
-    robustness = summarise(runs, spec.baseline)
-    if is_main:
-        atomic_write_json(out / "grid.json", grid)
-        atomic_write_json(out / "robustness.json", robustness)
+    with run_directory(out, base.overwrite, enabled=is_main) as staged:   # the grid is one unit
+        for tag, name, severity in todo:
+            if on_condition is not None and is_main:
+                on_condition(tag)
+            info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras, "seed": base.seed}
+            req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}",
+                                      corruption=schedules[tag], corruption_info=info)
+            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
+        grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
+        robustness = summarise(runs, spec.baseline)
+        if is_main:
+            atomic_write_json(staged / "grid.json", grid)
+            atomic_write_json(staged / "robustness.json", robustness)
     return robustness
 
 

@@ -65,22 +65,24 @@ def evaluate_images_from(base: EvalRequest, folder, baseline: str | None = None,
 
 def _grid(base: EvalRequest, levels, baseline, on_condition) -> dict:
     from rctad.evaluation.grid import summarise
+    from rctad.utils.rundir import run_directory
     out = Path(base.out)
     todo = [("clean", None, None)] + [(f"{t}-{lv}", t, (lv, path)) for t, lv, path in levels]
     runs = {}
-    for tag, type_, level in todo:
-        if on_condition is not None:
-            on_condition(tag)
-        info = None if type_ is None else _info(level[1], type_, level[0])
-        req = dataclasses.replace(base, out=out / tag, name=f"{base.name or out.name}/{tag}", corruption=None,
-                                  images_from=None if type_ is None else level[1], corruption_info=info)
-        runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
-    atomic_write_json(out / "grid.json", {"spec": {"images_from": str(Path(levels[0][2]).parent.parent)},
-                                          "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]}
-                                                         for t, r in runs.items()}})
-    robustness = summarise(runs, baseline)
-    robustness["published_baseline"] = against_published(runs)
-    atomic_write_json(out / "robustness.json", robustness)
+    with run_directory(out, base.overwrite) as staged:   # the grid is one unit
+        for tag, type_, level in todo:
+            if on_condition is not None:
+                on_condition(tag)
+            info = None if type_ is None else _info(level[1], type_, level[0])
+            req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}", corruption=None,
+                                      images_from=None if type_ is None else level[1], corruption_info=info)
+            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
+        atomic_write_json(staged / "grid.json", {"spec": {"images_from": str(Path(levels[0][2]).parent.parent)},
+                                                 "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]}
+                                                                for t, r in runs.items()}})
+        robustness = summarise(runs, baseline)
+        robustness["published_baseline"] = against_published(runs)
+        atomic_write_json(staged / "robustness.json", robustness)
     return robustness
 
 

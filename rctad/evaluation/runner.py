@@ -52,6 +52,7 @@ class EvalRequest:
     planning_protocol: str = "vad"                        # "vad" (averaged, default) or "uniad" (at t)
     protocols: tuple = ("vad",)                           # rctad.evaluation.protocols names, side by side
     images_from: Path | None = None                       # a nuScenes-C level folder read instead of the dataroot's images
+    overwrite: bool = False                               # replace an existing run at `out` as a whole (rctad/utils/rundir.py)
 
 
 def load_model_for_eval(checkpoint: Path, overrides: dict[str, Any], device: torch.device):
@@ -97,20 +98,24 @@ def evaluate(req: EvalRequest) -> dict:
 
 def check_request(req: EvalRequest) -> None:
     """What can be wrong with the request itself, refused before the model loads or a frame runs:
-    the planning protocol, the seed, and the output folder (not a file, writable)."""
+    the planning protocol, the seed, and the output folder (not a file, writable, not another live
+    writer's, not an existing run unless `overwrite`)."""
     from rctad.evaluation.planning import resolve_protocol
     from rctad.utils.io import check_writable_dir
+    from rctad.utils.rundir import check_run_target
 
     resolve_protocol(req.planning_protocol)
     if req.seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {req.seed}")
     check_writable_dir(Path(req.out), "--out")
+    check_run_target(Path(req.out), req.overwrite)
 
 
 def _evaluate(req: EvalRequest, info) -> dict:
     from rctad.evaluation.planning import resolve_protocol
     from rctad.evaluation.predictions import score_predictions, write_predictions
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
+    from rctad.utils.rundir import run_directory
     from rctad.zoo import data_warning
 
     check_request(req)
@@ -130,18 +135,17 @@ def _evaluate(req: EvalRequest, info) -> dict:
     predictions = _gather(predictions, info)
     if not info.is_main:
         return {}
-    out = Path(req.out)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.toml", to_toml(cfg))
-    write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
-    metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
-                                planning_protocol=resolve_protocol(req.planning_protocol), protocols=req.protocols)
-    if metrics.get("planning"):
-        metrics["planning"]["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
-    metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
-    metrics["reliability"] = reliability_summary(predictions)
-    atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, req.corruption_info))
-    atomic_write_json(out / "metrics.json", metrics)
+    with run_directory(Path(req.out), req.overwrite) as out:   # staged: `req.out` is never a mix of two runs
+        atomic_write_text(out / "config.toml", to_toml(cfg))
+        write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
+        metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
+                                    planning_protocol=resolve_protocol(req.planning_protocol), protocols=req.protocols)
+        if metrics.get("planning"):
+            metrics["planning"]["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
+        metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
+        metrics["reliability"] = reliability_summary(predictions)
+        atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, req.corruption_info))
+        atomic_write_json(out / "metrics.json", metrics)
     return metrics
 
 

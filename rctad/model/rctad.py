@@ -235,7 +235,7 @@ class RCTAD(nn.Module):
         bev, feats = self._encode(batch)                                                 # (B, C, Hb, Wb)
         final, traces = self._rca(bev, batch, state)                                     # (B, C, Hb, Wb)
         out = self._perceive(final, state)
-        if self.perspective is not None and self.training:
+        if self.perspective is not None and self.perspective.training:   # not in eval, nor where a stage freezes it
             out["heatmap_2d"] = self.perspective(feats[0])                               # (B, N, 10, h, w)
         agents = None
         if self.det_seg is not None:

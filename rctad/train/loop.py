@@ -227,12 +227,14 @@ def _check_finite(total: torch.Tensor, losses: dict, status: StageStatus, info: 
 @contextlib.contextmanager
 def _frozen_encoder_cache(model, cfg: Config, stage: int):
     """A stage that does not train the encoder computes its output once per training frame: later epochs
-    look it up (rctad/runtime/encoder_cache.py; the same values, as in evaluation; LRU-bounded memory)."""
-    if "encoder" not in frozen_in_stage(cfg.train, stage):
+    look it up (rctad/runtime/encoder_cache.py; the same values, as in evaluation). The cache is LRU and
+    bounded by `train.frozen_encoder_cache_gib`: a split whose outputs do not fit gains nothing (every
+    epoch evicts what the next one needs), so size it to the split or turn it off (0)."""
+    if "encoder" not in frozen_in_stage(cfg.train, stage) or cfg.train.frozen_encoder_cache_gib <= 0:
         yield
         return
     from rctad.runtime.encoder_cache import EncoderCache
-    model.encoder_cache = EncoderCache()
+    model.encoder_cache = EncoderCache(max_bytes=int(cfg.train.frozen_encoder_cache_gib * (1 << 30)))
     try:
         yield
     finally:
