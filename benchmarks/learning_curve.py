@@ -43,7 +43,7 @@ def settled_copy(snapshot: Path, cfg, dataroot) -> Path:
 
 def score(snapshot: Path, cfg, dataroot, out: Path, eval_root: str | None) -> dict:
     ckpt = settled_copy(snapshot, cfg, dataroot)
-    metrics = evaluate(EvalRequest(checkpoint=ckpt, out=out, dataroot=eval_root))
+    metrics = evaluate(EvalRequest(checkpoint=ckpt, out=out, dataroot=eval_root, overwrite=True))   # its own folder
     seg, det, plan = metrics["segmentation"], metrics["detection"], metrics["planning"]
     return {"mAP": det["mAP"], "NDS": det["NDS"], "mIoU": seg["mIoU"], "IoU": seg["IoU"],
             "L2": plan["L2"]["avg"], "L2_cv": plan["baseline_cv"]["L2"]["avg"]}

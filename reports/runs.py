@@ -300,11 +300,36 @@ def _ablation_entries(path: Path, notes: list[str]) -> dict[str, dict]:
 
 
 def load_runs(paths: list[Path]) -> RunSet:
-    """Read every path given on the command line into one `RunSet`."""
+    """Read every path given on the command line into one `RunSet`; a path that is not a readable run,
+    grid, ablation or training directory (or a folder of them) is refused (`check_report_path`)."""
     out = RunSet()
     for path in map(Path, paths):
+        check_report_path(path)
         _load_into(out, path, top=True)
     return out
+
+
+def check_report_path(path: Path) -> None:
+    """One line for what makes `path` unreportable: missing, a file, a folder with nothing to report,
+    or a run whose metrics.json cannot be read as a JSON object. Inside a grid or an ablation a missing
+    condition or variant stays a note and '-' cells (the rest of it is still worth reading)."""
+    if not path.exists():
+        raise UserError(f"'{path}' does not exist; pass run, grid, ablation or training directories")
+    if not path.is_dir():
+        raise UserError(f"'{path}' is a file; pass the run directory that holds it (e.g. '{path.parent}')")
+    kind = _kind(path)
+    if kind is None and not _children(path):
+        raise UserError(f"'{path}' holds no run to report (no metrics.json, grid.json, ablation.json or "
+                        f"summary.json in it or its subfolders); run `rctad eval` into it first")
+    if kind == "run":
+        notes: list[str] = []
+        metrics = _read_json(path / "metrics.json", notes)
+        if metrics is None:
+            raise UserError(f"'{path / 'metrics.json'}' is not a readable metrics file ({notes[0]}); "
+                            f"re-run `rctad eval` or `rctad score` into '{path}'")
+        if not any(isinstance(metrics.get(k), dict) for k in (*TASK_SECTIONS, "runtime")):
+            raise UserError(f"'{path / 'metrics.json'}' holds none of the sections rctad writes "
+                            f"({', '.join((*TASK_SECTIONS, 'runtime'))}); it is not an rctad run")
 
 
 def _load_into(out: RunSet, path: Path, top: bool, group: str | None = None) -> None:

@@ -113,6 +113,32 @@ def test_eval_refuses_a_file_as_out_and_bad_grids_before_any_work(small_checkpoi
         assert not (tmp_path / "g").exists() and not (tmp_path / "e").exists()
 
 
+def test_eval_into_an_existing_or_locked_run_is_refused_before_any_work(small_checkpoint, tmp_path):
+    """An existing run is kept unless --overwrite; a live writer's lock refuses a second eval at once,
+    naming the holder's pid; in both cases no file changes (issue 19)."""
+    import os
+    import subprocess
+    import sys
+    from rctad.ablation import no_filo
+    from rctad.ablation.run import run_ablation
+    from rctad.evaluation.grid import GridSpec, evaluate_grid
+    from rctad.evaluation.runner import EvalRequest, evaluate
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "metrics.json").write_text('{"detection": {}}')
+    req = EvalRequest(checkpoint=small_checkpoint, out=old, device="cpu")
+    for run in (lambda: evaluate(req), lambda: evaluate_grid(req, GridSpec(corrupt="motion_blur", severities=(3,))),
+                lambda: run_ablation(req, [no_filo()])):
+        with pytest.raises(UserError, match="already holds a run; pass --overwrite"):
+            run()
+    assert [p.name for p in old.iterdir()] == ["metrics.json"]
+    (tmp_path / ".new.lock").write_text(str(os.getpid()))   # a live writer other than the CLI's process
+    cli = subprocess.run([sys.executable, "-m", "rctad", "eval", "-c", str(small_checkpoint), "--out",
+                          str(tmp_path / "new"), "--device", "cpu"], capture_output=True, text=True, timeout=300)
+    assert cli.returncode == 2 and f"another rctad process (pid {os.getpid()})" in cli.stderr
+    assert "Traceback" not in cli.stderr and not (tmp_path / "new").exists()
+
+
 def test_a_rejected_train_changes_no_file(tmp_path):
     from rctad.train.loop import train
     run = tmp_path / "run"
@@ -144,3 +170,26 @@ def test_leftovers_of_a_killed_synth_are_removed_and_live_ones_kept(tmp_path):
         (d / "samples").mkdir(parents=True)
     assert remove_stale_partials(tmp_path / "set") == [dead]
     assert not dead.exists() and live.exists() and other.exists()
+
+
+# ---- rctad report: what is not a run is refused -------------------------------------------------
+def test_report_refuses_what_is_not_a_run(tmp_path):
+    """A missing path, a file, an empty folder, a corrupt or foreign metrics.json: one line each."""
+    from reports.markdown import write_report
+
+    out = tmp_path / "r.md"
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "afile").write_text("x")
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "metrics.json").write_text("{not json")
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "metrics.json").write_text('{"accuracy": 0.9}')
+    cases = {tmp_path / "nope": "does not exist", tmp_path / "afile": "is a file",
+             tmp_path / "empty": "holds no run to report", corrupt: "not a readable metrics file",
+             foreign: "none of the sections rctad writes"}
+    for path, message in cases.items():
+        with pytest.raises(UserError, match=message):
+            write_report([path], out)
+    assert not out.exists()

@@ -43,13 +43,16 @@ def open_nuscenes(dataroot: str | Path, version: str):
     """The devkit's `NuScenes` object (imported lazily: ~1.5 s)."""
     root = check_dataroot(dataroot, version)
     from nuscenes.nuscenes import NuScenes
+    from rctad.data.schema import check_tables, locate_problem
+    table_dir = root / version
     try:
-        return NuScenes(version=version, dataroot=str(root), verbose=False)
-    except json.JSONDecodeError as err:
-        raise UserError(f"a table under '{root / version}' is not valid JSON ({err}); re-extract the dataset") from None
-    except (AssertionError, KeyError) as err:
-        raise UserError(f"the devkit could not load '{root / version}': {err or type(err).__name__}; "
+        nusc = NuScenes(version=version, dataroot=str(root), verbose=False)
+    except (AssertionError, KeyError, TypeError, AttributeError, IndexError, ValueError) as err:   # JSON errors too
+        locate_problem(table_dir, TABLES)   # names the table and record where it can
+        raise UserError(f"the devkit could not load '{table_dir}': {err or type(err).__name__}; "
                         f"check that every table and the map PNGs are present") from None
+    check_tables({name: getattr(nusc, name) for name in TABLES}, table_dir)
+    return nusc
 
 
 def available_splits(dataroot: str | Path, version: str) -> dict[str, list[str]]:
