@@ -193,3 +193,26 @@ def test_report_refuses_what_is_not_a_run(tmp_path):
         with pytest.raises(UserError, match=message):
             write_report([path], out)
     assert not out.exists()
+
+
+def test_a_full_disk_or_missing_folder_is_one_line_and_the_old_file_stays(tmp_path, monkeypatch):
+    import errno
+    import os
+    from rctad.utils import io
+    target = tmp_path / "metrics.json"
+    target.write_text("old")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(io.os, "fsync", full)
+    with pytest.raises(UserError, match="cannot write .*metrics.json': No space left on device"):
+        io.atomic_write_json(target, {"new": 1})
+    monkeypatch.undo()
+    assert target.read_text() == "old" and sorted(os.listdir(tmp_path)) == ["metrics.json"]
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(UserError, match="cannot write"):
+        io.atomic_write_text(tmp_path / "afile" / "m.json", "x")   # its folder is a file
+    with pytest.raises(KeyError):   # the writer's own errors pass through unchanged
+        with io.atomic_path(tmp_path / "p.png"):
+            raise KeyError("writer bug")
+    assert not list(tmp_path.glob(".p.png.*"))

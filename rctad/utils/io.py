@@ -8,6 +8,7 @@ the target, so a killed process never leaves a half-written result. On failure t
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import tempfile
@@ -25,9 +26,12 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     that pick a format by extension work); when the block ends without error it is synced, given
     FILE_MODE and renamed over `path`; otherwise it is removed."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=(path.suffix if suffix is None else suffix) or ".tmp",
-                                dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent,
+                                    suffix=(path.suffix if suffix is None else suffix) or ".tmp")
+    except OSError as err:
+        raise _write_error(path, err) from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -36,8 +40,23 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
             os.fsync(f.fileno())
         os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
+    except OSError as err:
+        if err.errno in _STORAGE_ERRORS:
+            raise _write_error(path, err) from None
+        raise
     finally:
         tmp.unlink(missing_ok=True)
+
+
+_STORAGE_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG}
+
+
+def _write_error(path: Path, err: OSError):
+    """One line for an output that cannot be written (full disk, read-only, no such folder); the old
+    file at `path`, if any, is left as it was."""
+    from rctad.errors import UserError
+    return UserError(f"cannot write '{path}': {err.strerror or err}; free space or pass an output path "
+                     f"this user can write (nothing was replaced)")
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
