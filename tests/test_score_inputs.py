@@ -91,3 +91,49 @@ def test_cli_refusal_is_one_line_exit_2(tmp_path, records, handmade_dataroot):
     ok = subprocess.run(cmd + ["--allow-missing"], capture_output=True, text=True, timeout=300)
     assert ok.returncode == 0, ok.stderr
     assert "planning by protocol" in ok.stdout and "vad" in ok.stdout and "uniad" in ok.stdout
+
+
+def _write_mapping(folder, records, polyline):
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = [{"sample_token": r.token, "polylines": [polyline] if i == 0 else []} for i, r in enumerate(records)]
+    (folder / "mapping.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return folder
+
+
+@pytest.mark.parametrize("polyline, message", [
+    ({"label": "river", "score": 0.5, "points": [[0, 0], [1, 1]]}, "label 'river' of a polyline"),
+    ({"label": 7, "score": 0.5, "points": [[0, 0], [1, 1]]}, "label 7 of a polyline"),
+    ({"label": "divider", "score": 0.5, "points": [[0, 0]]}, r"points of shape \(1, 2\)"),
+    ({"label": "divider", "score": float("inf"), "points": [[0, 0], [1, 1]]}, "NaN or inf"),
+    ({"label": "divider", "score": "high", "points": [[0, 0], [1, 1]]}, "non-numeric points or score"),
+])
+def test_bad_map_polylines_are_refused(tmp_path, records, handmade_dataroot, polyline, message):
+    d = _write_mapping(tmp_path / "m", records, polyline)
+    with pytest.raises(UserError, match=message):
+        score_predictions(d, records, handmade_dataroot, V, SPLIT)
+
+
+def _write_seg(folder, **arrays):
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(folder / "segmentation.npz", **arrays)
+    return folder
+
+
+def test_bad_segmentation_archives_are_refused(tmp_path, records, handmade_dataroot):
+    tokens = np.array([r.token for r in records])
+    masks = np.zeros((len(records), 6, 8, 8), np.uint8)
+    grid = np.array([51.2, 8, 8])
+    (tmp_path / "g").mkdir()
+    (tmp_path / "g" / "segmentation.npz").write_bytes(b"PK\x03\x04 not a zip at all")
+    cases = {tmp_path / "g": "is not a segmentation archive",
+             _write_seg(tmp_path / "k", tokens=tokens, pred=masks): "is not a segmentation archive",
+             _write_seg(tmp_path / "s", tokens=tokens[:2], pred=masks, grid=grid): "do not fit",
+             _write_seg(tmp_path / "v", tokens=tokens, pred=masks + 3, grid=grid): "masks of 0 / 1",
+             _write_seg(tmp_path / "f", tokens=tokens, pred=masks.astype(np.float32), grid=grid): "masks of 0 / 1",
+             _write_seg(tmp_path / "d", tokens=np.concatenate([tokens[:1], tokens[:-1]]), pred=masks, grid=grid):
+                 "appears twice",
+             _write_seg(tmp_path / "u", tokens=np.array(["nosuch", *tokens[1:]]), pred=masks, grid=grid):
+                 "not in the split"}
+    for folder, message in cases.items():
+        with pytest.raises(UserError, match=message):
+            score_predictions(folder, records, handmade_dataroot, V, SPLIT)

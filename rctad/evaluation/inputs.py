@@ -2,8 +2,10 @@
 
 Each problem is refused with one line naming the file, the sample and the fix (rctad.errors.UserError):
 a token that is not a sample of the split, a token given twice, a plan that is not [>= 6][2], motion
-trajectories that are not [K][>= 12][2], a NaN or infinite number, an unknown `frame` or class label,
-and samples of the split without a row (unless `allow_missing`, which counts them instead).
+trajectories that are not [K][>= 12][2], a map polyline that is not [>= 2][2], a NaN or infinite
+number, an unknown `frame` or class label, and samples of the split without a row (unless
+`allow_missing`, which counts them instead). segmentation.npz is checked where it is read
+(`predictions.read_segmentation`).
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from rctad.config import DETECTION_CLASSES
+from rctad.config import DETECTION_CLASSES, MAP_CLASSES
 from rctad.errors import UserError
 from rctad.evaluation.protocols.driver import PlanEntry
 
@@ -95,3 +97,23 @@ def check_motion_rows(path: Path, rows: list[dict]) -> None:
             if not (label in DETECTION_CLASSES or (isinstance(label, int) and 0 <= label < len(DETECTION_CLASSES))):
                 raise UserError(f"{path}: label {label!r} of an agent of sample {token} is not a detection "
                                 f"class name or index; use one of {', '.join(DETECTION_CLASSES)}")
+
+
+def check_mapping_rows(path: Path, rows: list[dict]) -> None:
+    """mapping.jsonl: each polyline a MAP_CLASSES label (name or index), a finite score, [>= 2][2] finite points."""
+    for row in rows:
+        token = row.get("sample_token")
+        for p in row.get("polylines", []) or []:
+            label = p.get("label") if isinstance(p, dict) else None
+            if not (label in MAP_CLASSES or (isinstance(label, int) and 0 <= label < len(MAP_CLASSES))):
+                raise UserError(f"{path}: label {label!r} of a polyline of sample {token} is not a map class "
+                                f"name or index; use one of {', '.join(MAP_CLASSES)}")
+            try:
+                points = np.asarray(p.get("points"), dtype=np.float64)
+                score = float(p.get("score"))
+            except (TypeError, ValueError):
+                raise UserError(f"{path}: a polyline of sample {token} has non-numeric points or score") from None
+            if points.ndim != 2 or points.shape[0] < 2 or points.shape[1] != 2:
+                raise UserError(f"{path}: a polyline of sample {token} has points of shape {points.shape}, "
+                                f"expected [P >= 2][2] (ego frame, metres)")
+            _finite(path, token, "a polyline's points / score", np.append(points.ravel(), score))

@@ -21,6 +21,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import zipfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -152,8 +153,20 @@ def read_mapping(path: Path) -> dict[str, list[mapping.MapPrediction]]:
 
 
 def read_segmentation(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
-    with np.load(path, allow_pickle=False) as z:
-        return [str(t) for t in z["tokens"]], z["pred"], z["grid"]
+    """tokens (S,), pred (S, C, H, W) of 0 / 1, grid [range_m, H, W]; anything else is refused."""
+    fix = "write it with numpy.savez(tokens=(S,), pred=(S, C, H, W) uint8 of 0/1, grid=[range_m, H, W])"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            tokens, pred, grid = z["tokens"], z["pred"], z["grid"]
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        raise UserError(f"{path} is not a segmentation archive ({type(err).__name__}: {err}); {fix}") from None
+    if tokens.ndim != 1 or pred.ndim != 4 or len(tokens) != len(pred) or grid.shape != (3,):
+        raise UserError(f"{path}: tokens {tokens.shape}, pred {pred.shape}, grid {grid.shape} do not fit; {fix}")
+    if pred.dtype.kind not in "biu" or (pred.size and pred.max() > 1) or (pred.size and pred.min() < 0):
+        raise UserError(f"{path}: pred must be thresholded masks of 0 / 1 (found dtype {pred.dtype}); {fix}")
+    if not np.isfinite(grid[1:]).all() or grid[1] != pred.shape[2] or grid[2] != pred.shape[3]:
+        raise UserError(f"{path}: grid {grid.tolist()} does not match masks of {pred.shape[2:]}; {fix}")
+    return [str(t) for t in tokens], pred, grid
 
 
 # ---- scoring ---------------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from rctad.evaluation.protocols import evaluate_protocols
 def score_protocols(pred_dir: Path, records: Sequence[SampleRecord], dataroot, version: str,
                     names: Sequence[str], allow_missing: bool = True) -> tuple[dict, dict]:
     """(protocols block, inputs block). A file that is absent or has no rows is not scored."""
-    from rctad.evaluation.predictions import read_json, read_jsonl, read_motion
+    from rctad.evaluation.predictions import read_json, read_jsonl, read_motion, read_segmentation
     split_tokens = [r.token for r in records]
     report = inputs.InputReport()
     plans = motion_preds = None
@@ -30,6 +30,15 @@ def score_protocols(pred_dir: Path, records: Sequence[SampleRecord], dataroot, v
                                 allow_missing, report)
             inputs.check_motion_rows(pred_dir / "motion.jsonl", rows)
             motion_preds = read_motion(pred_dir / "motion.jsonl")
+    if (pred_dir / "mapping.jsonl").is_file():
+        rows = read_jsonl(pred_dir / "mapping.jsonl")
+        if rows:
+            inputs.check_tokens(pred_dir / "mapping.jsonl", [r.get("sample_token") for r in rows], split_tokens,
+                                allow_missing, report)
+            inputs.check_mapping_rows(pred_dir / "mapping.jsonl", rows)
+    if (pred_dir / "segmentation.npz").is_file():
+        tokens = read_segmentation(pred_dir / "segmentation.npz")[0]
+        inputs.check_tokens(pred_dir / "segmentation.npz", tokens, split_tokens, allow_missing, report)
     for name in ("detection.json", "tracking.json"):
         if (pred_dir / name).is_file():
             inputs.check_tokens(pred_dir / name, list(read_json(pred_dir / name)["results"]), split_tokens,
