@@ -221,3 +221,24 @@ def test_schedule_adapter_is_deterministic_across_workers(streams_root):
                 assert a["corrupted"][s].tolist() == [True] + [False] * 5
                 assert not torch.equal(a["images"][s, 0], c["images"][s, 0])
                 assert torch.equal(a["images"][s, 1:], c["images"][s, 1:])
+
+
+def test_jpeg_damaged_mid_file_with_its_end_marker_intact_is_refused(tmp_path, handmade_dataroot):
+    """Scan data overwritten in the middle (start and end markers kept) decodes with OpenCV; the marker
+    walk (rctad.data.jpeg_markers) refuses it and names the file. A clean file passes the walk."""
+    from rctad.data.jpeg_markers import marker_problem
+    records = load_records(handmade_dataroot, V, "hand_val", DataConfig())
+    data = np.fromfile(handmade_dataroot / records[0].cam_paths[0], np.uint8)
+    assert marker_problem(data) is None
+    damaged = data.copy()
+    mid = damaged.size // 2
+    damaged[mid:mid + 8] = [0x12, 0xFF, 0x3A, 0x55, 0xFF, 0x07, 0x00, 0x9C]   # FF 3A / FF 07: no scan holds them
+    assert cv2.imdecode(damaged, cv2.IMREAD_COLOR) is not None   # OpenCV alone would take it
+    path = tmp_path / "damaged.jpg"
+    damaged.tofile(path)
+    with pytest.raises(UserError, match=r"is corrupt \(the scan starting near byte \d+ holds a byte FF"):
+        read_jpeg(path)
+    assert marker_problem(data[:2]) == "no JPEG start marker"
+    after_app0 = 4 + (int(data[4]) << 8 | int(data[5]))   # the first segment after SOI and APP0
+    inserted = np.concatenate([data[:after_app0], np.array([0xFF, 0x05], np.uint8), data[after_app0:]])
+    assert marker_problem(inserted) == f"marker FF 05 at byte {after_app0} is not a JPEG marker"

@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rctad.data.jpeg_markers import marker_problem
 from rctad.errors import UserError
 
 IMAGENET_MEAN_RGB = np.array([0.485, 0.456, 0.406], dtype=np.float32) * 255
@@ -88,7 +89,8 @@ class ImageTransform:
 
 
 def read_jpeg(path: str | Path, reduction: int = 1) -> np.ndarray:
-    """(h, w, 3) uint8 BGR; a missing, truncated or undecodable file raises UserError."""
+    """(h, w, 3) uint8 BGR; a missing, truncated, structurally damaged (`jpeg_markers`) or undecodable
+    file raises UserError."""
     path = Path(path)
     try:
         data = np.fromfile(path, dtype=np.uint8)
@@ -100,6 +102,9 @@ def read_jpeg(path: str | Path, reduction: int = 1) -> np.ndarray:
     end = data.size - 64 + tail[-1] if tail.size else -1
     if end < 1 or data[end - 1] != 0xFF or data[end] != 0xD9:
         raise UserError(f"camera image '{path}' is truncated (no JPEG end marker); re-extract or rewrite the dataset")
+    problem = marker_problem(data)
+    if problem is not None:
+        raise UserError(f"camera image '{path}' is corrupt ({problem}); re-extract or rewrite the dataset")
     img = cv2.imdecode(data, _REDUCED[reduction])
     if img is None:
         raise UserError(f"camera image '{path}' is corrupt (OpenCV cannot decode it); re-extract or rewrite the dataset")
