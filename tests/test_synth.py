@@ -92,6 +92,26 @@ def test_same_seed_same_bytes(tmp_path):
     assert all(a[k] == b[k] for k in a)
 
 
+def test_tables_hold_no_last_bit_noise(small):
+    """Every float of the written tables is rounded to TABLE_DECIMALS, so numpy's CPU-dependent last bit
+    of sin / cos never reaches the bytes (the same set, and fingerprint, on any machine)."""
+    from rctad.synth.writer import TABLE_DECIMALS
+
+    def floats(o):
+        if isinstance(o, float):
+            yield o
+        elif isinstance(o, dict):
+            for v in o.values():
+                yield from floats(v)
+        elif isinstance(o, list):
+            for v in o:
+                yield from floats(v)
+    for table in ("ego_pose", "sample_annotation", "calibrated_sensor"):
+        values = list(floats(json.loads((small / SMALL["version"] / f"{table}.json").read_text())))
+        assert values and all(v == round(v, TABLE_DECIMALS) for v in values), table
+        assert any(v != round(v, TABLE_DECIMALS - 3) for v in values), table   # not rounded coarser
+
+
 def test_projected_boxes_land_on_their_pixels(small, nusc):
     """Devkit boxes (tables) projected with the devkit's calibration land on the renderer's mask."""
     from rctad.geometry import make_transform, quat_to_yaw

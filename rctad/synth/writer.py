@@ -167,8 +167,24 @@ def _render_scene(i: int) -> dict:
     return {"counts": counts, "visibility": vis}
 
 
+TABLE_DECIMALS = 9   # nm / 1e-9 of a quaternion: far below any metric, far above a last-bit difference
+
+
 def _write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=None, separators=(",", ":")))
+    """Tables with every float rounded to TABLE_DECIMALS: numpy's sin / cos / arctan2 round the last bit
+    differently on CPUs with and without AVX512 (SIMD dispatch), and the written set must be the same
+    bytes on any machine (the shipped model's card records its fingerprint)."""
+    atomic_write_text(path, json.dumps(_rounded(obj), indent=None, separators=(",", ":")))
+
+
+def _rounded(obj):
+    if isinstance(obj, float):
+        return round(obj, TABLE_DECIMALS) + 0.0   # + 0.0: no "-0.0" for a value that rounds to zero
+    if isinstance(obj, dict):
+        return {k: _rounded(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_rounded(v) for v in obj]
+    return obj
 
 
 def summarize(scenes, tables: dict, splits: dict, seconds: float, params: dict) -> dict:
