@@ -84,7 +84,7 @@ def main() -> None:
     if args.score_only:
         started = json.loads((out / "metrics.jsonl").read_text().splitlines()[0])["time"]
     else:
-        train(cfg, out, show_progress=False)
+        train(cfg, out, overwrite=True, show_progress=False)
     train_wall = time.time() - started
     dataroot = ensure_dataroot(cfg.data)
     torch.set_grad_enabled(True)

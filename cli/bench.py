@@ -20,6 +20,7 @@ def bench(
     dataroot: Optional[str] = options.DATAROOT,
     overrides: Optional[list[str]] = options.SET,
     out: str = typer.Option("runs/bench", "--out"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the run already in --out, as a whole."),
     device: str = typer.Option("auto", "--device"),
     precision: str = typer.Option("fp32", "--precision", help="fp32, or amp: autocast in the device's native dtype (bf16 / fp16)."),
 ) -> None:
@@ -29,7 +30,7 @@ def bench(
 
     sets = {**parse_sets(overrides), **({"data.dataroot": dataroot} if dataroot else {})}
     m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=sets,
-                  precision=precision)["runtime"]
+                  precision=precision, overwrite=overwrite)["runtime"]
     gflops = "-" if m.get("GFLOPs") is None else f"{m['GFLOPs']:.1f}"
     typer.echo(f"{m['device']} [{m['precision']}]: {m['params_M']:.2f} M params, {gflops} GFLOPs, {m['latency_ms']:.1f} ms, "
                f"{m['fps']:.2f} FPS, peak memory {m['peak_memory_GB']:.2f} GB ({m['memory_kind']})")

@@ -21,6 +21,7 @@ def train(
     out: str = typer.Option("runs/train", "--out", help="Run directory (checkpoints, metrics.jsonl, summary.json)."),
     stage: Optional[int] = typer.Option(None, "--stage", help="0: both stages (default), 1: perception only, 2: end to end."),
     resume: bool = typer.Option(False, "--resume", help="Continue from <out>/last.pt exactly where it stopped."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the training run already in --out."),
     max_steps: Optional[int] = typer.Option(None, "--max-steps", help="Cap on optimiser steps per stage."),
     time_budget: Optional[float] = typer.Option(None, "--time-budget", help="Wall-clock budget in seconds for the whole run."),
     pretrained: Optional[str] = typer.Option(None, "--pretrained", help="Local torchvision-format ResNet weights (.pth)."),
@@ -32,7 +33,7 @@ def train(
 
     cfg = options.make_config(preset, config, overrides, dataroot, version,
                               **{"train.stage": stage, "model.pretrained": pretrained, "train.init_from": init_from})
-    result = run_training(cfg, out, resume=resume, max_steps=max_steps, time_budget_s=time_budget, device=device)
+    result = run_training(cfg, out, resume=resume, overwrite=overwrite, max_steps=max_steps, time_budget_s=time_budget, device=device)
     if result.final_checkpoint is not None:
         stages = ", ".join(f"stage {s.stage}: {s.step}/{s.total} steps" + (f" (stopped by {s.stopped_by})" if s.stopped_by else "") for s in result.stages)
         typer.echo(f"trained in {result.wall_s:.0f} s ({stages}); checkpoint: {result.final_checkpoint}")

@@ -68,7 +68,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     cfg = build_config("tiny", overrides=sets)
 
     log(f"[1/5] short training run: the tiny preset from scratch (budget {plan.time_budget_s:.0f} s) -> {out / 'train'}")
-    result = train(cfg, out / "train", time_budget_s=plan.time_budget_s, device=device)
+    result = train(cfg, out / "train", overwrite=True, time_budget_s=plan.time_budget_s, device=device)
     short = result.final_checkpoint
     steps = "+".join(str(s.step) for s in result.stages)
     runs = [out / "train"]
@@ -87,7 +87,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
                        overwrite=True)   # a demo rerun replaces its own parts, each as a whole
     grids = _grids(base, plan, label, out, log)
     _ablations(base, plan, out, log)
-    run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets)
+    run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets, overwrite=True)
     log("[5/5] writing the report")
     report = write_report([*grids, *runs, out / "ablate", out / "bench"], out / "report.md")
     log(f"done in {time.monotonic() - t0:.0f} s")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import os
 from pathlib import Path
+from typing import Callable
 
 import pandas as pd
 
@@ -16,6 +17,7 @@ from rctad.reports.robustness import robustness_tables
 from rctad.reports.runs import Run, RunSet, load_runs
 from rctad.reports.tables import EXTRA_TABLES, PAPER_TABLES, VARIANT_TABLES
 from rctad.utils.io import atomic_write_text
+from rctad.utils.rundir import run_directory
 
 
 def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) -> Path:
@@ -30,12 +32,19 @@ def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) ->
     fig_dir = out.parent / f"{out.stem}_figures"
     from rctad.reports.figures import make_figures  # matplotlib only when a report is written
 
-    figures, fig_notes = make_figures(runset, fig_dir)
-    parts = [_summary(runset, run_dirs)]
-    parts.append(_tables_section(runset, include_paper))
-    parts.append(_robustness_section(runset))
-    parts.append(_training_section(runset, fig_dir, out.parent))
-    parts.append(_figures_section(figures, fig_notes, out.parent))
+    # the figures are drawn into a staging folder that replaces fig_dir as a whole (rctad.utils.rundir);
+    # the markdown links to their final place and is written last
+    with run_directory(fig_dir, overwrite=True, what="report figures") as staging:
+        def link(png: Path) -> str:
+            png = Path(png)
+            final = fig_dir / png.relative_to(staging) if png.is_relative_to(staging) else png
+            return os.path.relpath(final, out.parent).replace(os.sep, "/")
+        figures, fig_notes = make_figures(runset, staging)
+        parts = [_summary(runset, run_dirs)]
+        parts.append(_tables_section(runset, include_paper))
+        parts.append(_robustness_section(runset))
+        parts.append(_training_section(runset, staging, link))
+        parts.append(_figures_section(figures, fig_notes, link))
     atomic_write_text(out, "\n\n".join(p for p in parts if p) + "\n")
     return out
 
@@ -142,7 +151,7 @@ def _robustness_section(runset: RunSet) -> str:
     return "\n".join(lines)
 
 
-def _training_section(runset: RunSet, fig_dir: Path, base: Path) -> str:
+def _training_section(runset: RunSet, fig_dir: Path, link: Callable[[Path], str]) -> str:
     """Training runs given to the report: steps per stage, how each stage ended, and the loss curve."""
     if not runset.trainings:
         return ""
@@ -152,16 +161,14 @@ def _training_section(runset: RunSet, fig_dir: Path, base: Path) -> str:
     for run in runset.trainings:
         png = loss_curve(run, fig_dir / f"loss_{slug(run.label)}.png")
         if png is not None:
-            rel = os.path.relpath(png, base).replace(os.sep, "/")
-            lines += [f"![Training loss of {run.label}]({rel})", ""]
+            lines += [f"![Training loss of {run.label}]({link(png)})", ""]
     return "\n".join(lines)
 
 
-def _figures_section(figures: list[tuple[str, Path, str]], notes: list[str], base: Path) -> str:
+def _figures_section(figures: list[tuple[str, Path, str]], notes: list[str], link: Callable[[Path], str]) -> str:
     lines = ["## Figures", ""]
     for title, path, caption in figures:
-        rel = os.path.relpath(path, base).replace(os.sep, "/")
-        lines += [f"### {title}", "", f"![{title}]({rel})", "", caption, ""]
+        lines += [f"### {title}", "", f"![{title}]({link(path)})", "", caption, ""]
     if notes:
         lines += ["Figures not drawn or drawn in part:", ""] + [f"- {n}" for n in notes]
     return "\n".join(lines)

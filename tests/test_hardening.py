@@ -140,13 +140,23 @@ def test_eval_into_an_existing_or_locked_run_is_refused_before_any_work(small_ch
 
 
 def test_a_rejected_train_changes_no_file(tmp_path):
+    """An old run is refused, kept by a rejected --overwrite, and a live writer's lock is honoured."""
+    import os
     from rctad.train.loop import train
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.toml").write_text("the earlier run's config")
-    with pytest.raises(UserError, match="stage 1 has no steps"):
-        train(build_config("tiny"), run, max_steps=0, show_progress=False)
+    with pytest.raises(UserError, match="already holds a training run \\(config.toml\\); pass --resume"):
+        train(build_config("tiny"), run, show_progress=False)
+    with pytest.raises(UserError, match="pass one of them"):
+        train(build_config("tiny"), run, resume=True, overwrite=True, show_progress=False)
+    with pytest.raises(UserError, match="stage 1 has no steps"):   # --overwrite clears only after every check
+        train(build_config("tiny"), run, overwrite=True, max_steps=0, show_progress=False)
     assert [p.name for p in run.iterdir()] == ["config.toml"] and (run / "config.toml").read_text() == "the earlier run's config"
+    (tmp_path / ".run.lock").write_text(str(os.getppid()))   # a live writer
+    with pytest.raises(UserError, match=f"another rctad process \\(pid {os.getppid()}\\)"):
+        train(build_config("tiny"), run, overwrite=True, show_progress=False)
+    (tmp_path / ".run.lock").unlink()
     with pytest.raises(UserError, match="has no steps"):
         train(build_config("tiny"), tmp_path / "new", max_steps=0, show_progress=False)
     assert not (tmp_path / "new").exists()
@@ -158,6 +168,11 @@ def test_bench_refuses_bad_iterations_before_writing_data(small_checkpoint, tmp_
     with pytest.raises(UserError, match="--iters must be >= 1"):
         run_bench(small_checkpoint, tmp_path / "b", iters=0)
     assert list(tmp_path.iterdir()) == []
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "metrics.json").write_text("{}")
+    with pytest.raises(UserError, match="already holds a run; pass --overwrite"):
+        run_bench(small_checkpoint, tmp_path / "b", iters=1)
+    assert [p.name for p in (tmp_path / "b").iterdir()] == ["metrics.json"]
 
 
 def test_leftovers_of_a_killed_synth_are_removed_and_live_ones_kept(tmp_path):

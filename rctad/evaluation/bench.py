@@ -24,7 +24,9 @@ PRECISIONS = ("fp32", "amp")
 
 def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmup: int = 3,
               device: str = "auto", overrides: dict | None = None, flops: bool = True,
-              precision: str = "fp32") -> dict:
+              precision: str = "fp32", overwrite: bool = False) -> dict:
+    """Time (and count the FLOPs of) one frame of inference; the run (config.toml, metrics.json) is
+    written as one unit into `out` (rctad.utils.rundir), an existing run refused unless `overwrite`."""
     from rctad.evaluation.runner import load_model_for_eval
     from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
@@ -33,12 +35,14 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     from rctad.runtime.precision import autocast_dtype, precision_name
 
     from rctad.utils.io import check_writable_dir
+    from rctad.utils.rundir import check_run_target, run_directory
 
     if precision not in PRECISIONS:
         raise UserError(f"--precision '{precision}' is not one of {', '.join(PRECISIONS)}")
     if iters < 1 or warmup < 0:   # checked before the dataset is written or the model loads
         raise UserError(f"--iters must be >= 1 and --warmup >= 0 (got {iters} and {warmup})")
     check_writable_dir(Path(out), "--out")
+    check_run_target(out, overwrite)
     info = init_distributed(device)
     dtype = autocast_dtype(info.device) if precision == "amp" else None
     model, cfg = load_model_for_eval(Path(checkpoint), dict(overrides or {}), info.device)
@@ -67,8 +71,8 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
                        "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
                        "device": result.device, "batch_size": 1},
                "runtime": result.to_dict()}
-    out = Path(out)
-    atomic_write_text(out / "config.toml", to_toml(cfg))
-    atomic_write_json(out / "metrics.json", metrics)
+    with run_directory(out, overwrite) as staging:
+        atomic_write_text(staging / "config.toml", to_toml(cfg))
+        atomic_write_json(staging / "metrics.json", metrics)
     return metrics
 

@@ -36,6 +36,7 @@ from rctad.train.progress import TrainProgress
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
 from rctad.utils.io import atomic_write_text
+from rctad.utils.rundir import check_train_target, clear_run, exclusive_writer
 
 
 class NonFiniteLoss(UserError):
@@ -60,23 +61,28 @@ class TrainResult:
     cue_reference: dict | None = None   # RCA cue calibration (reference and floor) after the last stage
 
 
-def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, max_steps: int | None = None,
-          time_budget_s: float | None = None, device: str = "auto", show_progress: bool = True,
-          fail_at_step: int | None = None) -> TrainResult:
+def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
+          max_steps: int | None = None, time_budget_s: float | None = None, device: str = "auto",
+          show_progress: bool = True, fail_at_step: int | None = None) -> TrainResult:
     """Run both stages (or `cfg.train.stage`) and return where the weights are.
 
     `max_steps` caps the optimiser steps of each stage; `time_budget_s` caps the wall time of the
     whole call (split over the stages in proportion to their planned steps). `fail_at_step` injects a
-    NaN loss at that global step (for the test of the non-finite guard).
+    NaN loss at that global step (for the test of the non-finite guard). An existing run in `run_dir`
+    is continued (`resume`), replaced (`overwrite`) or refused; one writer at a time (rctad.utils.rundir).
     """
     run_dir = Path(run_dir)
+    check_train_target(run_dir, resume, overwrite)
     start = _resume_point(run_dir, cfg, resume)  # refuse a wrong checkpoint before any data work
     with session(device) as info:   # nested in an ablation's session: that one destroys the group
-        return _train(cfg, run_dir, start, info, max_steps, time_budget_s, show_progress, fail_at_step)
+        with exclusive_writer(run_dir) if info.is_main else contextlib.nullcontext():
+            return _train(cfg, run_dir, start, info, max_steps, time_budget_s, show_progress, fail_at_step,
+                          overwrite)
 
 
 def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_steps: int | None,
-           time_budget_s: float | None, show_progress: bool, fail_at_step: int | None) -> TrainResult:
+           time_budget_s: float | None, show_progress: bool, fail_at_step: int | None,
+           overwrite: bool = False) -> TrainResult:
     from rctad.pipeline import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
     from rctad.model import build_model
 
@@ -91,6 +97,8 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
     # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
     result = TrainResult(run_dir=run_dir)
     if info.is_main:
+        if overwrite:
+            clear_run(run_dir)   # every check has passed: the old run goes as a whole
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(run_dir / "config.toml", to_toml(cfg))
     budget = time_budget_s if time_budget_s is not None else (cfg.train.time_budget_s or None)

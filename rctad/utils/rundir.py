@@ -12,6 +12,10 @@
 - One writer: `.NAME.lock` (created exclusively, holding the writer's PID) refuses a second writer at
   once, naming the holder. A lock, partial or old folder whose PID no longer runs is a killed writer's
   leftover and is removed by the next writer; an old run whose replacement never arrived is put back.
+- Training runs are the exception to staging: they are written in place, so that a killed run can
+  `--resume` from its `last.pt`. They still take the lock (`exclusive_writer`), and
+  `check_train_target` refuses to start a new run over an old one unless `--overwrite`, which clears
+  the old run before the new one writes anything (so a run never mixes two).
 """
 from __future__ import annotations
 
@@ -83,7 +87,11 @@ def remove_leftovers(out: Path) -> list[Path]:
 
 
 @contextlib.contextmanager
-def _locked(out: Path, what: str) -> Iterator[None]:
+def exclusive_writer(out: Path, what: str = "--out") -> Iterator[None]:
+    """Hold `.NAME.lock` beside `out` while the block runs; a live holder is refused at once."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    remove_leftovers(out)
     lock = _lock_path(out)
     try:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -110,7 +118,7 @@ def run_directory(out: str | Path, overwrite: bool = False, *, what: str = "--ou
     out.parent.mkdir(parents=True, exist_ok=True)
     remove_leftovers(out)
     check_run_target(out, overwrite, what)
-    with _locked(out, what):
+    with exclusive_writer(out, what):
         staging = out.parent / f".{out.name}.partial-{os.getpid()}"
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir()
@@ -132,3 +140,28 @@ def _move_into_place(staging: Path, out: Path) -> None:
     os.replace(out, old)
     os.replace(staging, out)
     shutil.rmtree(old, ignore_errors=True)
+
+
+TRAINING_FILES = ("config.toml", "last.pt", "final.pt", "stage1.pt", "metrics.jsonl", "summary.json")
+
+
+def check_train_target(out: str | Path, resume: bool, overwrite: bool) -> None:
+    """Refuse, before any work, to start a training run over another (a folder holding any of
+    TRAINING_FILES) unless `overwrite`; `--resume` continues the run that is there."""
+    out = Path(out)
+    if resume and overwrite:
+        raise UserError("--resume continues the run in --out and --overwrite replaces it; pass one of them")
+    check_run_target(out, overwrite=True)   # a file, or a live writer
+    if resume or overwrite or not out.is_dir():
+        return
+    found = [name for name in TRAINING_FILES if (out / name).exists()]
+    if found:
+        raise UserError(f"--out '{out}' already holds a training run ({', '.join(found)}); pass --resume to "
+                        f"continue it, --overwrite to replace it, or another --out")
+
+
+def clear_run(out: str | Path) -> None:
+    """Empty `out` (an --overwrite of a training run, once every check has passed)."""
+    out = Path(out)
+    if out.is_dir():
+        shutil.rmtree(out)
