@@ -67,10 +67,13 @@ def length_scale(image: np.ndarray) -> float:
 
 
 def check_image(image: np.ndarray, what: str = "image") -> None:
-    """Raise ValueError unless `image` is a uint8 (H, W, 3) array."""
-    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+    """Raise UserError unless `image` is a non-empty uint8 (H, W, 3) array."""
+    from rctad.errors import UserError
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3 \
+            or image.shape[0] == 0 or image.shape[1] == 0:
         desc = f"{image.dtype} {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
-        raise ValueError(f"{what} must be a uint8 (H, W, 3) BGR array, got {desc}")
+        raise UserError(f"{what} must be a non-empty uint8 (H, W, 3) BGR array, got {desc}; convert it first "
+                        f"(e.g. cv2.imread gives one)")
 
 
 @lru_cache(maxsize=1)

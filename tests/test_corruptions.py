@@ -195,5 +195,5 @@ def test_unknown_names_and_bad_severities_are_rejected_with_the_valid_list(image
             corrupt(image, "fog", bad)
     with pytest.raises(UserError, match="seed"):
         corrupt(image, "fog", 3, seed=-1)
-    with pytest.raises(ValueError, match="uint8"):
+    with pytest.raises(UserError, match="uint8"):
         corrupt(image.astype(np.float32), "fog", 3)
