@@ -25,8 +25,15 @@ def test_a_crafted_pickle_is_refused_and_never_runs(tmp_path):
     from rctad.runtime.checkpoint import load_checkpoint
     path, marker = tmp_path / "evil.pt", tmp_path / "pwned"
     torch.save({"model": {}, "config": {}, "x": _Evil(marker)}, path)
-    with pytest.raises(UserError, match="refused without running it"):
+    with pytest.raises(UserError, match="refused unread and nothing in it ran") as err:
         load_checkpoint(path)
+    assert "weights_only=False" not in str(err.value) and "\n" not in str(err.value)
+    from rctad.model.backbone import ResNet, load_torchvision_weights as load_pretrained
+    with pytest.raises(UserError, match="pretrained backbone file .* refused unread") as err:   # --pretrained too
+        load_pretrained(ResNet(18), path)
+    assert "weights_only=False" not in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(UserError, match="is a folder"):
+        load_pretrained(ResNet(18), tmp_path)
     assert not marker.exists()
 
 

@@ -157,12 +157,12 @@ def load_torchvision_weights(model: ResNet, path: str | Path) -> None:
     absent (older torchvision files). Any other missing or unexpected key raises a UserError naming them.
     """
     path = Path(path)
+    if path.is_dir():
+        raise UserError(f"pretrained backbone file '{path}' is a folder; pass the .pth file in it")
     if not path.is_file():
         raise UserError(f"pretrained backbone file '{path}' does not exist; fix model.pretrained or leave it empty")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - any unreadable file is a user error
-        raise UserError(f"pretrained backbone file '{path}' could not be read as a state_dict: {err}") from None
+    from rctad.runtime.checkpoint import load_weights_only
+    state = load_weights_only(path, "pretrained backbone file")
     if isinstance(state, dict) and "state_dict" in state and isinstance(state["state_dict"], dict):
         state = state["state_dict"]
     if not isinstance(state, dict):

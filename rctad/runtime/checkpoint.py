@@ -57,6 +57,20 @@ def set_cuda_rng_states(states: list) -> int:
     return min(len(states), count)
 
 
+def load_weights_only(path: Path, what: str) -> Any:
+    """torch.load(weights_only=True), its refusals as one line: a pickle that asks for any Python object
+    beyond tensors and plain values is refused without running (torch's weights-only unpickler)."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # a truncated, foreign or crafted file: say which in one line
+        if "Unsupported global" in str(err):   # a pickle asking for a class or function by name
+            raise UserError(f"{what} '{path}' holds Python objects other than tensors and plain values; it was "
+                            f"refused unread and nothing in it ran (rctad loads weights only: re-save it as a "
+                            f"plain state_dict of tensors)") from None
+        raise UserError(f"{what} '{path}' cannot be read ({type(err).__name__}); it is truncated or not a "
+                        f"torch file (nothing in it ran)") from None
+
+
 def load_checkpoint(path: str | Path, *, preset: str | None = None) -> dict[str, Any]:
     """Load safely; refuse a file that is missing, not ours, of another format version or preset."""
     path = Path(path)
@@ -64,13 +78,7 @@ def load_checkpoint(path: str | Path, *, preset: str | None = None) -> dict[str,
         raise UserError(f"checkpoint '{path}' is a folder; pass a file in it such as {path / 'final.pt'}")
     if not path.is_file():
         raise UserError(f"checkpoint '{path}' does not exist; pass a file written by `rctad train`")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # a truncated or foreign file: say so in one line
-        if "Unsupported global" in str(err):   # weights-only unpickling refused a global: nothing in it ran
-            raise UserError(f"checkpoint '{path}' holds Python objects other than tensors and plain values; it "
-                            f"was not written by rctad and is refused without running it") from None
-        raise UserError(f"checkpoint '{path}' cannot be read ({type(err).__name__}); it is truncated or not a torch file") from None
+    ckpt = load_weights_only(path, "checkpoint")
     if not isinstance(ckpt, dict) or not isinstance(ckpt.get("model"), dict) or not isinstance(ckpt.get("config"), dict):
         raise UserError(f"checkpoint '{path}' is not an rctad checkpoint (no model / config mappings)")
     version = ckpt.get("format_version")
