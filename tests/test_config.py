@@ -34,7 +34,7 @@ def test_bad_overrides_name_the_problem(bad, needle):
 
 
 def test_unknown_preset():
-    with pytest.raises(ConfigError, match="valid: tiny, tiny-synth, t, l"):
+    with pytest.raises(ConfigError, match="valid: tiny, tiny-synth, tiny-synth-planner, t, l"):
         build_config("base")
 
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from corruptions import TYPES, Schedule, corrupt
-from corruptions.request import parse_severities
+from rctad.corruptions import TYPES, Schedule, corrupt
+from rctad.corruptions.request import parse_severities
 from rctad.config import build_config, parse_sets
 from rctad.errors import UserError
 

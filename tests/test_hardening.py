@@ -197,7 +197,7 @@ def test_leftovers_of_a_killed_synth_are_removed_and_live_ones_kept(tmp_path):
 # ---- rctad report: what is not a run is refused -------------------------------------------------
 def test_report_refuses_what_is_not_a_run(tmp_path):
     """A missing path, a file, an empty folder, a corrupt or foreign metrics.json: one line each."""
-    from reports.markdown import write_report
+    from rctad.reports.markdown import write_report
 
     out = tmp_path / "r.md"
     (tmp_path / "empty").mkdir()

@@ -56,14 +56,13 @@ def runs(tmp_path_factory) -> dict[str, Path]:
                                      skip=("low_light-s5",)),
         "ablate": rf.write_ablation(base / "ablate", variants, dataroot=root),
         "bench": rf.write_bench(base / "bench"),
-        "missing": base / "not_a_run",
     }
 
 
 @pytest.fixture(scope="module")
 def report(runs, tmp_path_factory) -> tuple[Path, str]:
     out = tmp_path_factory.mktemp("out") / "report.md"
-    order = ("main", "partial", "grid_rca", "grid_no_rca", "ablate", "bench", "missing")
+    order = ("main", "partial", "grid_rca", "grid_no_rca", "ablate", "bench")
     path = write_report([runs[k] for k in order], out)
     return path, path.read_text()
 
@@ -185,16 +184,16 @@ def test_no_paper_flag_leaves_the_paper_out(runs, tmp_path):
     assert PAPER not in md and "### Table III: 3D detection" in md
 
 
-def test_missing_run_and_metric_give_dash_and_note(report):
+def test_missing_metric_gives_dash_and_note(report):
+    """A metric a run lacks is '-' with a note (a path that is no run at all is refused:
+    tests/test_hardening.py::test_report_refuses_what_is_not_a_run)."""
     _, md = report
     det = measured(section(md, "Table III: 3D detection"))
-    assert row_of(det, "not_a_run")[2:] == ["-"] * 12
     assert row_of(det, "partial")[6] == "-"                          # Bus AP dropped
     assert "run 'partial' has no detection.per_class_AP.bus in metrics.json" in section(md, "Table III: 3D detection")
     assert row_of(measured(section(md, "Table I: open-loop planning")), "partial", "VAD/ST-P3 (averaged)")[5] == "-"
     tracking = section(md, "Table V: multi-object tracking")
     assert "left out (no tracking metrics): partial" in tracking and "bench" not in tracking  # bench: by design
-    assert "run 'not_a_run' is missing" in section(md, "Table I: open-loop planning")
     sev = measured(section(md, "Robustness: corruption x severity"))
     low5 = next(r for r in sev if r[:2] == ["low_light", "5"])
     assert low5[2] != "-" and low5[3] == "-"
@@ -267,9 +266,8 @@ def test_figures_without_dataroot_or_predictions_are_skipped_with_a_note(tmp_pat
     assert "no BEV figure" in md and "### Table I: open-loop planning" in md
 
 
-def test_only_missing_runs_still_write_a_report(tmp_path):
-    md = write_report([tmp_path / "nothing_here"], tmp_path / "rep.md").read_text()
-    assert "run 'nothing_here' is missing" in md
+def test_a_report_without_a_grid_says_so(runs, tmp_path):
+    md = write_report([runs["main"]], tmp_path / "rep.md").read_text()
     assert "No corruption grid given" in md
 
 
