@@ -16,26 +16,23 @@ def score_protocols(pred_dir: Path, records: Sequence[SampleRecord], dataroot, v
     from rctad.evaluation.predictions import read_json, read_jsonl, read_motion, read_segmentation
     split_tokens = [r.token for r in records]
     report = inputs.InputReport()
+
+    def rows_of(name: str) -> list[dict] | None:
+        """A jsonl file's rows with their tokens checked; None when absent or empty."""
+        rows = read_jsonl(pred_dir / name) if (pred_dir / name).is_file() else []
+        if not rows:
+            return None
+        inputs.check_tokens(pred_dir / name, [r.get("sample_token") for r in rows], split_tokens, allow_missing, report)
+        return rows
+
     plans = motion_preds = None
-    if (pred_dir / "planning.jsonl").is_file():
-        rows = read_jsonl(pred_dir / "planning.jsonl")
-        if rows:
-            inputs.check_tokens(pred_dir / "planning.jsonl", [r.get("sample_token") for r in rows], split_tokens,
-                                allow_missing, report)
-            plans = inputs.plan_entries(pred_dir / "planning.jsonl", rows)
-    if (pred_dir / "motion.jsonl").is_file():
-        rows = read_jsonl(pred_dir / "motion.jsonl")
-        if rows:
-            inputs.check_tokens(pred_dir / "motion.jsonl", [r.get("sample_token") for r in rows], split_tokens,
-                                allow_missing, report)
-            inputs.check_motion_rows(pred_dir / "motion.jsonl", rows)
-            motion_preds = read_motion(pred_dir / "motion.jsonl")
-    if (pred_dir / "mapping.jsonl").is_file():
-        rows = read_jsonl(pred_dir / "mapping.jsonl")
-        if rows:
-            inputs.check_tokens(pred_dir / "mapping.jsonl", [r.get("sample_token") for r in rows], split_tokens,
-                                allow_missing, report)
-            inputs.check_mapping_rows(pred_dir / "mapping.jsonl", rows)
+    if (rows := rows_of("planning.jsonl")) is not None:
+        plans = inputs.plan_entries(pred_dir / "planning.jsonl", rows)
+    if (rows := rows_of("motion.jsonl")) is not None:
+        inputs.check_motion_rows(pred_dir / "motion.jsonl", rows)
+        motion_preds = read_motion(pred_dir / "motion.jsonl")
+    if (rows := rows_of("mapping.jsonl")) is not None:
+        inputs.check_mapping_rows(pred_dir / "mapping.jsonl", rows)
     if (pred_dir / "segmentation.npz").is_file():
         tokens = read_segmentation(pred_dir / "segmentation.npz")[0]
         inputs.check_tokens(pred_dir / "segmentation.npz", tokens, split_tokens, allow_missing, report)
