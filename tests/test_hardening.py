@@ -238,3 +238,16 @@ def test_a_full_disk_or_missing_folder_is_one_line_and_the_old_file_stays(tmp_pa
         with io.atomic_path(tmp_path / "p.png"):
             raise KeyError("writer bug")
     assert not list(tmp_path.glob(".p.png.*"))
+
+
+def test_eval_refuses_a_disk_too_small_for_the_predictions_before_inference(small_checkpoint, tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+    from rctad.evaluation import runner
+    from rctad.evaluation.runner import EvalRequest, evaluate
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 4096, 4096))
+    monkeypatch.setattr(runner, "_run_model", lambda *a: pytest.fail("inference ran"))
+    with pytest.raises(UserError, match=r"has 0 MiB free, and this run needs about \d+ MiB; free space"):
+        evaluate(EvalRequest(checkpoint=small_checkpoint, out=tmp_path / "e", device="cpu"))
+    assert not (tmp_path / "e").exists()

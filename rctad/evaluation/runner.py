@@ -96,6 +96,9 @@ def evaluate(req: EvalRequest) -> dict:
         return share_from_main(metrics, info)
 
 
+PREDICTION_BYTES_PER_SAMPLE = 200_000   # measured 153 kB per sample (300 queries, the embedded set), rounded up
+
+
 def check_request(req: EvalRequest) -> None:
     """What can be wrong with the request itself, refused before the model loads or a frame runs:
     the planning protocol, the seed, and the output folder (not a file, writable, not another live
@@ -115,6 +118,7 @@ def _evaluate(req: EvalRequest, info) -> dict:
     from rctad.evaluation.planning import resolve_protocol
     from rctad.evaluation.predictions import score_predictions, write_predictions
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
+    from rctad.utils.io import check_free_space
     from rctad.utils.rundir import run_directory
     from rctad.zoo import data_warning
 
@@ -128,6 +132,8 @@ def _evaluate(req: EvalRequest, info) -> dict:
     split = req.split or cfg.data.val_split
     records = split_records(cfg, dataroot, split)
     records, hook = _images_from(req, records)
+    if info.is_main:   # before inference: a disk that cannot hold this split's predictions is refused
+        check_free_space(Path(req.out), len(records) * PREDICTION_BYTES_PER_SAMPLE, "--out")
     stream = build_eval_stream(cfg, dataroot, records, batch_size=req.batch_size, corruption=req.corruption,
                                seed=req.seed, rank=info.rank, world=info.world, hook=hook)
     t0 = time.monotonic()

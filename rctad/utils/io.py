@@ -95,3 +95,18 @@ def check_writable_dir(path: str | Path, what: str) -> None:
         raise UserError(f"{what} '{path}' lies under '{probe}', which is a file; pass another folder")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise UserError(f"{what} '{path}' cannot be written ('{probe}' is read-only for this user); pass another folder")
+
+
+def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
+    """Refuse, before the work, an output whose file system has less than `need_bytes` free."""
+    import shutil
+
+    from rctad.errors import UserError
+
+    probe = Path(path)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if free < need_bytes:
+        raise UserError(f"{what} '{path}' has {free / 2**20:.0f} MiB free, and this run needs about "
+                        f"{need_bytes / 2**20:.0f} MiB; free space or pass another {what}")
