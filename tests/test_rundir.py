@@ -97,3 +97,12 @@ def test_a_disabled_directory_is_the_target_itself(tmp_path):
     with run_directory(tmp_path / "run", enabled=False) as staged:
         assert staged == tmp_path / "run"
     assert not (tmp_path / "run").exists()
+
+
+def test_an_output_under_a_file_is_one_line(tmp_path):
+    from rctad.errors import UserError
+    from rctad.utils.rundir import exclusive_writer
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(UserError, match="cannot be written"):
+        with exclusive_writer(tmp_path / "afile" / "run"):
+            pass

@@ -90,14 +90,21 @@ def remove_leftovers(out: Path) -> list[Path]:
 def exclusive_writer(out: Path, what: str = "--out") -> Iterator[None]:
     """Hold `.NAME.lock` beside `out` while the block runs; a live holder is refused at once."""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    remove_leftovers(out)
     lock = _lock_path(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        remove_leftovers(out)
+    except OSError as err:   # a read-only or full file system, a parent that is a file
+        raise UserError(f"{what} '{out}' cannot be written ({err.strerror or err}); pass a folder this user "
+                        f"can write") from None
     try:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
     except FileExistsError:
         raise UserError(f"{what} '{out}' is being written by another rctad process (pid {_holder(lock)}); "
                         f"wait for it to finish or pass another {what}") from None
+    except OSError as err:   # a read-only or full file system, a parent that is a file
+        raise UserError(f"{what} '{out}' cannot be written ({err.strerror or err}); pass a folder this user "
+                        f"can write") from None
     try:
         os.write(fd, str(os.getpid()).encode())
         os.close(fd)
