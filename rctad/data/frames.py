@@ -15,6 +15,7 @@ from torch.utils.data import Dataset
 
 from rctad.config import CAMERAS, MAP_CLASSES
 from rctad.data.corrupt import CorruptFn, apply_hook
+from rctad.data.image_cache import IMAGES
 from rctad.data.images import ImageTransform, normalise, read_jpeg
 from rctad.data.records import Boxes, SampleRecord
 from rctad.errors import UserError
@@ -77,12 +78,15 @@ class FrameDataset(Dataset):
         """Six (H, W, 3) uint8 BGR images at the network size, CAMERAS order."""
         tf = self.transform(rec)
 
-        def load(path):
+        def decode(path):
             img = read_jpeg(self.root / path, tf.reduction)
             if img.shape[:2] != tf.decoded_hw:
                 raise UserError(f"camera image '{self.root / path}' is {img.shape[1]}x{img.shape[0]} but its "
                                 f"sample_data says {rec.image_hw[1]}x{rec.image_hw[0]}; fix the tables or the image")
             return tf.apply(img)
+
+        def load(path):   # decoded once per process while it stays cached (rctad.data.image_cache)
+            return IMAGES.get(self.root / path, (tf.src_hw, self.image_hw), lambda: decode(path))
         if self.decode_threads > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.decode_threads)
