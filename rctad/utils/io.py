@@ -88,9 +88,7 @@ def check_writable_dir(path: str | Path, what: str) -> None:
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UserError(f"{what} '{path}' is a file; pass a folder path (it is created if absent)")
-    probe = path
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
+    probe = nearest_existing(path)
     if probe.exists() and not probe.is_dir():
         raise UserError(f"{what} '{path}' lies under '{probe}', which is a file; pass another folder")
     if not os.access(probe, os.W_OK | os.X_OK):
@@ -103,10 +101,14 @@ def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
 
     from rctad.errors import UserError
 
-    probe = Path(path)
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    free = shutil.disk_usage(probe).free
+    free = shutil.disk_usage(nearest_existing(Path(path))).free
     if free < need_bytes:
         raise UserError(f"{what} '{path}' has {free / 2**20:.0f} MiB free, and this run needs about "
                         f"{need_bytes / 2**20:.0f} MiB; free space or pass another {what}")
+
+
+def nearest_existing(path: Path) -> Path:
+    """`path` itself or its nearest ancestor that exists (what an output folder will be created in)."""
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
