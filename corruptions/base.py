@@ -28,7 +28,7 @@ import numpy as np
 REFERENCE_SIZE = (704, 256)  # (W, H) of the image the tables are written for
 REFERENCE_DIAGONAL = math.hypot(*REFERENCE_SIZE)  # 749.1 px
 SEVERITIES = (1, 2, 3, 4, 5)
-FAMILY_ORDER = ("blur", "occlusion", "exposure", "noise", "sensor", "weather")
+FAMILY_ORDER = ("blur", "occlusion", "exposure", "noise", "sensor", "weather", "alignment")
 
 # fn(image (H, W, 3) uint8, parameter of the severity, rng, previous frame or None) -> new image
 CorruptionFn = Callable[[np.ndarray, Any, np.random.Generator, Optional[np.ndarray]], np.ndarray]

@@ -36,12 +36,28 @@ class ScheduleTarget:
         return any(self.schedule.decide(scene, frame, c, num_frames) is not None
                    for c in range(len(self.schedule.camera_names)))
 
+    @property
+    def perturbs_calibration(self) -> bool:
+        """True where the schedule can pick `extrinsic` (the export then writes tables)."""
+        from .alignment import resolve_record_types
+        return "extrinsic" in resolve_record_types(self.schedule)
+
+    def record_faults(self, scene: str, frame: int, num_frames: int) -> list:
+        """Per camera the alignment fault (lag / extrinsic) or None (`alignment.record_faults`)."""
+        from .alignment import has_record_faults, record_faults
+        if not has_record_faults(self.schedule):
+            return [None] * len(self.schedule.camera_names)
+        return record_faults(self.schedule, scene, frame, num_frames)
+
     def deliver(self, images: list, scene: str, frame: int, num_frames: int, previous: Optional[list]):
         out, flags = apply_schedule(images, self.schedule, scene, frame, num_frames, previous)
         applied = []
         for cam, flag in enumerate(flags):
             level = self.schedule.decide(scene, frame, cam, num_frames)
             applied.append((self.schedule.type_for(scene, frame, cam), str(level)) if flag else None)
+        for cam, fault in enumerate(self.record_faults(scene, frame, num_frames)):
+            if fault is not None:   # the image is untouched here; the export links / tables carry the fault
+                flags[cam], applied[cam] = True, (fault.type, str(fault.severity))
         return out, flags, applied
 
 

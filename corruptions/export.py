@@ -3,9 +3,11 @@
 Layout (RoboBEV `corruptions/tools/generate_dataset.py`): `<out>/<Type>/<level>/<CAM_X>/<file name>`,
 one file per camera key frame of the split. Only the corrupted images are rewritten (JPEG); every
 other one is a symbolic link to the dataroot's own file, and a camera that a schedule makes repeat
-an earlier frame (`stuck`) links to that frame's file. Beside the cameras: `manifest.csv` (one row
+an earlier frame (`stuck`, `lag`) links to that frame's file. Beside the cameras: `manifest.csv` (one row
 per image: scene, frame, sample_token, camera, file, corrupted, type, severity; type and severity
-are those applied, empty where clean) and `export.json` (what was asked for).
+are those applied, empty where clean) and `export.json` (what was asked for). A schedule that can
+pick `extrinsic` also writes the perturbed calibration as nuScenes tables and makes the folder a
+dataroot of its own (`export_tables`).
 
 Atomic and resumable: everything is written under `<out>/.partial-<Type>-<level>/`, files by
 temp-file-and-rename and links by link-and-rename, scene by scene in time order; a scene is done
@@ -115,8 +117,9 @@ def _export_scene(target, scene, dataroot: Path, partial: Path) -> list[list]:
         else:
             images, previous, out, flags, applied = None, None, [None] * 6, [False] * 6, [None] * 6
         new = _Stream()
+        lagged = _lag_sources(target, scene, kf.index, n, dataroot) if images is not None else {}
         for cam in range(6):
-            source = _source_of(out[cam], images, cam, src, previous, stream)
+            source = lagged.get(cam) or _source_of(out[cam], images, cam, src, previous, stream)
             if source is not None:
                 _link(source, dst[cam])
             else:
@@ -127,6 +130,13 @@ def _export_scene(target, scene, dataroot: Path, partial: Path) -> list[list]:
                          rel_file(kf.files[cam]), int(flags[cam]), kind, sev])
         stream = new
     return rows
+
+
+def _lag_sources(target, scene, frame: int, n: int, dataroot: Path) -> dict[int, Path]:
+    """camera -> the earlier key frame's file a lagging camera delivers (alignment.record_faults)."""
+    faults = target.record_faults(scene.name, frame, n) if hasattr(target, "record_faults") else []
+    return {cam: dataroot / scene.frames[f.source_frame].files[cam]
+            for cam, f in enumerate(faults) if f is not None and f.type == "lag"}
 
 
 def _source_of(result, images, cam, src, previous, stream) -> Optional[Path]:
@@ -156,6 +166,9 @@ def export_level(target, scenes: list, dataroot: Path, out: Path, spec: dict,
             atomic_write_text(marker, _csv(_export_scene(target, scene, Path(dataroot), partial), header=False))
         if progress is not None:
             progress(6 * len(scene.frames))
+    if getattr(target, "perturbs_calibration", False):   # extrinsic: the perturbed calibration goes into tables
+        from .export_tables import write_tables
+        write_tables(target, scenes, Path(dataroot), spec["version"], partial)
     _finish(partial, final, scenes)
     return final
 

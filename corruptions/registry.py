@@ -1,6 +1,7 @@
 """The registry of corruption types, name and family lookup, and `corrupt`, the one entry point.
 
-Families group types: blur, occlusion, exposure, noise, sensor, weather; `all` names every type.
+Families group types: blur, occlusion, exposure, noise, sensor, weather, alignment (lag and extrinsic:
+they act on frames and calibration, not pixels; `alignment`); `all` names every type.
 """
 from __future__ import annotations
 
@@ -10,10 +11,10 @@ import numpy as np
 
 from rctad.errors import UserError
 
-from . import blur, exposure, noise, occlusion, sensor, weather
+from . import alignment, blur, exposure, noise, occlusion, sensor, weather
 from .base import FAMILY_ORDER, SEVERITIES, CorruptionType, check_image
 
-_ALL_SPECS = blur.SPECS + occlusion.SPECS + exposure.SPECS + noise.SPECS + sensor.SPECS + weather.SPECS
+_ALL_SPECS = blur.SPECS + occlusion.SPECS + exposure.SPECS + noise.SPECS + sensor.SPECS + weather.SPECS + alignment.SPECS
 
 REGISTRY: dict[str, CorruptionType] = {
     spec.name: spec for fam in FAMILY_ORDER for spec in _ALL_SPECS if spec.family == fam

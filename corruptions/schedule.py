@@ -25,6 +25,7 @@ import numpy as np
 
 from rctad.errors import UserError
 
+from .alignment import RECORD_TYPES
 from .base import SEVERITIES, check_image
 from .registry import check_severity, corrupt, resolve
 
@@ -241,6 +242,9 @@ def apply_schedule(images: list, schedule: Schedule, scene_name: str, frame_inde
     `previous` is the list of this stream's images as delivered at the previous frame (None at a
     scene's first frame). Returns (images, corrupted): the delivered images (the input object where
     a camera stays clean) and, per camera, whether the delivered image differs from the input.
+    Cameras the schedule gives `lag` or `extrinsic` are left as they are and flagged False here:
+    those faults are applied to the records (`rctad.data.record_faults`) and the export, which
+    report their own flags (`alignment.record_faults`).
     """
     if len(images) != len(schedule.camera_names):
         raise ValueError(f"expected {len(schedule.camera_names)} camera images, got {len(images)}")
@@ -255,6 +259,10 @@ def apply_schedule(images: list, schedule: Schedule, scene_name: str, frame_inde
             corrupted.append(False)
             continue
         name = schedule.type_for(scene_name, frame_index, cam)
+        if name in RECORD_TYPES:   # lag / extrinsic act on the records and the export, not on pixels (alignment)
+            out.append(image)
+            corrupted.append(False)
+            continue
         result = corrupt(image, name, level, seed=schedule.pixel_seed(scene_name, frame_index, cam),
                          previous=None if previous is None else previous[cam])
         out.append(result)

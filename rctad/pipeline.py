@@ -66,8 +66,10 @@ def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int =
     makes the corrupted images; `seed` only names the stream order."""
     from rctad.data.corrupt import ScheduleCorruption
     from rctad.data.loader import SceneStreamLoader
-    if hook is None and corruption is not None:
-        hook = ScheduleCorruption(corruption, records)
+    from rctad.data.record_faults import apply_record_faults
+    if hook is None and corruption is not None:   # lag / extrinsic change the records first (alignment faults)
+        records, record_flags = apply_record_faults(corruption, records)
+        hook = ScheduleCorruption(corruption, records, record_flags)
     loader = SceneStreamLoader(records, dataroot, tuple(cfg.data.image_hw), batch_size, shuffle=False, seed=seed,
                                rank=rank, world=world, num_workers=cfg.data.num_workers, corrupt=hook)
     return EvalStream(loader, batch_size)

@@ -22,16 +22,19 @@ CorruptFn = Callable[[list, SampleRecord, int, Optional[list]], tuple[list, list
 class ScheduleCorruption:
     """Adapter from `rctad.corruptions.schedule.apply_schedule` to the hook signature."""
 
-    def __init__(self, schedule, records: list[SampleRecord]):
+    def __init__(self, schedule, records: list[SampleRecord], record_flags: dict | None = None):
         self.schedule = schedule
+        self.record_flags = record_flags or {}   # token -> per-camera flags of lag / extrinsic (record_faults.py)
         self.num_frames: dict[str, int] = {}  # frames per scene (its last index + 1)
         for r in records:
             self.num_frames[r.scene_name] = max(self.num_frames.get(r.scene_name, 0), r.index_in_scene + 1)
 
     def __call__(self, images, record: SampleRecord, frame_index: int, previous):
         from rctad.corruptions.schedule import apply_schedule
-        return apply_schedule(images, self.schedule, record.scene_name, frame_index,
-                              self.num_frames[record.scene_name], previous)
+        out, flags = apply_schedule(images, self.schedule, record.scene_name, frame_index,
+                                    self.num_frames[record.scene_name], previous)
+        extra = self.record_flags.get(record.token)
+        return out, flags if extra is None else [a or b for a, b in zip(flags, extra)]
 
 
 def apply_hook(hook: CorruptFn | None, images: list[np.ndarray], record: SampleRecord, previous):

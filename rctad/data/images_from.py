@@ -3,7 +3,8 @@
 A level folder (RoboBEV's `<root>/<Type>/<easy|mid|hard>/`, or ours `<root>/<type>/<severity>/`)
 holds `<CAM_X>/<file name>` for every camera key frame, the camera folder being the last folder of
 the image's path in the dataroot (RoboBEV `.../pipelines/custom_loading.py`). Everything else (tables,
-labels, calibration) still comes from the dataroot. `redirect` points each record's six camera paths
+labels, calibration) still comes from the dataroot, except the camera calibration of an `extrinsic`
+export, which is read from the folder's own tables (`record_faults.calibration_from_export`). `redirect` points each record's six camera paths
 into the folder; `ManifestFlags` is the stream hook that leaves the images as read and reports,
 per camera, whether the folder's `manifest.csv` says it is corrupted. A folder without a manifest
 (a downloaded nuScenes-C) counts every image as corrupted: RoboBEV re-encoded all of them.
@@ -77,5 +78,6 @@ class ManifestFlags:
 
 def images_from(folder: Path, records) -> tuple[list, ManifestFlags]:
     """(redirected records, the flag hook) for one level folder; UserError unless it fits the records."""
+    from rctad.data.record_faults import calibration_from_export
     check_folder(folder, records)
-    return redirect(folder, records), ManifestFlags(folder)
+    return redirect(folder, calibration_from_export(folder, records)), ManifestFlags(folder)
