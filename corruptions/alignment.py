@@ -158,7 +158,7 @@ def extrinsic_view(image: np.ndarray, param, rng: np.random.Generator, previous=
 
 SPECS = (
     CorruptionType("lag", "alignment", lag_view, LAG_FRAMES, "key frames k (delivers frame i - k)",
-                   "camera delivers the image of k key frames ago (3D_Corruptions_AD temporal misalignment)"),
+                   "camera delivers the image of k key frames ago (3D_Corruptions_AD temporal misalignment)", random=False),
     CorruptionType("extrinsic", "alignment", extrinsic_view, EXTRINSIC_PARAMS, "sigma rotation deg / shift m per axis",
                    "calibration given to the model rotated / shifted, images true (3D_Corruptions_AD spatial misalignment)"),
 )

@@ -43,8 +43,9 @@ def previous():
 
 
 def test_registry_covers_the_issue_and_families():
-    assert set(FAMILIES) == {"blur", "occlusion", "exposure", "noise", "sensor", "weather"}
-    assert len(TYPES) == 20 and all(TYPES[n] == REGISTRY[n].family for n in TYPES)
+    assert set(FAMILIES) == {"blur", "occlusion", "exposure", "noise", "sensor", "weather", "alignment"}
+    assert FAMILIES["alignment"] == ("lag", "extrinsic")
+    assert len(TYPES) == 22 and all(TYPES[n] == REGISTRY[n].family for n in TYPES)
     assert resolve("blur") == ["gaussian_blur", "motion_blur", "defocus_blur"]
     assert resolve("all") == list(TYPES)
     assert resolve("fog,blur,fog") == ["fog", "gaussian_blur", "motion_blur", "defocus_blur"]
@@ -81,7 +82,7 @@ def _damage(name: str, clean: np.ndarray, previous: np.ndarray, severity: int) -
     return -psnr(out, clean)  # everything else: PSNR against the clean image falls
 
 
-@pytest.mark.parametrize("name", [n for n in TYPES if n != "camera_crash"])
+@pytest.mark.parametrize("name", [n for n in TYPES if n not in ("camera_crash", "lag")])  # lag: k is a delay (test_alignment)
 def test_damage_grows_with_severity(name, image, previous):
     damage = [_damage(name, image, previous, s) for s in range(1, 6)]
     assert all(a < b for a, b in zip(damage, damage[1:])), (name, damage)
