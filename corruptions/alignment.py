@@ -57,6 +57,12 @@ SHIFT_SIGMA_M = REFERENCE_CT
 EXTRINSIC_PARAMS = tuple(zip(ROTATION_SIGMA_DEG, SHIFT_SIGMA_M))  # (rotation sigma deg, shift sigma m) per axis
 NOMINAL_FOCAL = 0.79  # focal length / image width of nuScenes' front camera (1266 px at 1600 px), for the view only
 RECORD_TYPES = ("lag", "extrinsic")
+SINGLE_IMAGE_NOTE = {   # printed by `rctad corrupt IMAGE --type lag|extrinsic`
+    "lag": "lag on one image: the output is --previous (standing for the frame k key frames ago), or the image "
+           "itself without one; in a stream use `rctad eval --corrupt lag` or `rctad corrupt export --type lag`",
+    "extrinsic": "extrinsic on one image: an illustration of the perturbed rotation (nominal intrinsics); the fault "
+                 "itself leaves the images true and changes the calibration (`rctad eval --corrupt extrinsic`)",
+}
 
 
 @dataclass(frozen=True)
