@@ -211,6 +211,13 @@ SMALL_MODEL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=2
                "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1"]
 
 
+# A micro variant for the multi-rank tests (tests/test_gpu_ranks.py): each rank trains and evaluates
+# it on one thread, so its size sets how long those tests take.
+MICRO_MODEL = ["data.image_hw=32,96", "data.bev_hw=8,8", "model.embed=32", "model.heads=2", "model.num_queries=8",
+               "model.num_map_queries=4", "model.decoder_layers=1", "model.max_instances=8", "model.motion_modes=2",
+               "model.plan_modes=2", "train.warmup_steps=1", "train.log_every=1"]
+
+
 def small_overrides(dataroot: Path, extra=()) -> list[str]:
     return [*SMALL_MODEL, f"data.dataroot={dataroot}", "data.train_split=synth_train", "data.val_split=synth_val", *extra]
 

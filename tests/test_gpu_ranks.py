@@ -1,8 +1,14 @@
-"""Multi-rank rules of issue 23 on gloo (CPU), with the small data and model of conftest.py: one rank's
-clock running ahead (the ranks stop together), a 2-rank resume restoring each rank's own stream state,
-a 3-rank corruption grid whose rank 0 scores slower than the default group's timeout, and the
-calibration mean with more ranks than calibration scenes. Kept few and small: each spawns processes."""
+"""Multi-rank rules of issue 23 on gloo (CPU), in the default suite: one rank's clock running ahead
+(every rank stops at the same step, item 5), a 2-rank resume restoring each rank's own stream state
+(item 10), and a 3-rank corruption grid whose rank 0 scores longer than the default group's timeout
+while a rank with no calibration scene takes part in the RCA calibration (items 6 and 8).
+
+Kept fast (docs/gpu.md): a micro model (`MICRO_MODEL`) on the suite's small data set, one or two
+steps, one thread per rank, and ranks forked from the test process (torch, dynamo and the devkit are
+imported once, not per rank). A rank that hangs fails the test at `DEADLINE_S` instead of blocking
+the suite: every collective runs under a short timeout."""
 import datetime
+import json
 import os
 import socket
 import time
@@ -12,9 +18,27 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from conftest import small_overrides
+from conftest import MICRO_MODEL
 
-pytestmark = pytest.mark.multirank   # not in the default run: `pytest -m multirank` (README, "Set up")
+DEADLINE_S = 120.0             # per spawn: far above the ~10-20 s a spawn takes on 2 busy cores
+GROUP_TIMEOUT_S = 60.0         # every collective of the default and the object group (a hang fails)
+
+
+def _overrides(dataroot, extra=()) -> list[str]:
+    return [*MICRO_MODEL, f"data.dataroot={dataroot}", "data.train_split=synth_train", "data.val_split=synth_val",
+            *extra]
+
+
+@pytest.fixture(scope="module")
+def micro_checkpoint(small_dataroot, tmp_path_factory) -> Path:
+    """The micro model after one stage-1 step (one process; the end-of-stage BatchNorm and RCA
+    statistics are left out: the grid test measures the calibration itself)."""
+    from rctad.config import build_config, parse_sets
+    from rctad.train import loop
+    cfg = build_config("tiny", overrides=parse_sets(_overrides(small_dataroot, ["train.stage=1", "train.stage1_steps=1"])))
+    with pytest.MonkeyPatch.context() as mp_:
+        mp_.setattr(loop, "settle_statistics", lambda *a, **k: None)
+        return loop.train(cfg, tmp_path_factory.mktemp("micro_ckpt"), show_progress=False).final_checkpoint
 
 
 def _free_port() -> int:
@@ -23,16 +47,27 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _join(rank: int, world: int, port: int, timeout_s: float | None = None) -> None:
+def _join(rank: int, world: int, port: int, timeout_s: float = GROUP_TIMEOUT_S) -> None:
+    """Join a gloo group as torchrun would describe it, one thread, collectives under `timeout_s`."""
+    from rctad.runtime import distributed
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
                       LOCAL_RANK=str(rank), OMP_NUM_THREADS="1")
-    torch.set_num_threads(1)
-    if timeout_s is not None:   # a short default-group timeout: a rank left waiting there fails fast
-        torch.distributed.init_process_group("gloo", timeout=datetime.timedelta(seconds=timeout_s))
+    torch.set_num_threads(1)            # 2 cores: OpenMP barriers of several threads per rank starve
+    distributed.OBJECT_TIMEOUT = datetime.timedelta(seconds=GROUP_TIMEOUT_S)   # a hang there fails too
+    torch.distributed.init_process_group("gloo", timeout=datetime.timedelta(seconds=timeout_s))
 
 
 def _spawn(fn, world: int, *args) -> None:
-    mp.start_processes(fn, args=(world, _free_port(), *args), nprocs=world, join=True, start_method="spawn")
+    """Run fn(rank, world, port, *args) in `world` forked ranks; a rank's exception fails the test, and
+    so does a rank still running after DEADLINE_S (its collectives hang)."""
+    import rctad.model, rctad.pipeline, torch._dynamo   # noqa: F401  imported here once, not in every rank
+    ctx = mp.start_processes(fn, args=(world, _free_port(), *args), nprocs=world, join=False, start_method="fork")
+    end = time.monotonic() + DEADLINE_S
+    while not ctx.join(timeout=0.5):
+        if time.monotonic() > end:
+            for p in ctx.processes:
+                p.kill()
+            pytest.fail(f"{world} ranks still running after {DEADLINE_S:.0f} s: a collective hangs")
 
 
 # ---- items 5 and 10: one decision to stop, each rank's own state in last.pt --------------------
@@ -41,27 +76,29 @@ def _train_rank(rank, world, port, dataroot, run_dir, resume, result_dir):
     from rctad.train import loop
 
     _join(rank, world, port)
-    cfg = build_config("tiny", overrides=parse_sets(small_overrides(dataroot, [
-        "train.stage=1", "train.stage1_steps=4", "train.ckpt_every=1", "train.batch_size=1"])))
-    if not resume and rank == 1:            # rank 1's clock jumps 1e6 s ahead after its 5th reading
-        real, calls = time.monotonic, [0]
+    cfg = build_config("tiny", overrides=parse_sets(_overrides(dataroot, [
+        "train.stage=1", "train.stage1_steps=2", "train.batch_size=1"])))
+    if not resume and rank == 1:       # rank 1's clock jumps 1e6 s ahead once it has made its first step
+        step, real_monotonic, ahead = loop._optimiser_step, time.monotonic, [0.0]
 
-        def ahead():
-            calls[0] += 1
-            return real() + (1e6 if calls[0] > 5 else 0.0)
-        loop.time.monotonic = ahead
+        def step_then_jump(*a, **k):
+            out = step(*a, **k)
+            ahead[0] = 1e6
+            return out
+        loop._optimiser_step = step_then_jump
+        loop.time = type("Clock", (), {"monotonic": staticmethod(lambda: real_monotonic() + ahead[0])})
     restored = []
     if resume:
         move = loop.move_state
-        def capture(state, device):         # the state object lives on: copy what it held at the restore
+
+        def capture(state, device):    # what this rank's temporal state holds right after the restore
             state = move(state, device)
-            restored.append([sl.prev_final.clone() for sl in state.slots])
+            restored.append([slot.prev_final.clone() for slot in state.slots])
             return state
         loop.move_state = capture
     result = loop.train(cfg, run_dir, resume=resume, time_budget_s=None if resume else 1e5, show_progress=False)
     s = result.stages[0]
-    torch.save({"step": s.step, "stopped_by": s.stopped_by,
-                "prev_final": restored[0] if restored else None},
+    torch.save({"step": s.step, "stopped_by": s.stopped_by, "prev_final": restored[0] if restored else None},
                Path(result_dir) / f"rank{rank}_{int(resume)}.pt")
 
 
@@ -72,53 +109,73 @@ def test_ranks_stop_together_and_resume_each_with_its_own_state(small_dataroot, 
     run = tmp_path / "run"
     _spawn(_train_rank, 2, str(small_dataroot), str(run), False, str(tmp_path))
     first = [torch.load(tmp_path / f"rank{r}_0.pt") for r in range(2)]
-    assert [(f["step"], f["stopped_by"]) for f in first] == [(first[1]["step"], "time_budget")] * 2, first
-    assert 1 <= first[0]["step"] < 4
+    assert [(f["step"], f["stopped_by"]) for f in first] == [(1, "time_budget")] * 2, first
     ckpt = load_checkpoint(run / "last.pt")
-    assert [p["sampler"]["rank"] for p in ckpt["ranks"]] == [0, 1]
+    assert ckpt["step"] == 1 and [p["sampler"]["rank"] for p in ckpt["ranks"]] == [0, 1]
     saved = [from_plain(p["stream_state"]).slots[0].prev_final for p in ckpt["ranks"]]
     assert not torch.equal(saved[0], saved[1]), "each rank plays its own scene"
 
     _spawn(_train_rank, 2, str(small_dataroot), str(run), True, str(tmp_path))
     for r in range(2):
         again = torch.load(tmp_path / f"rank{r}_1.pt")
-        assert again["step"] == 4 and torch.equal(again["prev_final"][0], saved[r]), f"rank {r}"
+        assert again["step"] == 2 and torch.equal(again["prev_final"][0], saved[r]), f"rank {r}"
 
 
-# ---- items 6 and 8: a slow scorer, ranks without calibration scenes ------------------------------
+# ---- item 8: more ranks than calibration scenes -------------------------------------------------
+def _calibration_rank(rank, world, port, checkpoint, dataroot, result_dir):
+    from rctad.config import parse_sets
+    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.train.calibrate import calibrate_reliability
+
+    _join(rank, world, port)
+    model, cfg = load_model_for_eval(Path(checkpoint), parse_sets(_overrides(dataroot)), torch.device("cpu"))
+    calib = calibrate_reliability(model, cfg, Path(dataroot), rank=rank, world=world)
+    torch.save(calib, Path(result_dir) / f"calib{rank}.pt")
+
+
+def test_calibration_with_more_ranks_than_scenes(micro_checkpoint, small_dataroot, tmp_path):
+    import math
+    _spawn(_calibration_rank, 3, str(micro_checkpoint), str(small_dataroot), str(tmp_path))   # 2 training scenes
+    got = [torch.load(tmp_path / f"calib{r}.pt") for r in range(3)]
+    values = [*got[0]["reference"].values(), *got[0]["floor"].values()]
+    assert len(values) == 10 and all(math.isfinite(v) for v in values), got[0]   # rank 2's NaN left out
+    assert got[1] == got[2] == got[0], "every rank holds the same calibration"
+
+
+# ---- item 6: evaluation under torchrun with a slow scorer ---------------------------------------
+SHORT_TIMEOUT_S = 3.0          # the default group's timeout here (NCCL's watchdog, scaled down)
+SLOW_SCORER_S = 5.0            # rank 0's first scoring takes longer than that
+
+
 def _grid_rank(rank, world, port, checkpoint, dataroot, out, result_dir):
+    from rctad.config import parse_sets
     from rctad.evaluation import predictions
     from rctad.evaluation.grid import GridSpec, evaluate_grid
     from rctad.evaluation.runner import EvalRequest
-    from rctad.runtime.distributed import DistInfo
-    from rctad.train.calibrate import mean_over_measuring_ranks
-    from rctad.config import parse_sets
 
-    _join(rank, world, port, timeout_s=4.0)
-    info = DistInfo(rank=rank, world=world)
-    mine = torch.tensor([float(rank + 1), float("nan") if rank == 2 else 5.0], dtype=torch.float64)
-    if rank == 2:
-        mine[0] = float("nan")                         # rank 2 had no calibration scene
-    calib = mean_over_measuring_ranks(mine, info).tolist()
-    score = predictions.score_predictions
+    _join(rank, world, port, timeout_s=SHORT_TIMEOUT_S)
+    score, calls = predictions.score_predictions, []
 
-    def slow(*a, **k):                                  # rank 0 scores longer than the 4 s group timeout
-        time.sleep(6.0)
+    def slow(*a, **k):                 # ranks 1 and 2 wait for it in the object group, not the default one
+        calls.append(1)
+        if len(calls) == 1:
+            time.sleep(SLOW_SCORER_S)
         return score(*a, **k)
     predictions.score_predictions = slow
-    overrides = parse_sets(small_overrides(Path(dataroot)))
-    req = EvalRequest(checkpoint=Path(checkpoint), out=Path(out), overrides=overrides, device="cpu")
+    req = EvalRequest(checkpoint=Path(checkpoint), out=Path(out), overrides=parse_sets(_overrides(dataroot)),
+                      device="cpu")
     rob = evaluate_grid(req, GridSpec(corrupt="camera_crash", severities=(3,)))
-    torch.save({"calib": calib, "robustness": rob, "initialised": torch.distributed.is_initialized()},
+    torch.save({"robustness": rob, "scored": len(calls), "initialised": torch.distributed.is_initialized()},
                Path(result_dir) / f"grid{rank}.pt")
 
 
-def test_three_rank_grid_with_a_slow_scorer(small_checkpoint, small_dataroot, tmp_path):
+def test_three_rank_grid_with_a_slow_scorer(micro_checkpoint, small_dataroot, tmp_path):
     out = tmp_path / "grid"
-    _spawn(_grid_rank, 3, str(small_checkpoint), str(small_dataroot), str(out), str(tmp_path))
+    _spawn(_grid_rank, 3, str(micro_checkpoint), str(small_dataroot), str(out), str(tmp_path))
     got = [torch.load(tmp_path / f"grid{r}.pt", weights_only=False) for r in range(3)]
-    assert [g["calib"] for g in got] == [[1.5, 5.0]] * 3          # NaN of the empty rank left out
-    assert got[0]["robustness"] == got[1]["robustness"] == got[2]["robustness"]
-    assert (out / "grid.json").is_file() and (out / "robustness.json").is_file()
-    assert not any(g["initialised"] for g in got), "the outermost session destroys the process group"
+    assert [g["scored"] for g in got] == [2, 0, 0], "rank 0 alone scores, once per condition"
+    assert got[0]["robustness"] == got[1]["robustness"] == got[2]["robustness"]   # rank 0's, on every rank
+    assert json.loads((out / "robustness.json").read_text()) == got[0]["robustness"]
+    assert "detection" in json.loads((out / "clean" / "metrics.json").read_text()), "scored, not empty metrics"
     assert sorted(p.name for p in out.iterdir()) == ["camera_crash-s3", "clean", "grid.json", "robustness.json"]
+    assert not any(g["initialised"] for g in got), "the outermost session destroys the process group"

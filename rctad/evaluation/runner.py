@@ -25,7 +25,7 @@ import torch
 from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
-from rctad.runtime.distributed import gather_to_main, session, share_from_main, to_device
+from rctad.runtime.distributed import gather_to_main, launched_as_main, session, share_from_main, to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
@@ -110,8 +110,9 @@ def check_request(req: EvalRequest) -> None:
     resolve_protocol(req.planning_protocol)
     if req.seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {req.seed}")
-    check_writable_dir(Path(req.out), "--out")
-    check_run_target(Path(req.out), req.overwrite)
+    if launched_as_main():   # under torchrun rank 0 alone writes (and locks) --out: it checks it
+        check_writable_dir(Path(req.out), "--out")
+        check_run_target(Path(req.out), req.overwrite)
 
 
 def _evaluate(req: EvalRequest, info) -> dict:

@@ -57,6 +57,13 @@ def _single_device(device: str) -> torch.device:
     return torch.device("cuda", index)
 
 
+def launched_as_main() -> bool:
+    """False in a process torchrun started as a rank other than 0 (RANK in the environment), known
+    before the process group exists. Such a rank writes nothing, so it leaves the checks of the output
+    folder to rank 0: it would see rank 0's own lock there as another writer's."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
 def init_distributed(device: str = "auto") -> DistInfo:
     """Join the process group torchrun describes in the environment, or run alone. Alone, `device` is
     honoured as given (cuda:1 is GPU 1); under torchrun rank r uses cuda:LOCAL_RANK."""

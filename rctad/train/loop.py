@@ -28,8 +28,8 @@ from rctad.errors import UserError
 from rctad.runtime import checkpoint as ckpt_io
 from rctad.train.calibrate import calibrate_reliability
 from rctad.train.precise_bn import recompute_batchnorm_stats
-from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main, session,
-                                      to_device)
+from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main,
+                                      launched_as_main, session, to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
 from rctad.train.progress import TrainProgress
@@ -72,7 +72,7 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: 
     is continued (`resume`), replaced (`overwrite`) or refused; one writer at a time (rctad.utils.rundir).
     """
     run_dir = Path(run_dir)
-    check_train_target(run_dir, resume, overwrite)
+    check_train_target(run_dir, resume, overwrite, writer=launched_as_main())   # rank 0 writes (and locks) it
     start = _resume_point(run_dir, cfg, resume)  # refuse a wrong checkpoint before any data work
     with session(device) as info:   # nested in an ablation's session: that one destroys the group
         with exclusive_writer(run_dir) if info.is_main else contextlib.nullcontext():

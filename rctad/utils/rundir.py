@@ -152,12 +152,15 @@ def _move_into_place(staging: Path, out: Path) -> None:
 TRAINING_FILES = ("config.toml", "last.pt", "final.pt", "stage1.pt", "metrics.jsonl", "summary.json")
 
 
-def check_train_target(out: str | Path, resume: bool, overwrite: bool) -> None:
+def check_train_target(out: str | Path, resume: bool, overwrite: bool, *, writer: bool = True) -> None:
     """Refuse, before any work, to start a training run over another (a folder holding any of
-    TRAINING_FILES) unless `overwrite`; `--resume` continues the run that is there."""
+    TRAINING_FILES) unless `overwrite`; `--resume` continues the run that is there. A process that
+    will not write the run (`writer=False`: a DDP rank other than 0) checks the arguments only."""
     out = Path(out)
     if resume and overwrite:
         raise UserError("--resume continues the run in --out and --overwrite replaces it; pass one of them")
+    if not writer:
+        return
     check_run_target(out, overwrite=True)   # a file, or a live writer
     if resume or overwrite or not out.is_dir():
         return
