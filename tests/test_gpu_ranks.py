@@ -57,10 +57,20 @@ def _join(rank: int, world: int, port: int, timeout_s: float = GROUP_TIMEOUT_S) 
     torch.distributed.init_process_group("gloo", timeout=datetime.timedelta(seconds=timeout_s))
 
 
+def _import_once() -> None:
+    """What the ranks import, imported before they fork (a few seconds of CPU each, otherwise per rank)."""
+    import nuscenes.eval.detection.evaluate  # noqa: F401
+    import nuscenes.eval.tracking.evaluate  # noqa: F401
+    import nuscenes.map_expansion.map_api  # noqa: F401
+    import nuscenes.nuscenes  # noqa: F401
+    import torch._dynamo  # noqa: F401  (torch.optim imports it on first use)
+    import rctad.evaluation.runner, rctad.model, rctad.pipeline  # noqa: F401, E401
+
+
 def _spawn(fn, world: int, *args) -> None:
     """Run fn(rank, world, port, *args) in `world` forked ranks; a rank's exception fails the test, and
     so does a rank still running after DEADLINE_S (its collectives hang)."""
-    import rctad.model, rctad.pipeline, torch._dynamo   # noqa: F401  imported here once, not in every rank
+    _import_once()
     ctx = mp.start_processes(fn, args=(world, _free_port(), *args), nprocs=world, join=False, start_method="fork")
     end = time.monotonic() + DEADLINE_S
     while not ctx.join(timeout=0.5):
@@ -152,6 +162,7 @@ def _grid_rank(rank, world, port, checkpoint, dataroot, out, result_dir):
     from rctad.evaluation import predictions
     from rctad.evaluation.grid import GridSpec, evaluate_grid
     from rctad.evaluation.runner import EvalRequest
+    from rctad.utils import io
 
     _join(rank, world, port, timeout_s=SHORT_TIMEOUT_S)
     score, calls = predictions.score_predictions, []
@@ -162,10 +173,16 @@ def _grid_rank(rank, world, port, checkpoint, dataroot, out, result_dir):
             time.sleep(SLOW_SCORER_S)
         return score(*a, **k)
     predictions.score_predictions = slow
+    written, atomic_path = [], io.atomic_path
+
+    def recording(path, *a, **k):      # every atomic write (grid.json, metrics.json, ...) passes here
+        written.append(Path(path).name)
+        return atomic_path(path, *a, **k)
+    io.atomic_path = recording
     req = EvalRequest(checkpoint=Path(checkpoint), out=Path(out), overrides=parse_sets(_overrides(dataroot)),
                       device="cpu")
     rob = evaluate_grid(req, GridSpec(corrupt="camera_crash", severities=(3,)))
-    torch.save({"robustness": rob, "scored": len(calls), "initialised": torch.distributed.is_initialized()},
+    torch.save({"robustness": rob, "scored": len(calls), "written": written, "initialised": torch.distributed.is_initialized()},
                Path(result_dir) / f"grid{rank}.pt")
 
 
@@ -174,6 +191,7 @@ def test_three_rank_grid_with_a_slow_scorer(micro_checkpoint, small_dataroot, tm
     _spawn(_grid_rank, 3, str(micro_checkpoint), str(small_dataroot), str(out), str(tmp_path))
     got = [torch.load(tmp_path / f"grid{r}.pt", weights_only=False) for r in range(3)]
     assert [g["scored"] for g in got] == [2, 0, 0], "rank 0 alone scores, once per condition"
+    assert got[1]["written"] == got[2]["written"] == [] and {"grid.json", "robustness.json"} <= set(got[0]["written"])
     assert got[0]["robustness"] == got[1]["robustness"] == got[2]["robustness"]   # rank 0's, on every rank
     assert json.loads((out / "robustness.json").read_text()) == got[0]["robustness"]
     assert "detection" in json.loads((out / "clean" / "metrics.json").read_text()), "scored, not empty metrics"
