@@ -99,16 +99,18 @@ def heatmap_targets(targets: list[dict], p: LossParams, device) -> tuple[torch.T
     rows = torch.arange(hb, device=device, dtype=torch.float32)[:, None]
     cols = torch.arange(wb, device=device, dtype=torch.float32)[None, :]
     centres = []
+    cell_min = float(cell.min())
     for b, t in enumerate(targets):
         boxes = t["boxes"].to(device).float()
         rc = (boxes[:, :2] + rng) / cell                                     # fractional (row, col)
         inside = (rc[:, 0] >= 0) & (rc[:, 0] < hb) & (rc[:, 1] >= 0) & (rc[:, 1] < wb)
         idx = torch.nonzero(inside).flatten()
         cell_rc = rc[idx].floor().long()
-        for k, (i, j) in zip(idx.tolist(), cell_rc.tolist()):
-            diag = 0.5 * math.hypot(float(boxes[k, 3]), float(boxes[k, 4])) / float(cell.min())
-            lab = int(t["labels"][k])
-            draw_gaussian(heat[b, lab], i, j, diag, rows, cols)
+        # one host copy per sample, not one per box and value (each is a device sync on a GPU)
+        sizes, labels = boxes[idx, 3:5].tolist(), t["labels"][idx.to(t["labels"].device)].tolist()
+        for (i, j), (w, l), lab in zip(cell_rc.tolist(), sizes, labels):
+            diag = 0.5 * math.hypot(w, l) / cell_min
+            draw_gaussian(heat[b, int(lab)], i, j, diag, rows, cols)
         centres.append((cell_rc[:, 0] * wb + cell_rc[:, 1], idx))
     return heat, centres
 

@@ -195,8 +195,10 @@ def _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler, cfg
                 total = total * float("nan")
             _check_finite(total, losses, status, info, run_dir)
             scaler.scale(total).backward()
-        for k, v in losses.items():
-            sums[k] = sums.get(k, 0.0) + float(v.detach()) / cfg.train.accumulate
+        values = torch.stack([v.detach().float().reshape(()).to(info.device)            # one host sync per step,
+                              for v in losses.values()]).tolist()                          # not one per loss term
+        for k, v in zip(losses, values):
+            sums[k] = sums.get(k, 0.0) + v / cfg.train.accumulate
     sums = _mean_over_ranks(sums, info)
     scaler.unscale_(optimizer)
     if cfg.train.grad_clip > 0:
