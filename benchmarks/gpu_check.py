@@ -50,9 +50,10 @@ def _kill_and_resume(common: list[str], run: Path, steps: int) -> str:
         last = run / "last.pt"
         if last.exists():
             try:
-                if load_checkpoint(last)["step"] >= max(1, steps // 2):
+                step = load_checkpoint(last)["step"]   # last.pt is written every steps // 2 steps
+                if step >= max(1, steps // 2):
                     proc.send_signal(signal.SIGKILL)
-                    killed_at = load_checkpoint(last)["step"]
+                    killed_at = step
             except Exception:   # caught mid-rename: try again
                 pass
         time.sleep(0.05)
@@ -83,10 +84,12 @@ def main() -> int:
     from rctad.synth import write_dataset
     dataroot = write_dataset(out / "data", scenes=3, samples_per_scene=8, image_hw=(180, 320), seed=0,
                              workers=1, overwrite=True)
-    small = SMALL if args.device == "cpu" else []    # on a GPU: the preset's real model and input size
+    # on a GPU: the preset's real model and input size; on the CPU the small model, with CPU bf16 autocast so
+    # that the smoke run takes the AMP training path too
+    small = [*SMALL, "train.amp_cpu=true"] if args.device == "cpu" else []
     common = ["--preset", args.preset, "--device", args.device, *_sets([
         *small, "train.warmup_steps=2", "train.log_every=1", f"data.dataroot={dataroot}", "data.train_split=synth_train", "data.val_split=synth_val",
-        f"train.stage1_steps={args.steps}", f"train.stage2_steps={args.steps}", "train.ckpt_every=1",
+        f"train.stage1_steps={args.steps}", f"train.stage2_steps={args.steps}", f"train.ckpt_every={max(1, args.steps // 2)}",
         "train.amp=true"])]
     rows: list = []
     full, killed = out / "train_full", out / "train_killed"

@@ -1,7 +1,8 @@
 """Multi-rank rules of issue 23 on gloo (CPU), in the default suite: one rank's clock running ahead
 (every rank stops at the same step, item 5), a 2-rank resume restoring each rank's own stream state
-(item 10), and a 3-rank corruption grid whose rank 0 scores longer than the default group's timeout
-while a rank with no calibration scene takes part in the RCA calibration (items 6 and 8).
+(item 10), the end-of-stage statistics (precise BN, RCA calibration) with a rank that has no scene
+(items 8 and 9), and a 3-rank corruption grid whose rank 0 scores longer than the default group's
+timeout (item 6).
 
 Kept fast (docs/gpu.md): a micro model (`MICRO_MODEL`) on the suite's small data set, one or two
 steps, one thread per rank, and ranks forked from the test process (torch, dynamo and the devkit are
@@ -131,25 +132,32 @@ def test_ranks_stop_together_and_resume_each_with_its_own_state(small_dataroot, 
         assert again["step"] == 2 and torch.equal(again["prev_final"][0], saved[r]), f"rank {r}"
 
 
-# ---- item 8: more ranks than calibration scenes -------------------------------------------------
+# ---- items 8 and 9: more ranks than calibration scenes --------------------------------------------
 def _calibration_rank(rank, world, port, checkpoint, dataroot, result_dir):
     from rctad.config import parse_sets
     from rctad.evaluation.runner import load_model_for_eval
     from rctad.train.calibrate import calibrate_reliability
+    from rctad.train.precise_bn import recompute_batchnorm_stats
 
     _join(rank, world, port)
     model, cfg = load_model_for_eval(Path(checkpoint), parse_sets(_overrides(dataroot)), torch.device("cpu"))
+    played = recompute_batchnorm_stats(model, cfg, Path(dataroot), rank=rank, world=world)
+    norm = next(m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d))
     calib = calibrate_reliability(model, cfg, Path(dataroot), rank=rank, world=world)
-    torch.save(calib, Path(result_dir) / f"calib{rank}.pt")
+    torch.save({"calib": calib, "played": played, "bn_mean": norm.running_mean.clone()},
+               Path(result_dir) / f"calib{rank}.pt")
 
 
-def test_calibration_with_more_ranks_than_scenes(micro_checkpoint, small_dataroot, tmp_path):
+def test_calibration_and_precise_bn_with_more_ranks_than_scenes(micro_checkpoint, small_dataroot, tmp_path):
     import math
     _spawn(_calibration_rank, 3, str(micro_checkpoint), str(small_dataroot), str(tmp_path))   # 2 training scenes
     got = [torch.load(tmp_path / f"calib{r}.pt") for r in range(3)]
-    values = [*got[0]["reference"].values(), *got[0]["floor"].values()]
-    assert len(values) == 10 and all(math.isfinite(v) for v in values), got[0]   # rank 2's NaN left out
-    assert got[1] == got[2] == got[0], "every rank holds the same calibration"
+    assert [g["played"] for g in got] == [8, 8, 0], "rank 2's padding steps are not played (item 9)"
+    assert all(torch.equal(g["bn_mean"], got[0]["bn_mean"]) for g in got) and got[0]["bn_mean"].isfinite().all()
+    calib = got[0]["calib"]
+    values = [*calib["reference"].values(), *calib["floor"].values()]
+    assert len(values) == 10 and all(math.isfinite(v) for v in values), calib   # rank 2's NaN left out (item 8)
+    assert got[1]["calib"] == got[2]["calib"] == calib, "every rank holds the same calibration"
 
 
 # ---- item 6: evaluation under torchrun with a slow scorer ---------------------------------------
