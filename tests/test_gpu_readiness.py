@@ -166,3 +166,26 @@ def test_sync_batchnorm_is_rank_local_during_the_precise_bn_pass(monkeypatch):
     assert all(m.process_group is None for m in syncs)
     with local_statistics(model, rank=0, world=1):
         assert len(made) == 3
+
+
+# ---- under torchrun rank 0 alone checks the output folder (the others would see its lock) --------
+def test_ranks_other_than_0_leave_the_output_checks_to_rank_0(tmp_path, monkeypatch):
+    import os
+    from rctad.errors import UserError
+    from rctad.evaluation.runner import EvalRequest, check_request
+    from rctad.train.loop import train
+    from rctad.utils.rundir import check_train_target
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (tmp_path / ".run.lock").write_text(str(os.getppid()))     # held by a live process: rank 0 of this run
+    req = EvalRequest(checkpoint=tmp_path / "c.pt", out=out)
+    monkeypatch.setenv("RANK", "0")
+    for check in (lambda: check_request(req), lambda: train(tiny_cfg(), out, show_progress=False)):
+        with pytest.raises(UserError, match="being written by another rctad process"):
+            check()
+    monkeypatch.setenv("RANK", "1")
+    check_request(req)
+    check_train_target(out, resume=False, overwrite=False, writer=distributed.launched_as_main())
+    with pytest.raises(UserError, match="pass one of them"):               # the arguments: on every rank
+        check_train_target(out, resume=True, overwrite=True, writer=False)
