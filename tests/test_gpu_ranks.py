@@ -33,7 +33,7 @@ def _overrides(dataroot, extra=()) -> list[str]:
 @pytest.fixture(scope="module")
 def micro_checkpoint(small_dataroot, tmp_path_factory) -> Path:
     """The micro model after one stage-1 step (one process; the end-of-stage BatchNorm and RCA
-    statistics are left out: the grid test measures the calibration itself)."""
+    statistics are left out: the calibration test measures them itself)."""
     from rctad.config import build_config, parse_sets
     from rctad.train import loop
     cfg = build_config("tiny", overrides=parse_sets(_overrides(small_dataroot, ["train.stage=1", "train.stage1_steps=1"])))
