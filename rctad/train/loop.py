@@ -28,8 +28,8 @@ from rctad.errors import UserError
 from rctad.runtime import checkpoint as ckpt_io
 from rctad.train.calibrate import calibrate_reliability
 from rctad.train.precise_bn import recompute_batchnorm_stats
-from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main, session,
-                                      to_device)
+from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main,
+                                      launched_as_main, session, to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
 from rctad.train.progress import TrainProgress
@@ -72,7 +72,7 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: 
     is continued (`resume`), replaced (`overwrite`) or refused; one writer at a time (rctad.utils.rundir).
     """
     run_dir = Path(run_dir)
-    check_train_target(run_dir, resume, overwrite)
+    check_train_target(run_dir, resume, overwrite, writer=launched_as_main())   # rank 0 writes (and locks) it
     start = _resume_point(run_dir, cfg, resume)  # refuse a wrong checkpoint before any data work
     with session(device) as info:   # nested in an ablation's session: that one destroys the group
         with exclusive_writer(run_dir) if info.is_main else contextlib.nullcontext():
@@ -195,8 +195,10 @@ def _optimiser_step(ddp, model, stream, state, optimizer, scheduler, scaler, cfg
                 total = total * float("nan")
             _check_finite(total, losses, status, info, run_dir)
             scaler.scale(total).backward()
-        for k, v in losses.items():
-            sums[k] = sums.get(k, 0.0) + float(v.detach()) / cfg.train.accumulate
+        values = torch.stack([v.detach().float().reshape(()).to(info.device)            # one host sync per step,
+                              for v in losses.values()]).tolist()                          # not one per loss term
+        for k, v in zip(losses, values):
+            sums[k] = sums.get(k, 0.0) + v / cfg.train.accumulate
     sums = _mean_over_ranks(sums, info)
     scaler.unscale_(optimizer)
     if cfg.train.grad_clip > 0:
