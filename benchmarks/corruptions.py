@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from rctad.corruptions import TYPES, contact_sheet, corrupt
+from rctad.corruptions.io import write_image
 
 # our name -> imagecorruptions name, for the types both have
 SHARED = {"gaussian_blur": "gaussian_blur", "motion_blur": "motion_blur", "defocus_blur": "defocus_blur",
@@ -125,7 +126,7 @@ def main() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core, children inherit it
     image = street_image()
     if args.sheet:
-        cv2.imwrite(args.sheet, contact_sheet(image, previous=np.roll(image, 60, axis=1)))
+        write_image(args.sheet, contact_sheet(image, previous=np.roll(image, 60, axis=1)))
         print(f"wrote {args.sheet}")
     ours = time_ours(image, args.repeats)
     theirs = time_imagecorruptions(args.ic_python, image, max(3, args.repeats // 3)) if args.ic_python else {}

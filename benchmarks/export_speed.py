@@ -14,7 +14,6 @@ machine, never as a test.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -46,6 +45,7 @@ def main(argv=None) -> int:
 
     from rctad.corrupt_export import ExportRequest, run_export
     from rctad.corruptions import nuscenes_c
+    from rctad.utils.io import atomic_write_json
 
     types = nuscenes_c.FOLDERS if args.types == "nuscenes-c" else tuple(args.types.split(","))
     rows = []
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
                 print(f"{t:<12} {level:<5} {count[0]:>6} images  {rows[-1]['images_per_s']:>8.2f} img/s  "
                       f"{rows[-1]['ms_per_image']:>7.1f} ms/img", flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps({"cpus": os.cpu_count(), "rows": rows}, indent=2) + "\n")
+        atomic_write_json(Path(args.json), {"cpus": os.cpu_count(), "rows": rows})
     return 0
 
 

@@ -20,16 +20,17 @@ import sys
 import time
 from pathlib import Path
 
-SMALL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=20", "model.num_map_queries=8",
-         "model.decoder_layers=1", "model.max_instances=16"]   # the CPU smoke mode only (tests/conftest.py)
+SMALL = {"data.image_hw": "64,176", "data.bev_hw": "16,16", "model.num_queries": 20, "model.num_map_queries": 8,
+         "model.decoder_layers": 1, "model.max_instances": 16}   # the CPU smoke mode only (tests/conftest.py)
 
 
 def _cli(args: list[str], **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "rctad", *args], capture_output=True, text=True, **kw)
 
 
-def _sets(items: list[str]) -> list[str]:
-    return [x for s in items for x in ("--set", s)]
+def _sets(overrides: dict) -> list[str]:
+    """Config overrides as the `--set key=value` arguments of the `rctad` command line this script drives."""
+    return [x for key, value in overrides.items() for x in ("--set", f"{key}={value}")]
 
 
 def _timed(rows: list, name: str, fn):
@@ -83,11 +84,11 @@ def main() -> int:
     from rctad.synth import write_dataset
     dataroot = write_dataset(out / "data", scenes=3, samples_per_scene=8, image_hw=(180, 320), seed=0,
                              workers=1, overwrite=True)
-    small = SMALL if args.device == "cpu" else []    # on a GPU: the preset's real model and input size
-    common = ["--preset", args.preset, "--device", args.device, *_sets([
-        *small, "train.warmup_steps=2", "train.log_every=1", f"data.dataroot={dataroot}", "data.train_split=synth_train", "data.val_split=synth_val",
-        f"train.stage1_steps={args.steps}", f"train.stage2_steps={args.steps}", "train.ckpt_every=1",
-        "train.amp=true"])]
+    small = SMALL if args.device == "cpu" else {}    # on a GPU: the preset's real model and input size
+    common = ["--preset", args.preset, "--device", args.device, *_sets({
+        **small, "train.warmup_steps": 2, "train.log_every": 1, "data.dataroot": dataroot,
+        "data.train_split": "synth_train", "data.val_split": "synth_val", "train.stage1_steps": args.steps,
+        "train.stage2_steps": args.steps, "train.ckpt_every": 1, "train.amp": "true"})]
     rows: list = []
     full, killed = out / "train_full", out / "train_killed"
 

@@ -86,7 +86,7 @@ def main() -> None:
     else:
         train(cfg, out, overwrite=True, show_progress=False)
     train_wall = time.time() - started
-    dataroot = ensure_dataroot(cfg.data)
+    cfg, dataroot = ensure_dataroot(cfg)
     torch.set_grad_enabled(True)
     log = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if line.strip()]
     if args.score_only:

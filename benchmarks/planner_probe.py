@@ -102,14 +102,15 @@ def main() -> None:
     ap.add_argument("--fresh", action="store_true", help="new planner weights instead of the checkpoint's")
     ap.add_argument("--set", action="append", default=[], dest="sets", help="planner or loss key=value")
     args = ap.parse_args()
-    for kv in args.sets:   # the perception features are extracted once, before the overrides apply
-        if "=" not in kv or not kv.split("=", 1)[0].startswith(("planner.", "loss.")):
-            ap.error(f"--set {kv}: only planner.* and loss.* keys change the probe (key=value)")
+    sets = parse_sets(args.sets)   # the perception features are extracted once, before the overrides apply
+    for key in sets:
+        if not key.startswith(("planner.", "loss.")):
+            ap.error(f"--set {key}=...: only planner.* and loss.* keys change the probe")
     model, cfg = load_model_for_eval(Path(args.checkpoint), {}, torch.device("cpu"))
-    dataroot = ensure_dataroot(cfg.data)
+    cfg, dataroot = ensure_dataroot(cfg)
     train_frames = planner_inputs(model, cfg, dataroot, cfg.data.train_split)
     val_frames = planner_inputs(model, cfg, dataroot, cfg.data.val_split)
-    cfg = cfg.with_overrides(parse_sets(args.sets))
+    cfg = cfg.with_overrides(sets)
     torch.manual_seed(cfg.train.seed)
     planner = TemporalTrajectoryPlanner(planner_params(cfg))
     if not args.fresh:

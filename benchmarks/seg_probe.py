@@ -133,7 +133,8 @@ def main() -> None:
     model, cfg = load_model_for_eval(Path(args.checkpoint), {}, torch.device("cpu"))
     if model.det_seg is None:
         ap.error(f"{args.checkpoint}: this model has no Detection and Segmentation Head (model.det_seg_head=false)")
-    data = cached_inputs(args, model, cfg, ensure_dataroot(cfg.data))
+    cfg, dataroot = ensure_dataroot(cfg)
+    data = cached_inputs(args, model, cfg, dataroot)
     cfg = cfg.with_overrides(parse_sets(args.sets))
     grid = bev_grid(cfg)
     torch.manual_seed(cfg.train.seed)

@@ -31,7 +31,7 @@ def measure(preset: str, dataroot: str | None, steps: int, batch: int, device: t
     else:  # the embedded synthetic (mini-format) set, for every preset
         sets.update({"data.version": "v1.0-mini", "data.train_split": "mini_train", "data.val_split": "mini_val"})
     cfg = build_config(preset, overrides=sets)
-    root = ensure_dataroot(cfg.data, announce=True)
+    cfg, root = ensure_dataroot(cfg, announce=True)
     stream = build_train_stream(cfg, root)
     model = build_model(cfg).to(device).train()
     opt = build_optimizer(model, cfg.train)

@@ -43,10 +43,9 @@ def ablate(
 
     out = out or str(default_out("ablate", corrupt))
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
-    schedule, info = corruption_for(corrupt, severity, frames, cameras, seed)
+    schedule = corruption_for(corrupt, severity, frames, cameras, seed)
     base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
-                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
-                       corruption=schedule, corruption_info=info)
+                       split=split, overrides=parse_sets(overrides), seed=seed, device=device, corruption=schedule)
     summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(str(base.checkpoint), device),
                            on_variant=lambda v: typer.echo(f"variant {v.name}: {v.description}"))
     typer.echo(format_summary(summary))

@@ -73,8 +73,10 @@ def _print_table(rows) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from rctad.corruptions import SEVERITIES
+
     table = Table(title="corruption types (parameters for a 704x256 reference image; lengths scale with the diagonal)")
-    for col in ("name", "family", "parameter", "1", "2", "3", "4", "5", "what it does"):
+    for col in ("name", "family", "parameter", *map(str, SEVERITIES), "what it does"):
         table.add_column(col, no_wrap=col in ("name", "family"))
     for name, family, unit, params, summary in rows:
         table.add_row(name, family, unit, *params, summary)

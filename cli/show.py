@@ -28,7 +28,7 @@ def show(
     from rctad.pipeline import bev_grid, ensure_dataroot
 
     cfg = options.make_config(preset, config, overrides, dataroot, version)
-    root = ensure_dataroot(cfg.data, announce=True)
+    cfg, root = ensure_dataroot(cfg, announce=True)
     records = load_records(root, cfg.data.version, split or cfg.data.val_split, cfg.data)
     rec = find_record(records, sample)
     path = render_sample(rec, root, out, grid=bev_grid(cfg))

@@ -17,5 +17,6 @@ def parse_severities(text: str) -> tuple[int, ...]:
         values = ()
     if not values or any(v not in SEVERITIES for v in values):
         levels = f"{SEVERITIES[0]}..{SEVERITIES[-1]}"
-        raise UserError(f"--severity must be {levels}, a list like 1,3,5, or 'all'; got '{text}'")
+        ramp = " (a ramp:A:B schedule is `rctad corrupt export`'s)" if text.strip().startswith("ramp:") else ""
+        raise UserError(f"--severity must be {levels}, a list like 1,3,5, or 'all'; got '{text}'{ramp}")
     return values

@@ -202,14 +202,25 @@ class Schedule:
     @classmethod
     def parse(cls, type: str, severity="3", frames: str = "all", cameras: str = "all", seed: int = 0,
               camera_names: Sequence[str] = NUSCENES_CAMERAS) -> "Schedule":
-        """A schedule from the CLI's strings (forms in the module docstring)."""
-        return cls(str(type).strip(), SeverityRule.parse(severity), FrameRule.parse(frames),
+        """A schedule from the CLI's strings (forms in the module docstring); `severity` may also be a
+        `SeverityRule` already made from a validated level (it is then taken as it is)."""
+        rule = severity if isinstance(severity, SeverityRule) else SeverityRule.parse(severity)
+        return cls(str(type).strip(), rule, FrameRule.parse(frames),
                    CameraRule.parse(cameras, camera_names), int(seed), tuple(camera_names))
 
     def describe(self) -> dict:
         """{"type", "severity", "cameras", "frames"} as strings that `parse` reads back."""
         return {"type": self.type, "severity": str(self.severity), "cameras": str(self.cameras),
                 "frames": str(self.frames)}
+
+    def record(self) -> dict:
+        """The run record of metrics.json / grid.json (docs/interfaces.md §4): {"type", "severity" (the
+        level as an int; a ramp as 'ramp:A:B'), "frames", "cameras" (a subset by camera name), "seed"}."""
+        rule = self.severity
+        cameras = self.cameras
+        named = ",".join(self.camera_names[i] for i in cameras.indices) if cameras.kind == "subset" else str(cameras)
+        return {"type": self.type, "severity": rule.start if rule.end is None else str(rule),
+                "frames": str(self.frames), "cameras": named, "seed": int(self.seed)}
 
     def decide(self, scene_name: str, frame_index: int, camera_index: int, num_frames: int) -> Optional[int]:
         """The severity for this camera of this frame, or None where it stays clean."""

@@ -38,7 +38,7 @@ class ExportRequest:
 
 def targets(req: ExportRequest) -> list:
     """The (type, severity) folders a request writes, each as a delivery target."""
-    from rctad.corruptions import nuscenes_c
+    from rctad.corruptions import SEVERITIES, nuscenes_c
     from rctad.corruptions.delivery import NuScenesCTarget, ScheduleTarget
     from rctad.corruptions.schedule import Schedule
 
@@ -56,7 +56,7 @@ def targets(req: ExportRequest) -> list:
         return [NuScenesCTarget(f, level, req.seed) for f in folders for level in levels]
     if any(f in nuscenes_c.LEVELS for f in folders):
         raise UserError("do not mix nuScenes-C types (CamelCase) with our types in one --type")
-    severities = ["1", "2", "3", "4", "5"] if req.severity == "all" else [req.severity]
+    severities = [str(s) for s in SEVERITIES] if req.severity == "all" else [req.severity]
     try:
         return [ScheduleTarget(Schedule.parse(type=req.type, severity=s, frames=req.frames, cameras=req.cameras,
                                               seed=req.seed)) for s in severities]
@@ -77,12 +77,10 @@ def _source(req: ExportRequest) -> tuple[Path, str, str]:
     version, split = req.version or "v1.0-mini", req.split or "mini_val"
     if req.dataroot:
         return Path(req.dataroot).expanduser(), version, split
-    from rctad.config import DataConfig
+    from rctad.config import Config
     from rctad.pipeline import ensure_dataroot
-    cfg = DataConfig()
-    cfg.dataroot = None
-    root = ensure_dataroot(cfg, announce=True)
-    return root, cfg.version, req.split or cfg.val_split
+    cfg, root = ensure_dataroot(Config(), announce=True)   # the embedded set
+    return root, cfg.data.version, req.split or cfg.data.val_split
 
 
 def run_export(req: ExportRequest, *, on_start: Optional[Callable[[int], None]] = None,

@@ -18,7 +18,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Mapping
 
 from rctad.config import build_config
 
@@ -48,7 +48,7 @@ QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, corruption
 
 
 def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: str | None = None,
-             overrides: list[str] | None = None, device: str = "auto", model: str | None = None,
+             overrides: Mapping[str, Any] | None = None, device: str = "auto", model: str | None = None,
              log: Callable[[str], None] = print) -> Path:
     """Every step of the module docstring; returns the report's path. `model`: a shipped model's name
     or a checkpoint path to evaluate (default: the shipped `tiny-synth`)."""
@@ -111,14 +111,12 @@ def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
     (RCA acts on unreliable frames only); the no-RCA and default rows are grid runs of that condition."""
     from rctad.ablation import alpha_sweep, no_filo, no_rca, tau_sweep
     from rctad.ablation.run import run_ablation
-    from rctad.evaluation.grid import GridSpec, schedule_for
+    from rctad.evaluation.grid import GridSpec
     spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
     name, severity = plan.ablate_on, max(plan.severities)
     tag = f"{name}-s{severity}"
     log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep" + (", alpha sweep" if plan.alpha_sweep else ""))
-    ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=schedule_for(spec, name, severity, base.seed),
-                                      corruption_info={"type": name, "severity": severity, "frames": plan.frames,
-                                                       "cameras": spec.cameras, "seed": base.seed})
+    ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=spec.schedule(name, severity, base.seed))
     reuse = {"no_rca": out / "grid_no_rca" / tag, f"tau_{0.85:.2f}": out / "grid_rca" / tag,
              "alpha_default": out / "grid_rca" / tag}
     variants = [no_filo(), no_rca(), *tau_sweep(list(plan.taus)), *(alpha_sweep() if plan.alpha_sweep else [])]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rctad.config import Config, DataConfig
+from rctad.config import Config
 from rctad.geometry import BevGrid
 
 DEFAULT_DATAROOT = Path("data") / "nuscenes-synth"
@@ -13,23 +13,23 @@ DEFAULT_DATAROOT = Path("data") / "nuscenes-synth"
 EMBEDDED = {"version": "v1.0-mini", "train_split": "mini_train", "val_split": "mini_val"}
 
 
-def ensure_dataroot(data_cfg: DataConfig, *, announce: bool = False) -> Path:
-    """The configured dataroot, or the embedded synthetic set (written first if it is absent).
+def ensure_dataroot(cfg: Config, *, announce: bool = False) -> tuple[Config, Path]:
+    """(the config the data is read with, the dataroot): the configured dataroot, or the embedded
+    synthetic set (written first if it is absent). `cfg` itself is left as it is.
 
     The embedded set is mini-sized in the v1.0-mini layout with the mini scene names, so without a
-    dataroot the version and splits are those of mini whatever the preset says (a preset's
-    v1.0-trainval names the real dataset)."""
-    if data_cfg.dataroot:
-        return Path(data_cfg.dataroot).expanduser()
-    for key, value in EMBEDDED.items():
-        setattr(data_cfg, key, value)
+    dataroot the returned config has the version and splits of mini whatever the preset says (a
+    preset's v1.0-trainval names the real dataset)."""
+    if cfg.data.dataroot:
+        return cfg, Path(cfg.data.dataroot).expanduser()
+    cfg = cfg.with_overrides({f"data.{key}": value for key, value in EMBEDDED.items()})
     root = DEFAULT_DATAROOT
-    if not (root / data_cfg.version / "scene.json").is_file():
+    if not (root / cfg.data.version / "scene.json").is_file():
         from rctad.synth import write_dataset
         if announce:
             print(f"writing the embedded synthetic nuScenes-format set to {root} (once) ...", flush=True)
-        write_dataset(root, version=data_cfg.version)
-    return root
+        write_dataset(root, version=cfg.data.version)
+    return cfg, root
 
 
 def bev_grid(cfg: Config) -> BevGrid:

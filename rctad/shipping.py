@@ -124,13 +124,13 @@ CARD_METRICS = {   # card key -> path in metrics.json
 
 def headline(metrics: dict) -> dict[str, float | None]:
     """The card's metrics of one run: `CARD_METRICS` read from its metrics.json, per-class IoU beside."""
+    from rctad.evaluation.results import RunMetrics, dig
+    record = RunMetrics.from_dict(metrics)
     out: dict[str, Any] = {}
     for key, path in CARD_METRICS.items():
-        value: Any = metrics
-        for part in path:
-            value = value.get(part) if isinstance(value, dict) else None
-        out[key] = None if value is None else round(float(value), 4)
-    per_class = (metrics.get("segmentation") or {}).get("IoU") or {}
+        value = record.value(*path)
+        out[key] = None if value is None else round(value, 4)
+    per_class = dig(record.segmentation, "IoU") or {}
     out["IoU"] = {k: round(float(v), 4) for k, v in per_class.items() if v is not None}
     return out
 
@@ -204,7 +204,7 @@ def ship_model(checkpoint: Path, name: str, out_dir: Path, *, command: str, comm
     out_dir.mkdir(parents=True, exist_ok=True)
     weights = write_fp16_weights(checkpoint, out_dir / f"{name}.pt")
     model, cfg = load_model_for_eval(weights, {}, torch.device("cpu"))
-    root = ensure_dataroot(cfg.data)
+    cfg, root = ensure_dataroot(cfg)
     with tempfile.TemporaryDirectory() as tmp:
         clean = evaluate(EvalRequest(checkpoint=weights, out=Path(tmp) / "clean", device="cpu"))
     probe = probe_inputs(FrameDataset(split_records(cfg, root, cfg.data.val_split), root, tuple(cfg.data.image_hw)))

@@ -11,7 +11,8 @@ from typing import Any, Iterable
 
 import pandas as pd
 
-from rctad.reports.runs import Run, dig
+from rctad.evaluation.results import dig
+from rctad.reports.runs import Run
 
 TICK = {True: "✓", False: "×"}
 

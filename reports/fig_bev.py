@@ -13,8 +13,8 @@ from rctad.config import SEG_CLASSES
 from rctad.geometry import apply_transform, bev_to_image, box_footprint, invert_transform
 from rctad.reports.dataroot import Box, Dataroot, SampleView, submission_boxes
 from rctad.reports.figures import Figure, save, slug
-from rctad.reports.predictions import (command_name, map_label, plans_by_command, read_jsonl, read_segmentation,
-                                       read_submission)
+from rctad.reports.predictions import (command_name, jsonl_by_token, map_label, plans_by_command,
+                                       segmentation_by_token, submission_results)
 from rctad.reports.runs import Run, RunSet
 
 MIN_SCORE = 0.3
@@ -37,8 +37,8 @@ def to_screen(xy: np.ndarray) -> np.ndarray:
 
 def pick_sample(run: Run) -> str | None:
     """The sample with the most confident predicted boxes (ties: the earliest in planning order)."""
-    planning = read_jsonl(run.predictions / "planning.jsonl")
-    detections = read_submission(run.predictions / "detection.json")
+    planning = jsonl_by_token(run.predictions / "planning.jsonl")
+    detections = submission_results(run.predictions / "detection.json")
     tokens = list(planning) or list(detections)
     if not tokens:
         return None
@@ -67,7 +67,7 @@ def _ego_boxes(boxes: list[Box], ego_to_global: np.ndarray) -> list[tuple[np.nda
 
 def _draw_segmentation(ax, run: Run, token: str) -> list[Patch]:
     """Predicted BEV masks as a shaded underlay; returns legend proxies for the classes drawn."""
-    seg = read_segmentation(run.predictions / "segmentation.npz")
+    seg = segmentation_by_token(run.predictions / "segmentation.npz")
     if seg is None or token not in seg[0]:
         return []
     masks, (rng, _, _) = seg
@@ -84,7 +84,7 @@ def _draw_segmentation(ax, run: Run, token: str) -> list[Patch]:
 
 
 def _draw_map(ax, run: Run, token: str) -> None:
-    rec = read_jsonl(run.predictions / "mapping.jsonl").get(token, {})
+    rec = jsonl_by_token(run.predictions / "mapping.jsonl").get(token, {})
     seen = set()
     for line in rec.get("polylines", []):
         if line.get("score", 1.0) < MIN_SCORE:
@@ -116,7 +116,7 @@ def _draw_boxes(ax, boxes: list[tuple[np.ndarray, str]], gt: bool) -> list[Patch
 
 
 def _draw_motion(ax, run: Run, token: str) -> None:
-    rec = read_jsonl(run.predictions / "motion.jsonl").get(token, {})
+    rec = jsonl_by_token(run.predictions / "motion.jsonl").get(token, {})
     first = True
     for agent in rec.get("agents", []):
         if agent.get("score", 0.0) < MIN_SCORE:
@@ -135,7 +135,7 @@ def _draw_motion(ax, run: Run, token: str) -> None:
 def _draw_ego(ax, run: Run, token: str) -> None:
     ax.add_patch(Polygon(to_screen(box_footprint((0.0, 0.0), EGO_WL, 0.0)), closed=True, facecolor="black",
                          edgecolor="black", zorder=6, label="ego"))
-    rec = read_jsonl(run.predictions / "planning.jsonl").get(token)
+    rec = jsonl_by_token(run.predictions / "planning.jsonl").get(token)
     if not rec:
         return
     chosen = command_name(rec.get("command"))
@@ -152,7 +152,7 @@ def draw_bev(run: Run, token: str, view: SampleView | None, path: Path) -> Path:
     proxies = _draw_segmentation(ax, run, token)
     _draw_map(ax, run, token)
     if view is not None:
-        boxes = submission_boxes(read_submission(run.predictions / "detection.json").get(token, []), MIN_SCORE)
+        boxes = submission_boxes(submission_results(run.predictions / "detection.json").get(token, []), MIN_SCORE)
         proxies = _draw_boxes(ax, _ego_boxes(boxes, view.ego_to_global), gt=False) + proxies
         _draw_boxes(ax, _ego_boxes(view.gt, view.ego_to_global), gt=True)
     _draw_motion(ax, run, token)
@@ -194,7 +194,7 @@ def bev_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]
                          "are not drawn in the BEV figure; map, motion and plans are")
         path = draw_bev(run, token, view, fig_dir / f"bev_{slug(run.label)}.png")
         gt = f" {len(view.gt)} GT boxes dashed black;" if view is not None and view.gt else ""
-        n_det = len(submission_boxes(read_submission(run.predictions / "detection.json").get(token, []), MIN_SCORE))
+        n_det = len(submission_boxes(submission_results(run.predictions / "detection.json").get(token, []), MIN_SCORE))
         dets = f"filled boxes: the {n_det} detections with score ≥ {MIN_SCORE};" if view is not None else ""
         figures.append((f"BEV view: {run.label}", path,
                         f"Sample {token}, ego frame (forward up). Shaded: predicted BEV segmentation; lines: "

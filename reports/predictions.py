@@ -1,42 +1,37 @@
-"""Read a run's saved predictions (docs/interfaces.md section 3), keyed by sample token."""
+"""A run's saved predictions (docs/interfaces.md section 3) keyed by sample token, for the figures.
+
+Every file is parsed and checked by its one reader in `rctad.evaluation.predictions` (the one `rctad
+score` uses); here an absent file is empty (or None) and the rows are keyed by sample token."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from rctad.config import COMMANDS, MAP_CLASSES
+from rctad.evaluation import predictions
 
 
-def read_jsonl(path: Path) -> dict[str, dict]:
+def jsonl_by_token(path: Path) -> dict[str, dict]:
     """planning.jsonl / motion.jsonl / mapping.jsonl -> {sample_token: record}; {} when absent."""
     if not path.is_file():
         return {}
-    out = {}
-    for line in path.read_text().splitlines():
-        if line.strip():
-            rec = json.loads(line)
-            out[rec["sample_token"]] = rec
-    return out
+    return {row["sample_token"]: row for row in predictions.read_jsonl(path)}
 
 
-def read_submission(path: Path) -> dict[str, list[dict]]:
-    """detection.json / tracking.json (devkit format, global frame) -> {sample_token: [box]}."""
+def submission_results(path: Path) -> dict[str, list[dict]]:
+    """detection.json / tracking.json (devkit format, global frame) -> {sample_token: [box]}; {} when absent."""
     if not path.is_file():
         return {}
-    return json.loads(path.read_text()).get("results", {})
+    return predictions.read_json(path)["results"]
 
 
-def read_segmentation(path: Path) -> tuple[dict[str, np.ndarray], tuple[float, int, int]] | None:
+def segmentation_by_token(path: Path) -> tuple[dict[str, np.ndarray], tuple[float, int, int]] | None:
     """segmentation.npz -> ({token: (6, Hb, Wb) uint8}, (range, H, W)), or None when absent."""
     if not path.is_file():
         return None
-    with np.load(path, allow_pickle=False) as npz:
-        tokens = [str(t) for t in npz["tokens"]]
-        pred = npz["pred"]          # (S, 6, Hb, Wb)
-        grid = tuple(float(v) for v in npz["grid"])
-    return {t: pred[i] for i, t in enumerate(tokens)}, (grid[0], int(grid[1]), int(grid[2]))
+    tokens, pred, grid = predictions.read_segmentation(path)   # pred (S, 6, Hb, Wb)
+    return {t: pred[i] for i, t in enumerate(tokens)}, (float(grid[0]), int(grid[1]), int(grid[2]))
 
 
 def plans_by_command(record: dict) -> dict[str, np.ndarray]:

@@ -15,9 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from rctad.evaluation.results import dig
 from rctad.evaluation.robustness import HIGHER_IS_BETTER, PROTOCOL, pool_severities, reliability_auroc, resilience_rate
 from rctad.reports.cells import data_lines, protocols
-from rctad.reports.runs import Grid, Run, dig, read_reliability
+from rctad.reports.runs import Grid, Run, read_reliability
 
 # metric name in robustness.json -> (section, key path, scale to the shown unit, column label, format)
 METRICS = {

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import pandas as pd
 
+from rctad.evaluation.results import dig
 from rctad.reports.cells import data_lines
 from rctad.reports.robustness import condition_runs, grid_labels
-from rctad.reports.runs import Grid, dig
+from rctad.reports.runs import Grid
 
 ROUTES = ("first", "reliable", "repaired", "fallback")
 

@@ -18,20 +18,12 @@ from typing import Any
 
 from rctad.config import RCAConfig
 from rctad.errors import UserError
+from rctad.evaluation.results import dig
 from rctad.reports.training import TrainingRun, is_training_run, read_training_run
 
 DEFAULT_RCA = RCAConfig()   # the paper's tau and alphas: what Tables VII-IX call the default
 TASK_SECTIONS = ("detection", "tracking", "planning", "motion", "segmentation", "mapping")
 
-
-
-def dig(data: Any, *keys: str) -> Any:
-    """Nested lookup that returns None where any level is missing or null."""
-    for key in keys:
-        if not isinstance(data, dict) or data.get(key) is None:
-            return None
-        data = data[key]
-    return data
 
 
 @dataclass

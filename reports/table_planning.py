@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import pandas as pd
 
+from rctad.evaluation.results import dig
 from rctad.reports.cells import Missing, finish, grouped, head
-from rctad.reports.runs import Run, dig
+from rctad.reports.runs import Run
 
 HORIZONS = ("1s", "2s", "3s", "avg")
 UNIAD_PROTOCOL = "UniAD (value at t)"

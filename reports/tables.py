@@ -10,8 +10,9 @@ from __future__ import annotations
 import pandas as pd
 
 from rctad.config import DETECTION_CLASSES, SEG_CLASSES
+from rctad.evaluation.results import dig
 from rctad.reports.cells import Missing, finish, grouped, head, tick
-from rctad.reports.runs import DEFAULT_RCA, Run, dig
+from rctad.reports.runs import DEFAULT_RCA, Run
 from rctad.reports.table_planning import planning_table, with_sections
 
 PAPER_DET_ORDER = ("car", "truck", "bus", "trailer", "construction_vehicle", "pedestrian",

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from rctad.runtime.encoder_cache import EncoderCache, shared_encoder_outputs, weights_digest
-from rctad.evaluation.grid import GridSpec, evaluate_grid, schedule_for
+from rctad.evaluation.grid import GridSpec, evaluate_grid
 from rctad.evaluation.runner import EvalRequest, evaluate
 
 
@@ -27,7 +27,7 @@ def test_cached_grid_equals_uncached_runs(small_checkpoint, small_dataroot, tmp_
     # the RCA-off twin sees the same frames: no new encoder work; the clean frames recur in the grid
     assert cache.misses == first_misses and cache.hits >= cache.misses
     for sub, overrides in (("grid", {}), ("grid_off", {"rca.enabled": False})):
-        for tag, corruption in (("clean", None), ("motion_blur-s3", schedule_for(spec, "motion_blur", 3, 0))):
+        for tag, corruption in (("clean", None), ("motion_blur-s3", spec.schedule("motion_blur", 3, 0))):
             alone = evaluate(dataclasses.replace(base, out=tmp_path / "alone" / sub / tag, overrides=overrides,
                                                  corruption=corruption))
             cached = json.loads((tmp_path / sub / tag / "metrics.json").read_text())

@@ -36,10 +36,11 @@ def _flags(run_dir):
 
 def _same_run(base, tmp_path, tag, schedule, folder):
     from rctad.evaluation.runner import evaluate
-    a = evaluate(dataclasses.replace(base, out=tmp_path / f"{tag}-loader", corruption=schedule,
-                                     corruption_info={"type": schedule.type}))
-    b = evaluate(dataclasses.replace(base, out=tmp_path / f"{tag}-export", images_from=folder,
-                                     corruption_info={"type": schedule.type}))
+    a = evaluate(dataclasses.replace(base, out=tmp_path / f"{tag}-loader", corruption=schedule))
+    b = evaluate(dataclasses.replace(base, out=tmp_path / f"{tag}-export", images_from=folder))
+    # each run records what was done to its images: the schedule's record, or the level folder's
+    assert a["run"]["corruption"] == schedule.record()
+    assert b["run"]["corruption"]["level"] == folder.name and b["run"]["corruption"]["type"] == folder.parent.name
     for task in TASKS:
         assert a[task] == b[task], (tag, task)
     assert _flags(tmp_path / f"{tag}-loader") == _flags(tmp_path / f"{tag}-export"), tag

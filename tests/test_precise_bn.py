@@ -37,7 +37,8 @@ def _setup(dataroot, extra=()):
 
     cfg = build_config("tiny", overrides=parse_sets(small_overrides(dataroot, extra)))
     torch.manual_seed(0)
-    return cfg, build_model(cfg), ensure_dataroot(cfg.data)
+    cfg, root = ensure_dataroot(cfg)
+    return cfg, build_model(cfg), root
 
 
 def _first_frames(cfg, dataroot, n):

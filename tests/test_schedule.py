@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rctad.config import CAMERAS
-from rctad.corruptions import FAMILIES, NUSCENES_CAMERAS, Schedule, apply_schedule, corrupt
+from rctad.corruptions import FAMILIES, NUSCENES_CAMERAS, Schedule, SeverityRule, apply_schedule, corrupt
 from rctad.corruptions.schedule import scene_key
 from rctad.errors import UserError
 
@@ -142,3 +142,14 @@ def test_bad_schedule_strings_name_the_valid_forms(kwargs, match):
 def test_describe_round_trips():
     s = Schedule.parse("occlusion", severity="ramp:2:4", frames="bursts:3:8:1", cameras="k:2", seed=4)
     assert Schedule.parse(seed=4, **s.describe()) == s
+
+
+def test_record_is_the_run_record_and_reads_back():
+    s = Schedule.parse("motion_blur", severity="4", frames="bursts:2:5", cameras="CAM_BACK,CAM_FRONT", seed=3)
+    record = s.record()
+    assert record == {"type": "motion_blur", "severity": 4, "frames": "bursts:2:5", "cameras": "CAM_FRONT,CAM_BACK",
+                      "seed": 3}
+    assert type(record["severity"]) is int
+    assert Schedule.parse(**{**record, "severity": str(record["severity"])}) == s
+    assert Schedule.parse("fog", severity="ramp:1:5", cameras="k:2").record()["severity"] == "ramp:1:5"
+    assert Schedule.parse("fog", severity=SeverityRule(2)).severity == SeverityRule(2)   # a typed level, as it is

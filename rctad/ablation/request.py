@@ -2,9 +2,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rctad.ablation import variants as ablation
 from rctad.errors import UserError
+
+if TYPE_CHECKING:
+    from rctad.corruptions.schedule import Schedule
 
 
 def build_variants(*, no_filo: bool, no_rca: bool, tau: str | None, alpha_sweep: bool, components: bool) -> list:
@@ -26,12 +30,15 @@ def build_variants(*, no_filo: bool, no_rca: bool, tau: str | None, alpha_sweep:
     return variants
 
 
-def corruption_for(corrupt: str | None, severity: int, frames: str, cameras: str, seed: int = 0):
+def corruption_for(corrupt: str | None, severity: int, frames: str, cameras: str, seed: int = 0) -> "Schedule | None":
+    """The schedule every variant is evaluated under (None: clean); `severity` (`--severity`, an int)
+    is validated here, once, against corruptions.SEVERITIES."""
     if corrupt is None:
-        return None, None
-    from rctad.corruptions.schedule import Schedule
-    schedule = Schedule.parse(type=corrupt, severity=str(severity), frames=frames, cameras=cameras, seed=seed)
-    return schedule, {"type": corrupt, "severity": severity, "frames": frames, "cameras": cameras, "seed": seed}
+        return None
+    from rctad.corruptions import check_severity
+    from rctad.corruptions.schedule import Schedule, SeverityRule
+    return Schedule.parse(type=corrupt, severity=SeverityRule(check_severity(severity)), frames=frames,
+                          cameras=cameras, seed=seed)
 
 
 def train_variant(checkpoint: str | None, device: str):

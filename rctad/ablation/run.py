@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 
 from rctad.ablation.variants import Variant
+from rctad.evaluation.results import RunMetrics
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
 
@@ -66,10 +67,11 @@ def _variant_row(base: EvalRequest, v: Variant, out: Path, retrain: bool, train_
         how = f"{how}; reused {reuse[v.name]}"
     else:
         metrics = evaluate(req)
+    record = RunMetrics.from_dict(metrics)
     return {"variant": v.name, "table": v.table, "description": v.description, "how": how,
             "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
             "dir": v.name,
-            "NDS": (metrics.get("detection") or {}).get("NDS"), "mAP": (metrics.get("detection") or {}).get("mAP")}
+            "NDS": record.nds, "mAP": record.map}
 
 
 def format_summary(summary: dict) -> str:

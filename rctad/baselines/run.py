@@ -26,12 +26,13 @@ def run_ego_mlp(req: BaselineRequest) -> dict:
     from rctad.baselines import ego_mlp
     from rctad.config import build_config
     from rctad.evaluation.predictions import score_predictions
+    from rctad.evaluation.results import RunMetrics
     from rctad.pipeline import ensure_dataroot, split_records
 
     t0 = time.monotonic()
     sets = {k: v for k, v in (("data.dataroot", req.dataroot), ("data.version", req.version)) if v}
     cfg = build_config("tiny", overrides=sets)
-    root = ensure_dataroot(cfg.data, announce=True)
+    cfg, root = ensure_dataroot(cfg, announce=True)
     train_split, split = req.train_split or cfg.data.train_split, req.split or cfg.data.val_split
     torch.set_num_threads(1)
     net = ego_mlp.fit(split_records(cfg, root, train_split), steps=req.steps, seed=req.seed)
@@ -39,11 +40,11 @@ def run_ego_mlp(req: BaselineRequest) -> dict:
     out = Path(req.out)
     (out / "predictions").mkdir(parents=True, exist_ok=True)
     ego_mlp.write_plans(out / "predictions" / "planning.jsonl", ego_mlp.predict(net, records), records)
-    metrics = score_predictions(out / "predictions", records, root, cfg.data.version, split,
-                                ego_status_input=True, protocols=req.protocols)
-    metrics["planning"]["planner_inputs"] = ego_mlp.INPUTS
-    metrics["run"] = {"name": out.name, "preset": "ego-mlp", "backbone": "none (no images)",
+    metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, root, cfg.data.version, split,
+                                                     ego_status_input=True, protocols=req.protocols))
+    metrics.planning["planner_inputs"] = ego_mlp.INPUTS
+    metrics.run = {"name": out.name, "preset": "ego-mlp", "backbone": "none (no images)",
                       "version": cfg.data.version, "split": split, "train_split": train_split, "seed": req.seed,
                       "steps": req.steps, "dataroot": str(Path(root).resolve()), "wall_s": round(time.monotonic() - t0, 2)}
-    atomic_write_json(out / "metrics.json", metrics)
-    return metrics
+    atomic_write_json(out / "metrics.json", metrics.to_dict())
+    return metrics.to_dict()

@@ -36,6 +36,27 @@ def level_folders(root: Path) -> list[tuple[str, str, Path]]:
     return found
 
 
+def level_record(folder: Path) -> dict:
+    """The run record of images read from level folder `<root>/<type>/<level>`: `type` and `level` (the
+    folder names), `severity` an integer (ours, or RoboBEV's 2 / 4 / 5 ... for a nuScenes-C level, so
+    tables and figures sort it; None for another name), `images_from` (absolute) and, from its
+    export.json, the `frames`, `cameras` and `seed` it was made with."""
+    import json
+    from rctad.corruptions import nuscenes_c
+    folder = Path(folder)
+    type_, level = folder.parent.name, folder.name
+    meta = folder / "export.json"
+    extra = json.loads(meta.read_text()) if meta.is_file() else {}
+    if level.isdigit():
+        severity = int(level)
+    elif type_ in nuscenes_c.LEVELS and level in nuscenes_c.LEVEL_NAMES:
+        severity = nuscenes_c.get(type_).severities[nuscenes_c.level_index(level)]
+    else:
+        severity = None
+    return {"type": type_, "severity": severity, "level": level, "images_from": str(folder.resolve()),
+            **{k: extra[k] for k in ("frames", "cameras", "seed") if k in extra}}
+
+
 def check_folder(folder: Path, records) -> None:
     """One line naming what is missing unless `folder` has the image of every camera of every record."""
     folder = Path(folder)

@@ -27,6 +27,7 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
               precision: str = "fp32", overwrite: bool = False) -> dict:
     """Time (and count the FLOPs of) one frame of inference; the run (config.toml, metrics.json) is
     written as one unit into `out` (rctad.utils.rundir), an existing run refused unless `overwrite`."""
+    from rctad.evaluation.results import RunMetrics
     from rctad.evaluation.runner import load_model_for_eval
     from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
@@ -46,7 +47,7 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     info = init_distributed(device)
     dtype = autocast_dtype(info.device) if precision == "amp" else None
     model, cfg = load_model_for_eval(Path(checkpoint), dict(overrides or {}), info.device)
-    dataroot = ensure_dataroot(cfg.data, announce=True)
+    cfg, dataroot = ensure_dataroot(cfg, announce=True)
     records = split_records(cfg, dataroot, cfg.data.val_split)
     stream = build_eval_stream(cfg, dataroot, records, batch_size=1, corruption=None, seed=0, rank=0, world=1)
     frames = [to_device(b, info.device) for b in itertools.islice(stream, max(1, warmup + iters))]
@@ -67,10 +68,10 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     result = profile(step, model, info.device, warmup=warmup, iters=iters, flops=False)
     result.GFLOPs = gflops
     result.precision = precision_name(dtype)
-    metrics = {"run": {"name": Path(out).name, "checkpoint": str(checkpoint), "preset": cfg.preset,
-                       "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
-                       "device": result.device, "batch_size": 1},
-               "runtime": result.to_dict()}
+    metrics = RunMetrics(scored=False, runtime=result.to_dict(),
+                         run={"name": Path(out).name, "checkpoint": str(checkpoint), "preset": cfg.preset,
+                              "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
+                              "device": result.device, "batch_size": 1}).to_dict()
     with run_directory(out, overwrite) as staging:
         atomic_write_text(staging / "config.toml", to_toml(cfg))
         atomic_write_json(staging / "metrics.json", metrics)

@@ -8,37 +8,42 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from rctad.evaluation.results import RunMetrics
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
 from rctad.utils.rundir import run_directory
+
+if TYPE_CHECKING:
+    from rctad.corruptions.schedule import Schedule
 
 
 @dataclasses.dataclass(frozen=True)
 class GridSpec:
     corrupt: str                 # type, family, "all", or a comma-separated list of those (TYPE:S: that severity only)
-    severities: tuple[int, ...]  # 1..5
+    severities: tuple[int, ...]  # levels of corruptions.SEVERITIES, validated once (corruptions.request.parse_severities)
     frames: str = "all"          # all | fraction (e.g. 0.3) | bursts:L:M
     cameras: str = "all"         # all | CAM_A,CAM_B | k:N
     baseline: str | None = None  # a grid directory of the named baseline model, for CE / mCE
 
+    def conditions(self) -> list[tuple[str, int]]:
+        """(type, severity) in order; a part `TYPE:S` (e.g. `camera_crash:3`) takes severity S alone
+        instead of `severities`."""
+        from rctad.corruptions import resolve
+        from rctad.corruptions.request import parse_severities
+        out: list[tuple[str, int]] = []
+        for part in self.corrupt.split(","):
+            name, _, level = part.strip().partition(":")
+            severities = parse_severities(level) if level else self.severities
+            out += [(n, s) for n in resolve(name.strip()) for s in severities if (n, s) not in out]
+        return out
 
-def conditions(spec: GridSpec) -> list[tuple[str, int]]:
-    """(type, severity) in order; a part `TYPE:S` (e.g. `camera_crash:3`) takes severity S alone
-    instead of `spec.severities`."""
-    from rctad.corruptions.request import parse_severities
-    from rctad.corruptions import resolve
-    out: list[tuple[str, int]] = []
-    for part in spec.corrupt.split(","):
-        name, _, level = part.strip().partition(":")
-        severities = parse_severities(level) if level else spec.severities
-        out += [(n, s) for n in resolve(name.strip()) for s in severities if (n, s) not in out]
-    return out
-
-
-def schedule_for(spec: GridSpec, name: str, severity: int, seed: int):
-    from rctad.corruptions.schedule import Schedule
-    return Schedule.parse(type=name, severity=str(severity), frames=spec.frames, cameras=spec.cameras, seed=seed)
+    def schedule(self, name: str, severity: int, seed: int) -> "Schedule":
+        """The schedule of one condition: `severity` is one of `conditions()`' levels, taken as it is."""
+        from rctad.corruptions.schedule import Schedule, SeverityRule
+        return Schedule.parse(type=name, severity=SeverityRule(severity), frames=self.frames, cameras=self.cameras,
+                              seed=seed)
 
 
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
@@ -55,20 +60,18 @@ def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_co
     from rctad.evaluation.runner import check_request
     out = Path(base.out)
     runs: dict[str, dict] = {}
-    todo = ([("clean", None, None)] if include_clean else []) + [(f"{n}-s{s}", n, s) for n, s in conditions(spec)]
     # every schedule, the baseline and the request are checked before the first condition runs
-    schedules = {tag: None if name is None else schedule_for(spec, name, severity, base.seed) for tag, name, severity in todo}
+    todo = ([("clean", None)] if include_clean else []) + [(f"{n}-s{s}", spec.schedule(n, s, base.seed))
+                                                           for n, s in spec.conditions()]
     if spec.baseline:
         _load_baseline(spec.baseline)
     check_request(base)
     with run_directory(out, base.overwrite, enabled=is_main) as staged:   # the grid is one unit
-        for tag, name, severity in todo:
+        for tag, schedule in todo:
             if on_condition is not None and is_main:
                 on_condition(tag)
-            info = None if name is None else {"type": name, "severity": severity, "frames": spec.frames, "cameras": spec.cameras, "seed": base.seed}
-            req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}",
-                                      corruption=schedules[tag], corruption_info=info)
-            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
+            req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}", corruption=schedule)
+            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": None if schedule is None else schedule.record()}
         grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
         robustness = summarise(runs, spec.baseline)
         if is_main:
@@ -81,20 +84,12 @@ GRID_METRICS = {"NDS": ("detection", "NDS"), "mAP": ("detection", "mAP"),
                 "L2": ("planning", "L2", "avg"), "collision": ("planning", "collision", "avg")}
 
 
-def _value(metrics: dict, path: tuple[str, ...]):
-    for key in path:
-        if not isinstance(metrics, dict) or metrics.get(key) is None:
-            return None
-        metrics = metrics[key]
-    return float(metrics)
-
-
 def _by_corruption(runs: dict[str, dict], path: tuple[str, ...]) -> dict[str, dict[int, float | None]]:
     grid: dict[str, dict[int, float | None]] = {}
     for r in runs.values():
         c = r.get("corruption")
         if c is not None:
-            grid.setdefault(c["type"], {})[c["severity"]] = _value(r["metrics"], path)
+            grid.setdefault(c["type"], {})[c["severity"]] = RunMetrics.from_dict(r["metrics"]).value(*path)
     return grid
 
 
@@ -103,11 +98,11 @@ def summarise(runs: dict[str, dict], baseline_dir: str | None) -> dict:
     plus the AUROC of 1 - R_t per corruption (mean over its severities)."""
     from rctad.evaluation.robustness import robustness_summary
     baseline = _load_baseline(baseline_dir) if baseline_dir else None
-    clean = runs.get("clean", {}).get("metrics", {})
+    clean = RunMetrics.from_dict(runs.get("clean", {}).get("metrics", {}))
     table = {}
     for name, path in GRID_METRICS.items():
         base_grid = _by_corruption(baseline, path) if baseline else None
-        table[name] = (_value(clean, path), _by_corruption(runs, path), base_grid)
+        table[name] = (clean.value(*path), _by_corruption(runs, path), base_grid)
     aurocs = {}
     for c, by_sev in _by_corruption(runs, ("reliability", "auroc")).items():
         vals = [v for v in by_sev.values() if v is not None]

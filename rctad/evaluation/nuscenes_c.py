@@ -21,6 +21,7 @@ from importlib import resources
 from pathlib import Path
 
 from rctad.errors import UserError
+from rctad.evaluation.results import RunMetrics
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
 
@@ -32,22 +33,6 @@ def published_baseline() -> dict:
     return json.loads(resources.files("rctad.corruptions").joinpath(BASELINE_FILE).read_text())
 
 
-def _info(folder: Path, type_: str, level: str) -> dict:
-    """The run's corruption record: `severity` an integer (ours, or RoboBEV's 2 / 4 / 5 ... for a
-    nuScenes-C level, so tables and figures sort it), `level` the folder's own name."""
-    from rctad.corruptions import nuscenes_c
-    meta = folder / "export.json"
-    extra = json.loads(meta.read_text()) if meta.is_file() else {}
-    if level.isdigit():
-        severity = int(level)
-    elif type_ in nuscenes_c.LEVELS and level in nuscenes_c.LEVEL_NAMES:
-        severity = nuscenes_c.get(type_).severities[nuscenes_c.level_index(level)]
-    else:
-        severity = None
-    return {"type": type_, "severity": severity, "level": level, "images_from": str(folder.resolve()),
-            **{k: extra[k] for k in ("frames", "cameras", "seed") if k in extra}}
-
-
 def evaluate_images_from(base: EvalRequest, folder, baseline: str | None = None, on_condition=None) -> dict:
     """One run (a level folder) or a grid (a root of level folders); returns metrics or robustness."""
     from rctad.data.images_from import is_level_folder, level_folders
@@ -55,8 +40,7 @@ def evaluate_images_from(base: EvalRequest, folder, baseline: str | None = None,
     if not folder.is_dir():
         raise UserError(f"--images-from '{folder}' is not a directory; pass a nuScenes-C root or level folder")
     if is_level_folder(folder):
-        info = _info(folder, folder.parent.name, folder.name)
-        return evaluate(dataclasses.replace(base, images_from=folder, corruption_info=info))
+        return evaluate(dataclasses.replace(base, images_from=folder))
     levels = level_folders(folder)
     if not levels:
         raise UserError(f"--images-from '{folder}' is not nuScenes-C layout: no <Type>/<level>/CAM_* folders in it")
@@ -65,18 +49,18 @@ def evaluate_images_from(base: EvalRequest, folder, baseline: str | None = None,
 
 def _grid(base: EvalRequest, levels, baseline, on_condition) -> dict:
     from rctad.evaluation.grid import summarise
+    from rctad.evaluation.runner import corruption_record
     from rctad.utils.rundir import run_directory
     out = Path(base.out)
-    todo = [("clean", None, None)] + [(f"{t}-{lv}", t, (lv, path)) for t, lv, path in levels]
+    todo = [("clean", None)] + [(f"{t}-{lv}", path) for t, lv, path in levels]
     runs = {}
     with run_directory(out, base.overwrite) as staged:   # the grid is one unit
-        for tag, type_, level in todo:
+        for tag, folder in todo:
             if on_condition is not None:
                 on_condition(tag)
-            info = None if type_ is None else _info(level[1], type_, level[0])
             req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}", corruption=None,
-                                      images_from=None if type_ is None else level[1], corruption_info=info)
-            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": info}
+                                      images_from=folder)
+            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": corruption_record(req)}
         atomic_write_json(staged / "grid.json", {"spec": {"images_from": str(Path(levels[0][2]).parent.parent)},
                                                  "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]}
                                                                 for t, r in runs.items()}})
@@ -86,18 +70,13 @@ def _grid(base: EvalRequest, levels, baseline, on_condition) -> dict:
     return robustness
 
 
-def _nds(metrics: dict):
-    v = (metrics or {}).get("detection", {}) or {}
-    return None if v.get("NDS") is None else float(v["NDS"])
-
-
 def against_published(runs: dict) -> dict:
     """CE / mCE and RR / mRR of NDS per nuScenes-C type against DETR3D's published numbers."""
     pub = published_baseline()
-    clean = _nds(runs.get("clean", {}).get("metrics"))
+    clean = RunMetrics.from_dict(runs.get("clean", {}).get("metrics") or {}).nds
     by_type: dict[str, dict[str, float]] = {}
     for r in runs.values():
-        c, nds = r.get("corruption"), _nds(r.get("metrics"))
+        c, nds = r.get("corruption"), RunMetrics.from_dict(r.get("metrics") or {}).nds
         if c and c["type"] in pub["per_corruption"] and nds is not None:
             by_type.setdefault(c["type"], {})[str(c.get("level", c["severity"]))] = nds
     rows = {}
@@ -116,7 +95,7 @@ def against_published(runs: dict) -> dict:
 
 
 def _comparable(runs: dict, rows: dict, pub: dict) -> dict:
-    run = (runs.get("clean", {}).get("metrics") or {}).get("run", {})
+    run = RunMetrics.from_dict(runs.get("clean", {}).get("metrics") or {}).run or {}
     reasons = []
     if run.get("dataroot") and (Path(run["dataroot"]) / "rctad_synth.json").is_file():
         reasons.append("the dataroot is synthetic (rctad synth), not nuScenes")

@@ -17,7 +17,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -25,8 +25,12 @@ import torch
 from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
+from rctad.evaluation.results import RunMetrics
 from rctad.runtime.distributed import gather_to_main, session, share_from_main, to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
+
+if TYPE_CHECKING:
+    from rctad.corruptions.schedule import Schedule
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
                   "in the current ego frame; no CAN-bus ego status and nothing from the future")
@@ -43,8 +47,7 @@ class EvalRequest:
     version: str | None = None
     split: str | None = None
     overrides: dict[str, Any] = field(default_factory=dict)  # inference-time switches, e.g. {"rca.tau": 0.75}
-    corruption: object | None = None                      # rctad.corruptions.schedule.Schedule
-    corruption_info: dict | None = None                   # how the schedule was asked for (for metrics.json)
+    corruption: Schedule | None = None                    # images corrupted on the fly (its record goes to metrics.json)
     seed: int = 0
     device: str = "auto"
     batch_size: int = 1
@@ -125,7 +128,7 @@ def _evaluate(req: EvalRequest, info) -> dict:
     check_request(req)
     torch.manual_seed(req.seed)
     model, cfg = load_model_for_eval(Path(req.checkpoint), _data_overrides(req), info.device)
-    dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
+    cfg, dataroot = ensure_dataroot(cfg, announce=info.is_main)
     warning = data_warning(Path(req.checkpoint), dataroot, cfg.data.version) if info.is_main else None
     if warning:
         print(warning, flush=True)
@@ -144,15 +147,16 @@ def _evaluate(req: EvalRequest, info) -> dict:
     with run_directory(Path(req.out), req.overwrite) as out:   # staged: `req.out` is never a mix of two runs
         atomic_write_text(out / "config.toml", to_toml(cfg))
         write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
-        metrics = score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
-                                    planning_protocol=resolve_protocol(req.planning_protocol), protocols=req.protocols)
-        if metrics.get("planning"):
-            metrics["planning"]["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
-        metrics["run"] = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
-        metrics["reliability"] = reliability_summary(predictions)
-        atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, req.corruption_info))
-        atomic_write_json(out / "metrics.json", metrics)
-    return metrics
+        metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
+                                                         planning_protocol=resolve_protocol(req.planning_protocol),
+                                                         protocols=req.protocols))
+        if metrics.planning:
+            metrics.planning["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
+        metrics.run = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
+        metrics.reliability = reliability_summary(predictions)
+        atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, corruption_record(req)))
+        atomic_write_json(out / "metrics.json", metrics.to_dict())
+    return metrics.to_dict()
 
 
 def _images_from(req: EvalRequest, records):
@@ -163,6 +167,17 @@ def _images_from(req: EvalRequest, records):
         raise UserError("--images-from reads images that are already corrupted; drop --corrupt")
     from rctad.data.images_from import images_from
     return images_from(Path(req.images_from), records)
+
+
+def corruption_record(req: EvalRequest) -> dict | None:
+    """What was done to the images, as metrics.json's run.corruption records it: the schedule's record
+    (`Schedule.record`), a nuScenes-C level folder's (`images_from.level_record`), or None when clean."""
+    if req.corruption is not None:
+        return req.corruption.record()
+    if req.images_from is not None:
+        from rctad.data.images_from import level_record
+        return level_record(Path(req.images_from))
+    return None
 
 
 def _data_overrides(req: EvalRequest) -> dict[str, Any]:
@@ -218,7 +233,7 @@ def _run_info(req: EvalRequest, cfg: Config, dataroot: Path, split: str, device,
     return {
         "name": req.name or Path(req.out).name, "checkpoint": str(req.checkpoint), "preset": cfg.preset,
         "version": cfg.data.version, "split": split, "seed": req.seed,
-        "device": str(device), "corruption": req.corruption_info, "wall_s": round(wall_s, 2),
+        "device": str(device), "corruption": corruption_record(req), "wall_s": round(wall_s, 2),
         "images_from": str(Path(req.images_from).resolve()) if req.images_from is not None else None,
         "dataroot": str(Path(dataroot).resolve()),
         "backbone": f"R{cfg.model.backbone_depth}", "input_hw": list(cfg.data.image_hw),
@@ -269,13 +284,13 @@ def _finite(v) -> bool:
         return False
 
 
-def reliability_csv(preds: list[SamplePrediction], records, corruption_info: dict | None) -> str:
+def reliability_csv(preds: list[SamplePrediction], records, corruption: dict | None) -> str:
     """One row per evaluated frame: the Eq. 2 cues, R_t, the route, the iterations, the corruption."""
     timestamps = {r.token: r.timestamp for r in records}
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(RELIABILITY_COLUMNS)
-    name = corruption_info.get("type", "") if corruption_info else ""
+    name = corruption.get("type", "") if corruption else ""
     for p in preds:
         r = p.reliability
         writer.writerow([p.scene_name, p.frame_index, timestamps.get(p.sample_token, ""), p.sample_token,

@@ -4,15 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from rctad.errors import UserError
+from rctad.evaluation.results import dig
 from rctad.utils.io import atomic_write_json
-
-
-def _get(d: dict | None, *keys):
-    for k in keys:
-        if not isinstance(d, dict) or d.get(k) is None:
-            return None
-        d = d[k]
-    return d
 
 
 def _f(v, digits: int = 3) -> str:
@@ -23,14 +16,14 @@ def format_metrics(m: dict) -> str:
     """A few lines a person reads after `rctad eval`: the headline of every task, protocol named."""
     plan = m.get("planning") or {}
     lines = [
-        f"detection  mAP {_f(_get(m, 'detection', 'mAP'))}  NDS {_f(_get(m, 'detection', 'NDS'))}   [{_get(m, 'detection', 'protocol') or '-'}]",
-        f"tracking   AMOTA {_f(_get(m, 'tracking', 'AMOTA'))}  AMOTP {_f(_get(m, 'tracking', 'AMOTP'))}  IDS {_get(m, 'tracking', 'IDS') if _get(m, 'tracking', 'IDS') is not None else '-'}",
-        f"segment.   mIoU {_f(_get(m, 'segmentation', 'mIoU'))}" + _by_range(m),
-        f"mapping    mAP {_f(_get(m, 'mapping', 'mAP'))}",
-        f"motion     car minADE {_f(_get(m, 'motion', 'car', 'minADE'))}  ped minADE {_f(_get(m, 'motion', 'pedestrian', 'minADE'))}",
-        f"planning   L2 avg {_f(_get(plan, 'L2', 'avg'))} m  collision avg {_f(_get(plan, 'collision', 'avg'), 2)} %   [{plan.get('protocol', '-')}]"
-        + (f"   const-velocity L2 avg {_f(_get(plan, 'baseline_cv', 'L2', 'avg'))} m" if _get(plan, 'baseline_cv') else ""),
-        f"RCA        mean R {_f(_get(m, 'reliability', 'mean_R'))}  mean iters {_f(_get(m, 'reliability', 'mean_iters'), 2)}  routes {_get(m, 'reliability', 'routes') or {}}",
+        f"detection  mAP {_f(dig(m, 'detection', 'mAP'))}  NDS {_f(dig(m, 'detection', 'NDS'))}   [{dig(m, 'detection', 'protocol') or '-'}]",
+        f"tracking   AMOTA {_f(dig(m, 'tracking', 'AMOTA'))}  AMOTP {_f(dig(m, 'tracking', 'AMOTP'))}  IDS {dig(m, 'tracking', 'IDS') if dig(m, 'tracking', 'IDS') is not None else '-'}",
+        f"segment.   mIoU {_f(dig(m, 'segmentation', 'mIoU'))}" + _by_range(m),
+        f"mapping    mAP {_f(dig(m, 'mapping', 'mAP'))}",
+        f"motion     car minADE {_f(dig(m, 'motion', 'car', 'minADE'))}  ped minADE {_f(dig(m, 'motion', 'pedestrian', 'minADE'))}",
+        f"planning   L2 avg {_f(dig(plan, 'L2', 'avg'))} m  collision avg {_f(dig(plan, 'collision', 'avg'), 2)} %   [{plan.get('protocol', '-')}]"
+        + (f"   const-velocity L2 avg {_f(dig(plan, 'baseline_cv', 'L2', 'avg'))} m" if dig(plan, 'baseline_cv') else ""),
+        f"RCA        mean R {_f(dig(m, 'reliability', 'mean_R'))}  mean iters {_f(dig(m, 'reliability', 'mean_iters'), 2)}  routes {dig(m, 'reliability', 'routes') or {}}",
     ]
     from rctad.evaluation.protocols.summary import format_protocols
     return "\n".join(lines + format_protocols(m))
@@ -38,7 +31,7 @@ def format_metrics(m: dict) -> str:
 
 def _by_range(m: dict) -> str:
     """'  (by range: 0-15 m 0.552, ...)' from the segmentation breakdown, or '' without one."""
-    bands = _get(m, "segmentation", "by_range", "bands") or {}
+    bands = dig(m, "segmentation", "by_range", "bands") or {}
     parts = [f"{name} {_f(band.get('mIoU'))}" for name, band in bands.items()]
     return f"  (by range: {', '.join(parts)})" if parts else ""
 
@@ -81,7 +74,7 @@ def score_saved(predictions: str, dataroot: str | None, version: str, split: str
         raise UserError(f"predictions folder '{predictions}' does not exist; pass a run's predictions/ directory")
     sets = {"data.version": version, **({"data.dataroot": dataroot} if dataroot else {}), **_grid_of(pred_dir)}
     cfg = build_config("tiny", overrides=sets)
-    root = ensure_dataroot(cfg.data, announce=True)
+    cfg, root = ensure_dataroot(cfg, announce=True)
     records = split_records(cfg, root, split)
     metrics = score_predictions(pred_dir, records, root, version, split, protocols=protocols,
                                 allow_missing=allow_missing)

@@ -89,7 +89,7 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
     stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
     planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}   # refused here: nothing written yet
     torch.manual_seed(cfg.train.seed)
-    dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
+    cfg, dataroot = ensure_dataroot(cfg, announce=info.is_main)
     stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
     model = build_model(cfg).to(info.device)
     if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
