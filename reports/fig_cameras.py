@@ -14,7 +14,7 @@ from rctad.geometry import apply_transform, box_corners, invert_transform, proje
 from rctad.reports.dataroot import Box, Camera, submission_boxes
 from rctad.reports.fig_bev import CLASS_COLOURS, MIN_SCORE, bev_runs, pick_sample, sample_view
 from rctad.reports.figures import Figure, save, slug
-from rctad.reports.predictions import read_submission
+from rctad.reports.predictions import submission_results
 from rctad.reports.runs import RunSet
 from rctad.utils.io import atomic_path
 
@@ -94,7 +94,7 @@ def camera_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[st
         if not images:
             notes.append(f"run '{run.label}': camera images of sample {token} are missing: six-camera figure skipped")
             continue
-        boxes = submission_boxes(read_submission(run.predictions / "detection.json").get(token, []), MIN_SCORE)
+        boxes = submission_boxes(submission_results(run.predictions / "detection.json").get(token, []), MIN_SCORE)
         path = draw_cameras(images, view.cameras, boxes, f"{run.label}: sample {token[:12]}",
                             fig_dir / f"cameras_{slug(run.label)}.png", gt=view.gt)
         figures.append((f"Six cameras: {run.label}", path,
