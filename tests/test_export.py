@@ -141,3 +141,15 @@ def test_single_image_command_still_works(tmp_path, monkeypatch, capsys):
     from rctad.corruptions import corrupt
     assert np.array_equal(cv2.imread(str(tmp_path / "b.png")), corrupt(cv2.imread(str(img)), "brightness", 2))
     assert _main(["corrupt", "--list"], monkeypatch) == 0 and "camera_crash" in capsys.readouterr().out
+
+
+def test_a_severity_ramp_reaches_the_export_command(small_dataroot, tmp_path, monkeypatch):
+    """`--severity ramp:A:B` is a command-line form (of `rctad corrupt export`): the applied level climbs
+    from A at a scene's first frame to B at its last, as SeverityRule says."""
+    from rctad.corruptions.schedule import SeverityRule
+    assert _main(["corrupt", "export", "--dataroot", str(small_dataroot), "--version", "v1.0-mini", "--split",
+                  "synth_val", "--out", str(tmp_path / "c"), "--type", "gaussian_noise", "--severity", "ramp:1:5",
+                  "--cameras", "CAM_FRONT"], monkeypatch) == 0
+    rows = [r for r in _rows(tmp_path / "c" / "gaussian_noise" / "ramp-1-5") if r["camera"] == "CAM_FRONT"]
+    assert [int(r["severity"]) for r in rows] == [SeverityRule(1, 5).at(int(r["frame"]), 8) for r in rows]
+    assert rows[0]["severity"] == "1" and rows[-1]["severity"] == "5"
