@@ -3,9 +3,13 @@ records, and the scene-ordered frame streams that `rctad train` and `rctad eval`
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rctad.config import Config
 from rctad.geometry import BevGrid
+
+if TYPE_CHECKING:
+    from rctad.corruptions.schedule import Schedule
 
 DEFAULT_DATAROOT = Path("data") / "nuscenes-synth"
 
@@ -59,7 +63,7 @@ class EvalStream:
         return self.loader.one_epoch()
 
 
-def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int = 1, corruption=None,
+def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int = 1, corruption: Schedule | None = None,
                       seed: int = 0, rank: int = 0, world: int = 1, hook=None) -> EvalStream:
     """Scenes in order (no shuffle), with the corruption schedule applied in the data layer's hook
     (or the given `hook`, e.g. `rctad.data.images_from.ManifestFlags`). The schedule's own seed

@@ -9,12 +9,15 @@ images of the same shape and six flags saying which cameras it changed. Hooks mu
 """
 from __future__ import annotations
 
-from typing import Callable, Optional
+from typing import TYPE_CHECKING, Callable, Optional
 
 import numpy as np
 
 from rctad.data.records import SampleRecord
 from rctad.errors import UserError
+
+if TYPE_CHECKING:
+    from rctad.corruptions.schedule import Schedule
 
 CorruptFn = Callable[[list, SampleRecord, int, Optional[list]], tuple[list, list]]
 
@@ -22,7 +25,7 @@ CorruptFn = Callable[[list, SampleRecord, int, Optional[list]], tuple[list, list
 class ScheduleCorruption:
     """Adapter from `rctad.corruptions.schedule.apply_schedule` to the hook signature."""
 
-    def __init__(self, schedule, records: list[SampleRecord]):
+    def __init__(self, schedule: Schedule, records: list[SampleRecord]):
         self.schedule = schedule
         self.num_frames: dict[str, int] = {}  # frames per scene (its last index + 1)
         for r in records:
