@@ -42,9 +42,8 @@ def test_in_loader_equals_images_from_the_export(base, clean, small_dataroot, tm
                                          out=str(tmp_path / "c"), type=kind, severity=severity, frames=frames,
                                          cameras=cameras, seed=seed))
     schedule = Schedule.parse(kind, severity, frames, cameras, seed)
-    info = {"type": kind}
-    a = evaluate(dataclasses.replace(base, out=tmp_path / "loader", corruption=schedule, corruption_info=info))
-    b = evaluate(dataclasses.replace(base, out=tmp_path / "export", images_from=folder, corruption_info=info))
+    a = evaluate(dataclasses.replace(base, out=tmp_path / "loader", corruption=schedule))
+    b = evaluate(dataclasses.replace(base, out=tmp_path / "export", images_from=folder))
     for task in TASKS:
         assert a[task] == b[task], task
     assert _flags(tmp_path / "loader") == _flags(tmp_path / "export")
