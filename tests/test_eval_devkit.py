@@ -187,3 +187,33 @@ def test_score_predictions_rejects_a_folder_without_prediction_files(tmp_path, h
     (tmp_path / "empty" / "planning.jsonl").write_text('{"sample_token": "x", "plan": null}\n')
     with pytest.raises(UserError, match="sample x is not in the split being scored"):
         score_predictions(tmp_path / "empty", hand_val, handmade_dataroot, HANDMADE_VERSION, "hand_val")
+
+
+def test_tracking_visits_scenes_in_token_order_whatever_the_hash_seed(monkeypatch, small_dataroot):
+    """The devkit collects scenes in a set (hash order, PYTHONHASHSEED): our wrapper hands
+    TrackingEvaluation the scenes sorted by token, so AMOTP's float sums do not depend on the process."""
+    from collections import defaultdict
+
+    from nuscenes.eval.tracking import algo, evaluate as trk_eval
+    real_create, real_init, seen = trk_eval.create_tracks, algo.TrackingEvaluation.__init__, []
+
+    def reversed_tracks(*args, **kwargs):   # the order another hash seed could give
+        tracks = real_create(*args, **kwargs)
+        out = defaultdict(tracks.default_factory)
+        out.update(sorted(tracks.items(), reverse=True))
+        return out
+
+    def spy(self, tracks_gt, tracks_pred, *args, **kwargs):
+        seen.append((list(tracks_gt), list(tracks_pred)))
+        real_init(self, tracks_gt, tracks_pred, *args, **kwargs)
+
+    monkeypatch.setattr(trk_eval, "create_tracks", reversed_tracks)
+    monkeypatch.setattr(algo.TrackingEvaluation, "__init__", spy)
+    records = load_records(small_dataroot, "v1.0-mini", "synth_train", DATA)   # 2 scenes
+    _, trk = gt_submissions(records)
+    result = tracking.evaluate_tracking(trk, str(small_dataroot), "v1.0-mini", "synth_train")
+    scenes = {rec.scene_token for rec in records}
+    assert len(scenes) > 1 and seen
+    for gt_order, pred_order in seen:
+        assert gt_order == sorted(scenes) and pred_order == sorted(pred_order)
+    assert result.AMOTA >= 0.99

@@ -77,6 +77,22 @@ class TrackingResult:
                 "scored_by": self.scored_by, "eval_set": self.eval_set, **(self.extra or {})}
 
 
+def in_scene_token_order(ev) -> None:
+    """Put the devkit's tracks in scene-token order, in place.
+
+    `nuscenes.eval.tracking.loaders.create_tracks` collects the scenes in a `set`, so the order in which
+    `TrackingEvaluation.accumulate` visits them, and with it the float sums behind MOTP / AMOTP, follows
+    the string hash of the process (PYTHONHASHSEED): the same predictions scored twice differed in the
+    last digit of AMOTP. Every order is one the devkit itself may take; a fixed one makes the metrics
+    the same in every process. The defaultdicts stay defaultdicts (a scene without predictions reads as
+    empty, as in the devkit)."""
+    for name in ("tracks_gt", "tracks_pred"):
+        tracks = getattr(ev, name)
+        ordered = type(tracks)(tracks.default_factory) if hasattr(tracks, "default_factory") else {}
+        ordered.update(sorted(tracks.items()))
+        setattr(ev, name, ordered)
+
+
 def evaluate_tracking(submission: dict, dataroot: str, version: str, split: str) -> TrackingResult:
     """Run TrackingEval (plots off, output in a temp dir) on `split`; see the module doc for empty runs."""
     from nuscenes.eval.common.config import config_factory
@@ -93,6 +109,7 @@ def evaluate_tracking(submission: dict, dataroot: str, version: str, split: str)
         with tempfile.TemporaryDirectory(prefix="rctad_trk_") as tmp, devkit.quiet("tracking submission"):
             path = devkit.write_submission(sub, tmp)
             ev = TrackingEval(cfg, path, ds.eval_set, tmp, ds.version, ds.dataroot, verbose=False)
+            in_scene_token_order(ev)
             metrics, _ = ev.evaluate()
             m = metrics.serialize()
     f = devkit.finite_or_none
