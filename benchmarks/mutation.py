@@ -1,0 +1,170 @@
+"""Mutation testing of the rules (issue 21): cosmic-ray mutates one module at a time and runs the
+smallest test selection that covers it; a mutant that leaves every test green "survives".
+
+    nice -n 15 env OMP_NUM_THREADS=1 python benchmarks/mutation.py MODULE [MODULE ...]
+        [--tests tests/test_a.py ...] [--timeout 120] [--keep DIR] [--all-operators]
+    python benchmarks/mutation.py --list          # the modules and their default test files
+
+Not in CI (slow: one pytest run per mutant). Needs the `mutation` extra (pip install -e '.[mutation]').
+
+Each run works in a scratch copy of the tracked tree (your checkout is never mutated), with the mapped
+packages (corruptions/, cli/, reports/) linked under rctad/ and the copy first on PYTHONPATH, so that
+`import rctad.corruptions` reads the mutated file. The operator set is focused (one alternative per
+operator, as mutmut does, instead of cosmic-ray's all-pairs): numbers +/- 1, each comparison to its
+boundary twin and to its negation, + <-> -, * <-> /, and/or, True/False, `not` added or dropped, zero
+loop iterations, break/continue, exception types; `--all-operators` runs cosmic-ray's full set.
+Prints the score (killed / total; a timeout counts as killed, as in cosmic-ray) and every survivor
+with its diff. docs/mutation.md records the scores and why each survivor is accepted.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RULES = ["tests/test_rules_planning.py", "tests/test_rules_robustness.py", "tests/test_rules_corruptions.py",
+         "tests/test_rules_rca.py", "tests/test_rules_checkpoint.py", "tests/test_rules_eval.py"]
+
+# module -> the fast test files that cover it (the rule tests need no conftest: runs use --noconftest)
+MODULES = {
+    "rctad/evaluation/planning.py": ["tests/test_rules_planning.py"],
+    "rctad/evaluation/robustness.py": ["tests/test_rules_robustness.py"],
+    "rctad/evaluation/summary.py": ["tests/test_rules_eval.py"],
+    "rctad/evaluation/segmentation.py": ["tests/test_rules_eval.py"],
+    "rctad/evaluation/protocols/scoring.py": ["tests/test_rules_eval.py"],
+    "corruptions/schedule.py": ["tests/test_rules_corruptions.py"],
+    "corruptions/sheet.py": ["tests/test_rules_corruptions.py"],
+    "corruptions/noise.py": ["tests/test_rules_corruptions.py"],
+    "rctad/model/rca/score.py": ["tests/test_rules_rca.py"],
+    "rctad/model/rca/filo.py": ["tests/test_rules_rca.py"],
+    "rctad/model/rca/fusion.py": ["tests/test_rules_rca.py"],
+    "rctad/runtime/checkpoint.py": ["tests/test_rules_checkpoint.py"],
+}
+
+# cosmic-ray operator names kept by default (the focused set, module doc)
+FOCUSED = {"core/NumberReplacer", "core/AddNot", "core/ReplaceTrueWithFalse", "core/ReplaceFalseWithTrue",
+           "core/ReplaceAndWithOr", "core/ReplaceOrWithAnd", "core/ReplaceBreakWithContinue",
+           "core/ReplaceContinueWithBreak", "core/ExceptionReplacer", "core/ZeroIterationForLoop",
+           "core/ReplaceUnaryOperator_USub_UAdd", "core/ReplaceUnaryOperator_Delete_Not",
+           "core/ReplaceUnaryOperator_Delete_USub"}
+FOCUSED |= {f"core/ReplaceBinaryOperator_{a}_{b}" for a, b in
+            [("Add", "Sub"), ("Sub", "Add"), ("Mult", "Div"), ("Div", "Mult"), ("FloorDiv", "Div"),
+             ("Pow", "Mult"), ("Mod", "FloorDiv")]}
+FOCUSED |= {f"core/ReplaceComparisonOperator_{a}_{b}" for a, b in
+            [("Lt", "LtE"), ("Lt", "GtE"), ("LtE", "Lt"), ("LtE", "Gt"), ("Gt", "GtE"), ("Gt", "LtE"),
+             ("GtE", "Gt"), ("GtE", "Lt"), ("Eq", "NotEq"), ("NotEq", "Eq"), ("Is", "IsNot"),
+             ("IsNot", "Is"), ("In", "NotIn"), ("NotIn", "In")]}
+
+
+def bin_of(name: str) -> str:
+    return str(Path(sys.executable).parent / name)
+
+
+def scratch_copy(dest: Path) -> None:
+    """The tracked tree (plus the data link) under `dest`, mapped packages linked into rctad/."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
+                           capture_output=True, text=True).stdout.split("\n")
+    for rel in filter(None, files):
+        src = ROOT / rel
+        if src.is_file() and not src.is_symlink():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+    for rel in ("data/nuscenes-synth",):
+        if (ROOT / rel).exists():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.symlink((ROOT / rel).resolve(), dest / rel)
+    for pkg in ("corruptions", "cli", "reports"):
+        os.symlink(f"../{pkg}", dest / "rctad" / pkg)
+
+
+def excluded_operators() -> list[str]:
+    names = subprocess.run([bin_of("cosmic-ray"), "operators"], check=True, capture_output=True,
+                           text=True).stdout.split()
+    return [f"^{n}$" for n in names if n not in FOCUSED]
+
+
+def write_config(path: Path, module: str, tests: list[str], timeout: float, exclude: list[str]) -> None:
+    cmd = (f"{sys.executable} -m pytest -x -q -p no:cacheprovider --noconftest -o addopts= "
+           + " ".join(tests))
+    lines = ["[cosmic-ray]", f'module-path = "{module}"', f"timeout = {timeout}", "excluded-modules = []",
+             f'test-command = "{cmd}"', "", "[cosmic-ray.distributor]", 'name = "local"', "",
+             "[cosmic-ray.filters.operators-filter]",
+             "exclude-operators = [" + ", ".join(f"'{e}'" for e in exclude) + "]", ""]
+    path.write_text("\n".join(lines))
+
+
+def report(db_path: Path, module: str) -> tuple[int, int]:
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import TestOutcome, WorkerOutcome
+
+    killed = total = 0
+    survivors = []
+    with use_db(str(db_path), WorkDB.Mode.open) as db:
+        for item, result in db.completed_work_items:
+            if result.worker_outcome == WorkerOutcome.SKIPPED:
+                continue
+            total += 1
+            if result.test_outcome == TestOutcome.SURVIVED and result.worker_outcome == WorkerOutcome.NORMAL:
+                survivors.append((item, result))
+            else:
+                killed += 1
+    print(f"\n=== {module}: {killed} / {total} killed ({100.0 * killed / max(total, 1):.1f} %), "
+          f"{len(survivors)} survived")
+    for item, result in survivors:
+        m = item.mutations[0]
+        print(f"--- survivor {m.operator_name} #{m.occurrence} line {m.start_pos[0]}")
+        print("\n".join(ln for ln in (result.diff or "").splitlines() if ln[:1] in "+-" and ln[:3] not in ("+++", "---")))
+    return killed, total
+
+
+def run_module(module: str, tests: list[str], timeout: float, work: Path, all_ops: bool) -> tuple[int, int]:
+    env = dict(os.environ, PYTHONPATH=str(work), OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+    cfg, db = work / f"{Path(module).stem}.toml", work / f"{Path(module).stem}.sqlite"
+    write_config(cfg, module, tests, timeout, [] if all_ops else excluded_operators())
+    for args in (["cosmic-ray", "init", cfg, db], ["cr-filter-operators", db, cfg],
+                 ["cosmic-ray", "baseline", cfg], ["cosmic-ray", "exec", cfg, db]):
+        if args[0] == "cr-filter-operators" and all_ops:
+            continue
+        proc = subprocess.run([bin_of(args[0]), *map(str, args[1:])], cwd=work, env=env)
+        if proc.returncode != 0:
+            sys.exit(f"{args[0]} {args[1]} failed for {module} (exit {proc.returncode}); "
+                     "the baseline must pass: run the test files on the unmutated tree first")
+    return report(db, module)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("modules", nargs="*", help="paths relative to the repository root (see --list)")
+    ap.add_argument("--tests", nargs="+", help="test files to run instead of the module's defaults")
+    ap.add_argument("--timeout", type=float, default=120.0, help="seconds per mutant (a timeout is a kill)")
+    ap.add_argument("--keep", type=Path, help="work folder to keep (sessions, configs); default: temporary")
+    ap.add_argument("--all-operators", action="store_true", help="cosmic-ray's full operator set")
+    ap.add_argument("--list", action="store_true")
+    args = ap.parse_args()
+    if args.list or not args.modules:
+        for m, t in MODULES.items():
+            print(f"{m}: {' '.join(t)}")
+        return
+    unknown = [m for m in args.modules if not (ROOT / m).is_file()]
+    if unknown:
+        sys.exit(f"no such module: {', '.join(unknown)} (paths relative to {ROOT}; see --list)")
+    work = args.keep or Path(tempfile.mkdtemp(prefix="rctad-mutation-"))
+    work.mkdir(parents=True, exist_ok=True)
+    if not (work / "rctad").exists():
+        scratch_copy(work)
+    scores = {m: run_module(m, args.tests or MODULES.get(m, RULES), args.timeout, work, args.all_operators)
+              for m in args.modules}
+    print("\n=== scores")
+    for m, (k, t) in scores.items():
+        print(f"{m}: {k} / {t} ({100.0 * k / max(t, 1):.1f} %)")
+    if not args.keep:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
