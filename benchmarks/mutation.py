@@ -2,7 +2,7 @@
 smallest test selection that covers it; a mutant that leaves every test green "survives".
 
     nice -n 15 env OMP_NUM_THREADS=1 python benchmarks/mutation.py MODULE [MODULE ...]
-        [--tests tests/test_a.py ...] [--timeout 120] [--keep DIR] [--all-operators]
+        [--tests tests/test_a.py ...] [--timeout 120] [--keep DIR] [--all-operators] [--sample N --seed S]
     python benchmarks/mutation.py --list          # the modules and their default test files
 
 Not in CI (slow: one pytest run per mutant). Needs the `mutation` extra (pip install -e '.[mutation]').
@@ -13,7 +13,9 @@ packages (corruptions/, cli/, reports/) linked under rctad/ and the copy first o
 operator, as mutmut does, instead of cosmic-ray's all-pairs): numbers +/- 1, each comparison to its
 boundary twin and to its negation, + <-> -, * <-> /, and/or, True/False, `not` added or dropped, zero
 loop iterations, break/continue, exception types; `--all-operators` runs cosmic-ray's full set.
-Prints the score (killed / total; a timeout counts as killed, as in cosmic-ray) and every survivor
+`--sample N` runs a seeded uniform sample of N mutants of each module (a score estimate where the full
+set takes hours on a shared machine); `--keep DIR` keeps the sessions, and a rerun with the same DIR
+resumes. Prints the score (killed / total; a timeout counts as killed, as in cosmic-ray) and every survivor
 with its diff. docs/mutation.md records the scores and why each survivor is accepted.
 """
 from __future__ import annotations
@@ -45,6 +47,8 @@ MODULES = {
     "rctad/model/rca/fusion.py": ["tests/test_rules_rca.py"],
     "rctad/runtime/checkpoint.py": ["tests/test_rules_checkpoint.py"],
 }
+
+SKIP_OPERATOR, SKIP_SAMPLE = "operator outside the focused set", "not in the sample"
 
 # cosmic-ray operator names kept by default (the focused set, module doc)
 FOCUSED = {"core/NumberReplacer", "core/AddNot", "core/ReplaceTrueWithFalse", "core/ReplaceFalseWithTrue",
@@ -82,31 +86,42 @@ def scratch_copy(dest: Path) -> None:
         os.symlink(f"../{pkg}", dest / "rctad" / pkg)
 
 
-def excluded_operators() -> list[str]:
-    names = subprocess.run([bin_of("cosmic-ray"), "operators"], check=True, capture_output=True,
-                           text=True).stdout.split()
-    return [f"^{n}$" for n in names if n not in FOCUSED]
-
-
-def write_config(path: Path, module: str, tests: list[str], timeout: float, exclude: list[str]) -> None:
+def write_config(path: Path, module: str, tests: list[str], timeout: float) -> None:
     cmd = (f"{sys.executable} -m pytest -x -q -p no:cacheprovider --noconftest -o addopts= "
            + " ".join(tests))
     lines = ["[cosmic-ray]", f'module-path = "{module}"', f"timeout = {timeout}", "excluded-modules = []",
-             f'test-command = "{cmd}"', "", "[cosmic-ray.distributor]", 'name = "local"', "",
-             "[cosmic-ray.filters.operators-filter]",
-             "exclude-operators = [" + ", ".join(f"'{e}'" for e in exclude) + "]", ""]
+             f'test-command = "{cmd}"', "", "[cosmic-ray.distributor]", 'name = "local"', ""]
     path.write_text("\n".join(lines))
+
+
+def select(db_path: Path, all_ops: bool, sample: int | None, seed: int) -> None:
+    """Mark as skipped the mutants outside the focused operator set and, with `sample`, all but a
+    seeded uniform sample of `sample` of the rest (one bulk write; cr-filter-operators writes one by one)."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    with use_db(str(db_path), WorkDB.Mode.open) as db:
+        items = sorted(db.pending_work_items, key=lambda i: i.job_id)
+        keep = [i.job_id for i in items if all_ops or all(m.operator_name in FOCUSED for m in i.mutations)]
+        off_set = sorted({i.job_id for i in items} - set(keep))
+        db.set_multiple_results(off_set, WorkResult(output=SKIP_OPERATOR, worker_outcome=WorkerOutcome.SKIPPED))
+        if sample is not None and sample < len(keep):
+            import random
+            chosen = set(random.Random(seed).sample(keep, sample))
+            db.set_multiple_results([j for j in keep if j not in chosen],
+                                    WorkResult(output=SKIP_SAMPLE, worker_outcome=WorkerOutcome.SKIPPED))
 
 
 def report(db_path: Path, module: str) -> tuple[int, int]:
     from cosmic_ray.work_db import WorkDB, use_db
     from cosmic_ray.work_item import TestOutcome, WorkerOutcome
 
-    killed = total = 0
+    killed = total = unsampled = 0
     survivors = []
     with use_db(str(db_path), WorkDB.Mode.open) as db:
         for item, result in db.completed_work_items:
             if result.worker_outcome == WorkerOutcome.SKIPPED:
+                unsampled += result.output == SKIP_SAMPLE
                 continue
             total += 1
             if result.test_outcome == TestOutcome.SURVIVED and result.worker_outcome == WorkerOutcome.NORMAL:
@@ -114,7 +129,7 @@ def report(db_path: Path, module: str) -> tuple[int, int]:
             else:
                 killed += 1
     print(f"\n=== {module}: {killed} / {total} killed ({100.0 * killed / max(total, 1):.1f} %), "
-          f"{len(survivors)} survived")
+          f"{len(survivors)} survived" + (f"; a seeded sample, {unsampled} more not run" if unsampled else ""))
     for item, result in survivors:
         m = item.mutations[0]
         print(f"--- survivor {m.operator_name} #{m.occurrence} line {m.start_pos[0]}")
@@ -122,18 +137,23 @@ def report(db_path: Path, module: str) -> tuple[int, int]:
     return killed, total
 
 
-def run_module(module: str, tests: list[str], timeout: float, work: Path, all_ops: bool) -> tuple[int, int]:
+def cosmic_ray(*args, work: Path, env: dict, module: str) -> None:
+    proc = subprocess.run([bin_of("cosmic-ray"), *map(str, args)], cwd=work, env=env)
+    if proc.returncode != 0:
+        sys.exit(f"cosmic-ray {args[0]} failed for {module} (exit {proc.returncode}); "
+                 "the baseline must pass: run the test files on the unmutated tree first")
+
+
+def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Path) -> tuple[int, int]:
     env = dict(os.environ, PYTHONPATH=str(work), OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
-    cfg, db = work / f"{Path(module).stem}.toml", work / f"{Path(module).stem}.sqlite"
-    write_config(cfg, module, tests, timeout, [] if all_ops else excluded_operators())
-    for args in (["cosmic-ray", "init", cfg, db], ["cr-filter-operators", db, cfg],
-                 ["cosmic-ray", "baseline", cfg], ["cosmic-ray", "exec", cfg, db]):
-        if args[0] == "cr-filter-operators" and all_ops:
-            continue
-        proc = subprocess.run([bin_of(args[0]), *map(str, args[1:])], cwd=work, env=env)
-        if proc.returncode != 0:
-            sys.exit(f"{args[0]} {args[1]} failed for {module} (exit {proc.returncode}); "
-                     "the baseline must pass: run the test files on the unmutated tree first")
+    name = module.replace("/", "_").removesuffix(".py")
+    cfg, db = work / f"{name}.toml", work / f"{name}.sqlite"
+    write_config(cfg, module, tests, args.timeout)
+    if not db.exists():  # a kept session resumes where it stopped
+        cosmic_ray("init", cfg, db, work=work, env=env, module=module)
+        select(db, args.all_operators, args.sample, args.seed)
+        cosmic_ray("baseline", cfg, work=work, env=env, module=module)
+    cosmic_ray("exec", cfg, db, work=work, env=env, module=module)
     return report(db, module)
 
 
@@ -144,6 +164,8 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=120.0, help="seconds per mutant (a timeout is a kill)")
     ap.add_argument("--keep", type=Path, help="work folder to keep (sessions, configs); default: temporary")
     ap.add_argument("--all-operators", action="store_true", help="cosmic-ray's full operator set")
+    ap.add_argument("--sample", type=int, help="run a seeded uniform sample of this many mutants per module")
+    ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args()
     if args.list or not args.modules:
@@ -157,7 +179,7 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     if not (work / "rctad").exists():
         scratch_copy(work)
-    scores = {m: run_module(m, args.tests or MODULES.get(m, RULES), args.timeout, work, args.all_operators)
+    scores = {m: run_module(m, args.tests or MODULES.get(m, RULES), args, work)
               for m in args.modules}
     print("\n=== scores")
     for m, (k, t) in scores.items():

@@ -1,0 +1,162 @@
+"""The corruption rules pinned (issue 21): the severity tables against their documented values
+(../shared/notes/corruptions.md for ImageNet-C's, the family modules' docstrings for ours), the
+schedule's boundaries (fraction rounding half up, burst windows, ramps, camera counts), the burst phase
+and the family member draws for coverage (every value reachable, none outside), the fault
+probabilities as frequencies, and corrupt() deterministic by seed for any shape (hypothesis).
+Needs no conftest (benchmarks/mutation.py runs it with --noconftest)."""
+from __future__ import annotations
+
+import zlib
+from collections import Counter
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rctad.corruptions import corrupt
+from rctad.corruptions.registry import FAMILIES, REGISTRY
+from rctad.corruptions.schedule import CameraRule, FrameRule, Schedule, SeverityRule, apply_schedule, scene_key
+from rctad.corruptions.sensor import FAULT_PROBABILITY
+from rctad.errors import UserError
+
+DOCUMENTED = {  # severity 1 -> 5
+    "gaussian_noise": (.08, .12, .18, .26, .38), "shot_noise": (60, 25, 12, 5, 3),
+    "impulse_noise": (.03, .06, .09, .17, .27), "gaussian_blur": (1, 2, 3, 4, 6),
+    "defocus_blur": ((3, .1), (4, .5), (6, .5), (8, .5), (10, .5)),
+    "brightness": (.1, .2, .3, .4, .5), "contrast": (.4, .3, .2, .1, .05),
+    "low_light": (.5, .4, .35, .3, .2),  # exposure.py: nuScenes-C's .4/.3/.2 at 2/4/5, .5/.35 at 1/3
+    "color_quant": (32, 16, 11, 8, 4),  # weather.py
+    "frame_lost": (1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6), "stuck": (1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6),
+}
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED))
+def test_severity_table_is_the_documented_one(name):
+    assert np.ravel(REGISTRY[name].params).tolist() == pytest.approx(np.ravel(DOCUMENTED[name]).tolist())
+    assert FAULT_PROBABILITY == pytest.approx(tuple(k / 6 for k in range(1, 6)))
+
+
+def test_scene_key_is_crc32():
+    assert scene_key("scene-0001") == zlib.crc32(b"scene-0001") and scene_key("é") == zlib.crc32("é".encode())
+
+
+def test_fraction_rounds_half_up_exactly():
+    for p, n, want in [(0.25, 10, 3), (0.24, 10, 2), (0.0, 7, 0), (1.0, 7, 7), (0.5, 5, 3), (0.3, 10, 3)]:
+        rule = FrameRule.parse(str(p))
+        for seed in (0, 1):
+            assert sum(rule.selects(seed, "s", f, n) for f in range(n)) == want
+
+
+def test_fraction_parse_bounds():
+    assert FrameRule.parse("0").fraction == 0.0 and FrameRule.parse("1").fraction == 1.0
+    for bad in ("-0.01", "1.01", "x", "bursts:1", "bursts:1:2:3:4", "bursts:3:2", "bursts:0:2", "bursts:1:2:-1"):
+        with pytest.raises(UserError):
+            FrameRule.parse(bad)
+    assert str(FrameRule.parse("bursts:2:2:0")) == "bursts:2:2:0" and str(FrameRule.parse("bursts:1:1")) == "bursts:1:1"
+
+
+def test_burst_window_with_fixed_phase():
+    rule = FrameRule.parse("bursts:2:5:3")
+    assert [rule.selects(0, "s", f, 12) for f in range(12)] == \
+        [False, False, False, True, True, False, False, False, True, True, False, False]  # (f - 3) % 5 < 2
+
+
+def test_burst_phase_covers_its_range():
+    rule = FrameRule.parse("bursts:1:4")
+    phases = Counter()
+    for k in range(120):
+        sel = [f for f in range(4) if rule.selects(7, f"scene-{k}", f, 8)]
+        assert len(sel) == 1  # exactly one frame of each period
+        phases[sel[0]] += 1
+    assert set(phases) == {0, 1, 2, 3} and min(phases.values()) >= 15  # uniform-ish over [0, 4)
+
+
+def test_ramp_values_and_rounding():
+    assert [SeverityRule.parse("ramp:1:5").at(f, 5) for f in range(5)] == [1, 2, 3, 4, 5]
+    assert [SeverityRule.parse("ramp:1:2").at(f, 3) for f in range(3)] == [1, 2, 2]  # 1.5 rounds up
+    assert [SeverityRule.parse("ramp:5:1").at(f, 3) for f in range(3)] == [5, 3, 1]
+    assert SeverityRule.parse("ramp:2:4").at(0, 1) == 2 and SeverityRule.parse(" 4 ").at(3, 9) == 4
+    assert str(SeverityRule.parse("ramp:2:4")) == "ramp:2:4" and str(SeverityRule()) == "3"
+    for bad in ("ramp:1", "ramp:0:3", "ramp:1:6", "6", "0", "x", "ramp:a:2"):
+        with pytest.raises(UserError):
+            SeverityRule.parse(bad)
+
+
+def test_camera_rules():
+    assert CameraRule.parse("CAM_BACK,0, 0").indices == (0, 3)
+    assert CameraRule.parse("5").indices == (5,)
+    for bad in ("6", "CAM_X", "k:0", "k:7", "k:2:x", "k:1:frame:1", "-1"):
+        with pytest.raises(UserError):
+            CameraRule.parse(bad)
+    assert CameraRule.parse("k:6").k == 6 and CameraRule.parse("k:1:frame").per_frame
+    assert str(CameraRule.parse("k:2:frame")) == "k:2:frame" and str(CameraRule.parse("k:2")) == "k:2"
+    assert str(CameraRule.parse("3,1")) == "1,3" and str(CameraRule()) == "all"
+    scene = CameraRule.parse("k:2")
+    assert len({scene.chosen(0, "s", f, 6) for f in range(6)}) == 1 and len(scene.chosen(0, "s", 0, 6)) == 2
+    frame = CameraRule.parse("k:2:frame")
+    picks = [frame.chosen(0, "s", f, 6) for f in range(40)]
+    assert all(len(p) == 2 for p in picks) and len(set(picks)) > 5
+    assert set().union(*picks) == set(range(6))
+    assert CameraRule().chosen(0, "s", 0, 6) == frozenset(range(6))
+
+
+def test_schedule_decide_boundaries_and_seed():
+    sched = Schedule.parse("fog", "ramp:1:3", "all", "0", seed=0)
+    assert [sched.decide("s", f, 0, 3) for f in range(3)] == [1, 2, 3]
+    assert sched.decide("s", 0, 1, 3) is None
+    for f in (-1, 3):
+        with pytest.raises(ValueError):
+            sched.decide("s", f, 0, 3)
+    for bad in (-1, True, 1.5):
+        with pytest.raises(UserError):
+            Schedule("fog", seed=bad)
+    assert Schedule("fog", seed=0).seed == 0 and Schedule("fog", seed=np.int64(3)).seed == 3
+    assert sched.describe() == {"type": "fog", "severity": "ramp:1:3", "cameras": "0", "frames": "all"}
+    assert Schedule.parse("fog", frames="0.5").describe()["frames"] == "0.5"
+
+
+def test_family_member_draw_covers_the_family():
+    sched = Schedule.parse("noise")
+    got = Counter(sched.type_for("s", f, c) for f in range(20) for c in range(6))
+    assert set(got) == set(FAMILIES["noise"]) and min(got.values()) >= 20
+    assert Schedule.parse("fog").type_for("s", 0, 0) == "fog"
+
+
+@pytest.mark.parametrize("name", ["frame_lost", "stuck"])
+def test_fault_probabilities_as_frequencies(name):
+    image, previous = np.full((2, 2, 3), 200, np.uint8), np.full((2, 2, 3), 9, np.uint8)
+    hits = np.array([[not np.array_equal(corrupt(image, name, s, seed=k, previous=previous), image)
+                      for s in range(1, 6)] for k in range(600)])  # (seeds, severities)
+    assert np.abs(hits.mean(axis=0) - np.arange(1, 6) / 6).max() < 0.06  # 3.5 sigma at n = 600
+    assert (hits[:, :-1] <= hits[:, 1:]).all()  # lost at s -> lost at every higher severity
+    assert np.array_equal(corrupt(image, "stuck", 5, seed=0), image)  # nothing to repeat
+
+
+def test_apply_schedule_flags_and_checks():
+    images = [np.full((4, 4, 3), 100 + c, np.uint8) for c in range(6)]
+    sched = Schedule.parse("camera_crash", "3", "all", "1,4")
+    out, flags = apply_schedule(images, sched, "s", 0, 2)
+    assert flags == [False, True, False, False, True, False]
+    assert out[0] is images[0] and not out[1].any() and not out[4].any()
+    black = [np.zeros((4, 4, 3), np.uint8)] * 6
+    assert apply_schedule(black, sched, "s", 0, 2)[1] == [False] * 6  # unchanged -> not corrupted
+    with pytest.raises(ValueError):
+        apply_schedule(images[:5], sched, "s", 0, 2)
+    with pytest.raises(ValueError):
+        apply_schedule(images, sched, "s", 0, 2, previous=images[:5])
+    stuck = Schedule.parse("stuck", "5", "all", "all", seed=0)
+    prev = [np.zeros((4, 4, 3), np.uint8)] * 6
+    out, flags = apply_schedule(images, stuck, "s", 1, 2, previous=prev)
+    assert all(np.array_equal(o, prev[0]) == f for o, f in zip(out, flags)) and any(flags)
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(h=st.integers(1, 9), w=st.integers(1, 9), name=st.sampled_from(sorted(REGISTRY)),
+       severity=st.integers(1, 5), seed=st.integers(0, 2**32))
+def test_corrupt_is_deterministic_by_seed_for_any_shape(h, w, name, severity, seed):
+    image = np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    previous = np.zeros_like(image)
+    a = corrupt(image, name, severity, seed=seed, previous=previous)
+    assert a.shape == image.shape and a.dtype == np.uint8
+    assert np.array_equal(a, corrupt(image.copy(), name, severity, seed=seed, previous=previous.copy()))
