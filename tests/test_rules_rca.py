@@ -1,0 +1,154 @@
+"""RCA's rules pinned by hand-computed cases (issue 21): Eq. 2 with every cue weighted separately and
+the renormalisation of missing cues, the cue and alpha bounds on both sides of their tolerance, Eq. 4's
+blend weight and its zero case, the FILO buffer's eviction order (retention, then age, then position),
+promotion strictly above the mean, decay weights, and Eq. 7's weights. Needs no conftest
+(benchmarks/mutation.py runs it with --noconftest)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from rctad.model.rca import filo, fusion
+from rctad.model.rca.score import blend_weight, reliability_score
+
+ALPHAS = (0.1, 0.2, 0.3, 0.15, 0.25)
+
+
+def test_eq2_weights_each_cue_and_inverts_entropy():
+    r = reliability_score(0.9, 0.5, 0.2, 0.4, 0.6, ALPHAS)
+    assert r == pytest.approx(0.1 * 0.9 + 0.2 * 0.5 + 0.3 * 0.8 + 0.15 * 0.4 + 0.25 * 0.6)
+    t = reliability_score(torch.tensor([0.9, 0.0]), 0.5, torch.tensor([0.2, 1.0]), 0.4, 0.6, ALPHAS)
+    assert t.tolist() == pytest.approx([r, 0.2 * 0.5 + 0.15 * 0.4 + 0.25 * 0.6])
+
+
+def test_missing_cues_renormalise():
+    # iou and conf missing: weights .3, .15, .25 over .7
+    r = reliability_score(None, None, 0.5, 1.0, 0.0, ALPHAS)
+    assert r == pytest.approx((0.3 * 0.5 + 0.15 * 1.0) / 0.7)
+    assert reliability_score(None, None, None, None, 0.4, ALPHAS) == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="at least one cue"):
+        reliability_score(None, None, None, None, None, ALPHAS)
+    with pytest.raises(ValueError, match="alpha 0"):
+        reliability_score(0.5, None, None, None, None, (0.0, 0.2, 0.3, 0.25, 0.25))
+    assert reliability_score(None, 0.5, None, None, None, (0.0, 1.0, 0.0, 0.0, 0.0)) == 0.5
+
+
+def test_alpha_and_cue_bounds():
+    ok = (0.2,) * 5
+    assert reliability_score(1.0 + 1e-7, 1.0, 0.0, 1.0, 1.0, ok) == 1.0  # within tolerance, clamped
+    assert reliability_score(-1e-7, 0.0, 1.0, 0.0, 0.0, ok) == 0.0
+    for bad in (1.0 + 1e-5, -1e-5, math.nan):
+        with pytest.raises(ValueError, match="must lie in"):
+            reliability_score(bad, 0.5, 0.5, 0.5, 0.5, ok)
+    with pytest.raises(ValueError, match="must lie in"):
+        reliability_score(torch.tensor([0.5, 1.1]), 0.5, 0.5, 0.5, 0.5, ok)
+    assert reliability_score(torch.zeros(0), 0.5, 0.5, 0.5, 0.5, ok).numel() == 0
+    assert reliability_score(0.5, 0.5, 0.5, 0.5, 0.5, (0.2, 0.2, 0.2, 0.2, 0.2 + 5e-7)) == pytest.approx(0.5)
+    for bad in ((0.2, 0.2, 0.2, 0.2, 0.2 + 5e-6), (0.25,) * 4, (-0.1, 0.3, 0.3, 0.25, 0.25)):
+        with pytest.raises(ValueError, match="alphas"):
+            reliability_score(0.5, 0.5, 0.5, 0.5, 0.5, bad)
+    assert reliability_score(0.5, 0.5, 0.5, 0.5, 0.5, (0.0, 0.0, 0.0, 0.0, 1.0)) == 0.5
+
+
+def test_eq4_blend_weight():
+    assert blend_weight(0.3, 0.1) == pytest.approx(0.75)
+    assert blend_weight(0.0, 0.0) == 0.5 and blend_weight(0.0, 0.5) == 0.0 and blend_weight(0.5, 0.0) == 1.0
+    assert blend_weight(1e-9, 0.0) == 0.5  # at or below eps: no evidence
+    assert blend_weight(2e-8, 0.0) == 1.0
+    with pytest.raises(ValueError):
+        blend_weight(-0.1, 0.5)
+    with pytest.raises(ValueError):
+        blend_weight(0.5, -0.1)
+    t = blend_weight(torch.tensor([0.3, 0.0, 1e-9]), torch.tensor([0.1, 0.0, 0.0]))
+    assert t.tolist() == pytest.approx([0.75, 0.5, 0.5])
+    assert blend_weight(0.3, torch.tensor(0.1)).item() == pytest.approx(0.75)
+
+
+def buf(capacity=2, beta=0.5):
+    return filo.FiloBuffer(capacity, beta)
+
+
+def push(b, r, age=0):
+    e = b.push(torch.zeros(1, 1, 1, requires_grad=True) * 1.0, r, torch.eye(4))
+    e.age = age
+    return e
+
+
+def test_decay_weight_and_tick():
+    assert filo.decay_weight(2, 0.5) == pytest.approx(math.exp(-1.0))
+    b = buf()
+    e = push(b, 0.5)
+    assert not e.feature.requires_grad and e.weight == 1.0 and e.age == 0
+    b.tick()
+    b.tick()
+    assert e.age == 2 and e.weight == pytest.approx(math.exp(-1.0))
+    assert b.retention(e) == pytest.approx(0.5 * math.exp(-1.0))
+    with pytest.raises(ValueError):
+        filo.FiloBuffer(0, 0.5)
+    assert len(filo.FiloBuffer(1, 0.5)) == 0
+
+
+def test_eviction_order():
+    b = buf(capacity=2, beta=0.0)  # retention = reliability
+    low, mid, high = push(b, 0.2), push(b, 0.5), push(b, 0.9)
+    assert b.evict() == [low] and b.entries == [mid, high]
+    assert b.evict() == []  # at capacity: nothing dropped
+    b = buf(capacity=1, beta=0.0)  # equal retention: the oldest goes, then the first
+    young, old = push(b, 0.5, age=1), push(b, 0.5, age=3)
+    assert b.evict() == [old] and b.entries == [young]
+    b = buf(capacity=1, beta=0.0)
+    first, second = push(b, 0.5, age=2), push(b, 0.5, age=2)
+    assert b.evict() == [first]
+    b = buf(capacity=1, beta=1.0)  # decay decides: 0.9 e^-3 < 0.3
+    stale, fresh = push(b, 0.9, age=3), push(b, 0.3, age=0)
+    assert b.evict() == [stale]
+
+
+def test_promotion_strictly_above_mean():
+    b = buf(capacity=5, beta=0.5)
+    a, m, c = push(b, 0.2, age=2), push(b, 0.5, age=2), push(b, 0.8, age=2)  # mean 0.5
+    b.promote_and_decay()
+    assert (c.age, c.weight) == (0, 1.0)
+    assert m.age == 2 and m.weight == pytest.approx(math.exp(-1.0))  # equal to the mean: not promoted
+    assert a.age == 2 and a.weight == pytest.approx(math.exp(-1.0))
+    b = buf(capacity=1, beta=0.5)
+    lo, hi = push(b, 0.1, age=1), push(b, 0.7, age=4)
+    assert b.maintain() == [lo] and (hi.age, hi.weight) == (4, pytest.approx(math.exp(-2.0)))  # alone: = mean
+    buf().promote_and_decay()  # empty: no error
+    b.reset()
+    assert len(b) == 0
+
+
+def test_detach_in_place():
+    b = buf()
+    e = push(b, 0.5)
+    e.feature = torch.ones(1, requires_grad=True) * 2.0
+    b.detach_()
+    assert not e.feature.requires_grad
+
+
+def test_eq7_weights_and_fusion():
+    w = fusion.fusion_weights(torch.tensor([1.0, 3.0]))
+    assert w.tolist() == [0.25, 0.75]
+    assert fusion.fusion_weights(torch.zeros(4)).tolist() == [0.25] * 4
+    assert fusion.fusion_weights(torch.tensor([1e-9, 0.0])).tolist() == [0.5, 0.5]
+    assert fusion.fusion_weights(torch.tensor([2e-8, 0.0])).tolist() == [1.0, 0.0]
+    feats = torch.stack([torch.full((1, 1, 2), 2.0), torch.full((1, 1, 2), 6.0)])  # (2, 1, 1, 2)
+    assert fusion.reliability_fusion(feats, torch.tensor([1.0, 3.0])).tolist() == [[[5.0, 5.0]]]
+
+
+def test_channel_attention_gate_and_identity():
+    torch.manual_seed(0)
+    ca = fusion.ChannelAttention(8, reduction=4)
+    assert ca.mlp[0].in_features == 16 and ca.mlp[0].out_features == 4 and ca.mlp[2].out_features == 8
+    assert fusion.ChannelAttention(32, reduction=4).mlp[0].out_features == 8
+    cur = torch.randn(2, 8, 3, 3)
+    assert torch.allclose(ca(cur, cur), cur, rtol=0, atol=1e-6)  # empty memory: f_t (to rounding)
+    fused = torch.randn(2, 8, 3, 3)
+    a = ca.gate(fused, cur)
+    assert a.shape == (2, 8, 1, 1) and ((a > 0) & (a < 1)).all()
+    assert torch.allclose(ca(fused, cur), a * fused + (1 - a) * cur)
+    squeeze = torch.cat([fused.mean(dim=(2, 3)), (fused - cur).abs().mean(dim=(2, 3))], dim=1)
+    assert torch.allclose(a[:, :, 0, 0], torch.sigmoid(ca.mlp(squeeze)))
