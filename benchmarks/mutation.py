@@ -30,18 +30,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ["tests/test_rules_planning.py", "tests/test_rules_robustness.py", "tests/test_rules_corruptions.py",
-         "tests/test_rules_rca.py", "tests/test_rules_checkpoint.py", "tests/test_rules_eval.py"]
+         "tests/test_rules_rca.py", "tests/test_rules_checkpoint.py", "tests/test_rules_eval.py",
+         "tests/test_rules_mapping.py"]
 
 # module -> the fast test files that cover it (the rule tests need no conftest: runs use --noconftest)
 MODULES = {
     "rctad/evaluation/planning.py": ["tests/test_rules_planning.py"],
     "rctad/evaluation/robustness.py": ["tests/test_rules_robustness.py"],
-    "rctad/evaluation/summary.py": ["tests/test_rules_eval.py"],
     "rctad/evaluation/segmentation.py": ["tests/test_rules_eval.py"],
-    "rctad/evaluation/protocols/scoring.py": ["tests/test_rules_eval.py"],
+    "rctad/evaluation/mapping.py": ["tests/test_rules_mapping.py"],
     "corruptions/schedule.py": ["tests/test_rules_corruptions.py"],
-    "corruptions/sheet.py": ["tests/test_rules_corruptions.py"],
-    "corruptions/noise.py": ["tests/test_rules_corruptions.py"],
+    "corruptions/sensor.py": ["tests/test_rules_corruptions.py"],
+    "corruptions/registry.py": ["tests/test_rules_corruptions.py", "tests/test_fuzz.py"],
     "rctad/model/rca/score.py": ["tests/test_rules_rca.py"],
     "rctad/model/rca/filo.py": ["tests/test_rules_rca.py"],
     "rctad/model/rca/fusion.py": ["tests/test_rules_rca.py"],
