@@ -3,6 +3,7 @@ smallest test selection that covers it; a mutant that leaves every test green "s
 
     nice -n 15 env OMP_NUM_THREADS=1 python benchmarks/mutation.py MODULE [MODULE ...]
         [--tests tests/test_a.py ...] [--timeout 120] [--keep DIR] [--all-operators] [--sample N --seed S]
+        [--minutes M]
     python benchmarks/mutation.py --list          # the modules and their default test files
 
 Not in CI (slow: one pytest run per mutant). Needs the `mutation` extra (pip install -e '.[mutation]').
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -119,6 +121,7 @@ def report(db_path: Path, module: str) -> tuple[int, int]:
     killed = total = unsampled = 0
     survivors = []
     with use_db(str(db_path), WorkDB.Mode.open) as db:
+        pending = len(db.pending_work_items)
         for item, result in db.completed_work_items:
             if result.worker_outcome == WorkerOutcome.SKIPPED:
                 unsampled += result.output == SKIP_SAMPLE
@@ -129,7 +132,8 @@ def report(db_path: Path, module: str) -> tuple[int, int]:
             else:
                 killed += 1
     print(f"\n=== {module}: {killed} / {total} killed ({100.0 * killed / max(total, 1):.1f} %), "
-          f"{len(survivors)} survived" + (f"; a seeded sample, {unsampled} more not run" if unsampled else ""))
+          f"{len(survivors)} survived" + (f"; a seeded sample, {unsampled} more not run" if unsampled else "")
+          + (f"; {pending} of the selection not run (time budget)" if pending else ""))
     for item, result in survivors:
         m = item.mutations[0]
         print(f"--- survivor {m.operator_name} #{m.occurrence} line {m.start_pos[0]}")
@@ -137,8 +141,16 @@ def report(db_path: Path, module: str) -> tuple[int, int]:
     return killed, total
 
 
-def cosmic_ray(*args, work: Path, env: dict, module: str) -> None:
-    proc = subprocess.run([bin_of("cosmic-ray"), *map(str, args)], cwd=work, env=env)
+def cosmic_ray(*args, work: Path, env: dict, module: str, budget_s: float | None = None) -> None:
+    proc = subprocess.Popen([bin_of("cosmic-ray"), *map(str, args)], cwd=work, env=env, start_new_session=True)
+    try:
+        proc.wait(timeout=budget_s)
+    except subprocess.TimeoutExpired:  # the time budget: stop, and put the unmutated module back
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait()
+        shutil.copy2(ROOT / module, work / module)
+        print(f"time budget of {budget_s:.0f} s reached for {module}: the mutants run so far are scored")
+        return
     if proc.returncode != 0:
         sys.exit(f"cosmic-ray {args[0]} failed for {module} (exit {proc.returncode}); "
                  "the baseline must pass: run the test files on the unmutated tree first")
@@ -153,7 +165,8 @@ def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Pa
         cosmic_ray("init", cfg, db, work=work, env=env, module=module)
         select(db, args.all_operators, args.sample, args.seed)
         cosmic_ray("baseline", cfg, work=work, env=env, module=module)
-    cosmic_ray("exec", cfg, db, work=work, env=env, module=module)
+    cosmic_ray("exec", cfg, db, work=work, env=env, module=module,
+               budget_s=None if args.minutes is None else 60.0 * args.minutes)
     return report(db, module)
 
 
@@ -166,6 +179,8 @@ def main() -> None:
     ap.add_argument("--all-operators", action="store_true", help="cosmic-ray's full operator set")
     ap.add_argument("--sample", type=int, help="run a seeded uniform sample of this many mutants per module")
     ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
+    ap.add_argument("--minutes", type=float, help="time budget per module for the mutant runs; the mutants run "
+                    "in random order, so those done by then are a uniform subsample")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args()
     if args.list or not args.modules:
