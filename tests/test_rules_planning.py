@@ -83,6 +83,8 @@ def test_constant_velocity_plan():
     hist = np.array([[-3.0, -1.0], [-1.0, -0.5], [0.0, 0.0]])
     assert P.constant_velocity_plan(hist[:2], [True, True], 3).tolist() == [[1, 0.5], [2, 1.0], [3, 1.5]]
     assert P.constant_velocity_plan(hist[:2], [True, False], 2).tolist() == [[0, 0], [0, 0]]
+    three = np.array([[-3.0, -1.0], [-2.0, -0.5], [-1.0, 0.25]])  # the last row, not the second
+    assert P.constant_velocity_plan(three, [True, True, True], 2).tolist() == [[1, -0.25], [2, -0.5]]
     assert P.constant_velocity_plan(np.zeros((0, 2)), [], 2).tolist() == [[0, 0], [0, 0]]
     assert P.constant_velocity_plan(hist[:2], [False, True]).shape == (6, 2)
 
