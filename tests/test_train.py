@@ -2,6 +2,7 @@
 guard, and clear errors for bad config."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -112,10 +113,11 @@ def test_bad_config_is_one_clear_line(args, needle, tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1
 
 
-def test_resume_refuses_a_checkpoint_of_another_preset(small_dataroot, tmp_path):
+def test_resume_refuses_a_checkpoint_of_another_preset(small_checkpoint, tmp_path):
+    """The shared session checkpoint (preset tiny) stands in for the run's last.pt: no training of its own."""
     run = tmp_path / "run"
-    res = _cli(["train", *_sets(small_dataroot, ["train.stage=1", "train.stage1_steps=1"]), "--out", str(run)], timeout=600)
-    assert res.returncode == 0, res.stderr[-2000:]
+    run.mkdir()
+    shutil.copy2(small_checkpoint, run / "last.pt")
     again = _cli(["train", "--preset", "t", "--out", str(run), "--resume"])
     assert again.returncode == 2 and "of preset 'tiny'" in again.stderr
 
