@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import zlib
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rctad.corruptions import corrupt
-from rctad.corruptions.registry import FAMILIES, REGISTRY
+from rctad.corruptions.registry import FAMILIES, REGISTRY, parameter_rows
 from rctad.corruptions.schedule import CameraRule, FrameRule, Schedule, SeverityRule, apply_schedule, scene_key
 from rctad.corruptions.sensor import FAULT_PROBABILITY
 from rctad.errors import UserError
@@ -160,3 +161,16 @@ def test_corrupt_is_deterministic_by_seed_for_any_shape(h, w, name, severity, se
     a = corrupt(image, name, severity, seed=seed, previous=previous)
     assert a.shape == image.shape and a.dtype == np.uint8
     assert np.array_equal(a, corrupt(image.copy(), name, severity, seed=seed, previous=previous.copy()))
+
+
+def test_every_severity_table_equals_docs_corruptions_md():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "corruptions.md").read_text()
+    documented = {}
+    for row in text.splitlines():
+        cells = [c.strip() for c in row.strip().strip("|").split("|")]
+        if len(cells) == 8 and cells[0] not in ("type", "---"):
+            documented[cells[0]] = (cells[1], cells[2], cells[3:])
+    shipped = {name: (fam, unit, params) for name, fam, unit, params, _ in parameter_rows()}
+    assert sorted(shipped) == sorted(documented), "docs/corruptions.md needs one row per registered type"
+    for name, row in shipped.items():
+        assert row == documented[name], f"{name}: the registry's table differs from docs/corruptions.md"
