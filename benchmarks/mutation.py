@@ -45,6 +45,7 @@ MODULES = {
     "rctad/evaluation/motion.py": ["tests/test_rules_motion.py",
          "tests/test_rules_detection.py"],
     "rctad/evaluation/detection.py": ["tests/test_rules_detection.py"],
+    "rctad/evaluation/tracking.py": ["tests/test_rules_detection.py"],
     "corruptions/schedule.py": ["tests/test_rules_corruptions.py"],
     "corruptions/sensor.py": ["tests/test_rules_corruptions.py"],
     "corruptions/registry.py": ["tests/test_rules_corruptions.py", "tests/test_fuzz.py"],

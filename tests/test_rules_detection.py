@@ -1,4 +1,4 @@
-"""The detection writer's rules pinned by hand-computed cases (issue 21): the attribute's speed
+"""The detection and tracking writers' rules pinned by hand-computed cases (issue 21): the attribute's speed
 threshold on both sides (strict, NaN read as 0), the ego-to-global move of centre, rotation and velocity
 (rotated, never translated), the 300-box cap by score with stable ties, and the empty-submission result.
 The devkit's own scoring is not ours and is covered by tests/test_eval_devkit.py. Needs no conftest
@@ -73,3 +73,24 @@ def test_empty_result_is_the_devkit_value_for_no_predictions():
     d = r.to_dict()
     assert d["protocol"] == D.PROTOCOL and d["eval_set"] == "mini_val" and "empty submission" in d["scored_by"]
     assert D.DetectionResult(0.5, 0.6, {}, {}, 1, 2, extra={"x": 1}).to_dict()["x"] == 1
+
+
+def test_tracking_entries_filter_classes_scores_ids_and_cap():
+    from rctad.config import TRACKING_CLASSES
+    from rctad.evaluation import tracking as TR
+    assert (TR.SCORE_THRESHOLD, TR.MAX_BOXES) == (0.2, 500)
+    assert set(TRACKING_CLASSES) == {"car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian"}
+    rec = SimpleNamespace(token="tok", ego_to_global=np.eye(4))
+    names = ["car", "barrier", "pedestrian", "construction_vehicle", "bus", "car", "car", "truck"]
+    labels = [DETECTION_CLASSES.index(n) for n in names]
+    scores = [0.9, 0.95, 0.2, 0.8, 0.19999, 0.5, 0.6, 0.7]
+    ids = [1, 2, "p", 4, 5, -1, None, 0]
+    out = TR.tracking_entries(rec, np.zeros((8, 9)), scores, labels, ids)
+    assert [(e["tracking_name"], e["tracking_id"]) for e in out] == [("car", "1"), ("truck", "0"), ("pedestrian", "p")]
+    assert out[-1]["tracking_score"] == 0.2 and out[0]["sample_token"] == "tok"
+    assert TR.tracking_entries(rec, np.zeros((1, 9)), [0.9], [0], [""]) == []
+    many = TR.tracking_entries(rec, np.zeros((501, 9)), np.linspace(0.3, 1, 501), np.zeros(501, int), range(501))
+    assert len(many) == 500 and many[-1]["tracking_id"] == "1"
+    assert TR.make_submission({})["meta"] == D.META
+    r = TR.TrackingResult(0.5, 1.0, 0.4, 3.0, 2, 9, extra={"mota": 0.1}).to_dict()
+    assert r["protocol"] == TR.PROTOCOL and r["mota"] == 0.1 and r["IDS"] == 3.0
