@@ -33,8 +33,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RULES = ["tests/test_rules_planning.py", "tests/test_rules_robustness.py", "tests/test_rules_corruptions.py",
          "tests/test_rules_rca.py", "tests/test_rules_checkpoint.py", "tests/test_rules_eval.py",
-         "tests/test_rules_mapping.py", "tests/test_rules_motion.py",
-         "tests/test_rules_detection.py", "tests/test_rules_protocols.py"]
+         "tests/test_rules_mapping.py", "tests/test_rules_motion.py", "tests/test_rules_detection.py",
+         "tests/test_rules_protocols.py"]
 
 # module -> the fast test files that cover it (the rule tests need no conftest: runs use --noconftest)
 MODULES = {
@@ -42,8 +42,7 @@ MODULES = {
     "rctad/evaluation/robustness.py": ["tests/test_rules_robustness.py"],
     "rctad/evaluation/segmentation.py": ["tests/test_rules_eval.py"],
     "rctad/evaluation/mapping.py": ["tests/test_rules_mapping.py"],
-    "rctad/evaluation/motion.py": ["tests/test_rules_motion.py",
-         "tests/test_rules_detection.py", "tests/test_rules_protocols.py"],
+    "rctad/evaluation/motion.py": ["tests/test_rules_motion.py"],
     "rctad/evaluation/detection.py": ["tests/test_rules_detection.py"],
     "rctad/evaluation/tracking.py": ["tests/test_rules_detection.py"],
     "rctad/evaluation/protocols/common.py": ["tests/test_rules_protocols.py"],
