@@ -9,6 +9,8 @@ import math
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rctad.model.rca import filo, fusion
 from rctad.model.rca.score import blend_weight, reliability_score
@@ -152,3 +154,24 @@ def test_channel_attention_gate_and_identity():
     assert torch.allclose(ca(fused, cur), a * fused + (1 - a) * cur)
     squeeze = torch.cat([fused.mean(dim=(2, 3)), (fused - cur).abs().mean(dim=(2, 3))], dim=1)
     assert torch.allclose(a[:, :, 0, 0], torch.sigmoid(ca.mlp(squeeze)))
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.lists(st.one_of(st.none(), st.floats(0, 1)), min_size=5, max_size=5).filter(lambda c: any(x is not None for x in c)),
+       st.lists(st.floats(0.01, 1), min_size=5, max_size=5),
+       st.lists(st.tuples(st.floats(0, 1), st.integers(0, 6)), min_size=1, max_size=8), st.integers(1, 4))
+def test_eq2_in_unit_interval_and_the_buffer_never_exceeds_k(cues, raw, entries, capacity):
+    alphas = [a / sum(raw) for a in raw]
+    alphas[-1] = 1.0 - sum(alphas[:-1])
+    present = [(a, (1 - c) if i == 2 else c) for i, (a, c) in enumerate(zip(alphas, cues)) if c is not None]
+    want = sum(a * v for a, v in present) / sum(a for a, _ in present)
+    assert reliability_score(*cues, alphas) == pytest.approx(min(max(want, 0.0), 1.0), abs=1e-9)
+    b = buf(capacity=capacity, beta=0.3)
+    for r, age in entries:
+        push(b, r, age)
+    before = sorted(b.retention(e) for e in b.entries)
+    dropped = b.evict()
+    assert len(b) == min(capacity, len(entries)) and len(dropped) == len(entries) - len(b)
+    assert sorted(b.retention(e) for e in b.entries) == pytest.approx(before[len(dropped):])  # the highest kept
+    b.promote_and_decay()
+    assert all(e.weight == (1.0 if e.age == 0 else pytest.approx(math.exp(-0.3 * e.age))) for e in b.entries)
