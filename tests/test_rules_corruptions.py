@@ -174,3 +174,23 @@ def test_every_severity_table_equals_docs_corruptions_md():
     assert sorted(shipped) == sorted(documented), "docs/corruptions.md needs one row per registered type"
     for name, row in shipped.items():
         assert row == documented[name], f"{name}: the registry's table differs from docs/corruptions.md"
+
+
+def test_rule_defaults_and_frozen_schedule():
+    import dataclasses
+    assert FrameRule("fraction").fraction == 1.0 and all(FrameRule("fraction").selects(0, "s", f, 4) for f in range(4))
+    scene_wise = CameraRule("random", k=2)  # constructed in code: per scene unless per_frame is asked for
+    assert not scene_wise.per_frame and len({scene_wise.chosen(0, "s", f, 6) for f in range(8)}) == 1
+    sched = Schedule("fog")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sched.seed = 1
+    assert hash(sched) == hash(Schedule("fog"))
+
+
+def test_random_stream_purposes_are_pinned():
+    # every draw of a schedule is keyed by its purpose: changing one changes every exported schedule's
+    # frames, cameras, members or pixels for the same seed (no corrupted set made before would reproduce)
+    from rctad.corruptions import schedule as S
+    assert (S._FRAMES, S._CAMERAS, S._TYPE, S._PIXELS) == (1, 2, 3, 4)
+    seq = Schedule("fog", seed=7).pixel_seed("scene-1", 2, 3)
+    assert seq.entropy == [4, 7, zlib.crc32(b"scene-1"), 2, 3]
