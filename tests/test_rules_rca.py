@@ -57,7 +57,7 @@ def test_alpha_and_cue_bounds():
 def test_eq4_blend_weight():
     assert blend_weight(0.3, 0.1) == pytest.approx(0.75)
     assert blend_weight(0.0, 0.0) == 0.5 and blend_weight(0.0, 0.5) == 0.0 and blend_weight(0.5, 0.0) == 1.0
-    assert blend_weight(1e-9, 0.0) == 0.5  # at or below eps: no evidence
+    assert blend_weight(1e-9, 0.0) == 0.5 and blend_weight(1e-8, 0.0) == 0.5  # at or below eps: no evidence
     assert blend_weight(2e-8, 0.0) == 1.0
     with pytest.raises(ValueError):
         blend_weight(-0.1, 0.5)
@@ -136,6 +136,7 @@ def test_eq7_weights_and_fusion():
     assert w.tolist() == [0.25, 0.75]
     assert fusion.fusion_weights(torch.zeros(4)).tolist() == [0.25] * 4
     assert fusion.fusion_weights(torch.tensor([1e-9, 0.0])).tolist() == [0.5, 0.5]
+    assert fusion.fusion_weights(torch.tensor([1e-8, 0.0], dtype=torch.float64)).tolist() == [0.5, 0.5]  # = eps
     assert fusion.fusion_weights(torch.tensor([2e-8, 0.0])).tolist() == [1.0, 0.0]
     feats = torch.stack([torch.full((1, 1, 2), 2.0), torch.full((1, 1, 2), 6.0)])  # (2, 1, 1, 2)
     assert fusion.reliability_fusion(feats, torch.tensor([1.0, 3.0])).tolist() == [[[5.0, 5.0]]]
