@@ -3,7 +3,7 @@ smallest test selection that covers it; a mutant that leaves every test green "s
 
     nice -n 15 env OMP_NUM_THREADS=1 python benchmarks/mutation.py MODULE [MODULE ...]
         [--tests tests/test_a.py ...] [--timeout 120] [--keep DIR] [--all-operators] [--sample N --seed S]
-        [--minutes M]
+        [--minutes M] [--recheck]
     python benchmarks/mutation.py --list          # the modules and their default test files
 
 Not in CI (slow: one pytest run per mutant). Needs the `mutation` extra (pip install -e '.[mutation]').
@@ -15,9 +15,9 @@ operator, as mutmut does, instead of cosmic-ray's all-pairs): numbers +/- 1, eac
 boundary twin and to its negation, + <-> -, * <-> /, and/or, True/False, `not` added or dropped, zero
 loop iterations, break/continue, exception types; `--all-operators` runs cosmic-ray's full set.
 `--sample N` runs a seeded uniform sample of N mutants of each module (a score estimate where the full
-set takes hours on a shared machine); `--keep DIR` keeps the sessions, and a rerun with the same DIR
-resumes. Prints the score (killed / total; a timeout counts as killed, as in cosmic-ray) and every survivor
-with its diff. docs/mutation.md records the scores and why each survivor is accepted.
+set takes hours on a shared machine); `--keep DIR` keeps the sessions: a rerun with the same DIR
+resumes, and with `--recheck` also runs its survivors again against the current test files. Prints the
+score (killed / total; a timeout counts as killed, as in cosmic-ray) and every survivor with its diff. docs/mutation.md records the scores and why each survivor is accepted.
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ import argparse
 import os
 import shutil
 import signal
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -167,6 +168,11 @@ def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Pa
     name = module.replace("/", "_").removesuffix(".py")
     cfg, db = work / f"{name}.toml", work / f"{name}.sqlite"
     write_config(cfg, module, tests, args.timeout)
+    if args.recheck and db.exists():  # survivors run again against the current test files
+        for rel in tests:
+            shutil.copy2(ROOT / rel, work / rel)
+        with sqlite3.connect(db) as con:
+            con.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED' AND worker_outcome = 'NORMAL'")
     if not db.exists():  # a kept session resumes where it stopped
         cosmic_ray("init", cfg, db, work=work, env=env, module=module)
         select(db, args.all_operators, args.sample, args.seed)
@@ -187,6 +193,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="seed of --sample")
     ap.add_argument("--minutes", type=float, help="time budget per module for the mutant runs; the mutants run "
                     "in random order, so those done by then are a uniform subsample")
+    ap.add_argument("--recheck", action="store_true", help="with --keep: run the survivors of the kept session "
+                    "again against the test files as they are now (after new tests were written)")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args()
     if args.list or not args.modules:
