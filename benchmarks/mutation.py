@@ -17,7 +17,8 @@ loop iterations, break/continue, exception types; `--all-operators` runs cosmic-
 `--sample N` runs a seeded uniform sample of N mutants of each module (a score estimate where the full
 set takes hours on a shared machine); `--keep DIR` keeps the sessions: a rerun with the same DIR
 resumes, and with `--recheck` also runs its survivors again against the current test files. Prints the
-score (killed / total; a timeout counts as killed, as in cosmic-ray) and every survivor with its diff. docs/mutation.md records the scores and why each survivor is accepted.
+score (killed / total; a timeout counts as killed, as in cosmic-ray) and every survivor with its diff.
+docs/mutation.md records the scores and why each survivor is accepted.
 """
 from __future__ import annotations
 
