@@ -41,6 +41,9 @@ def test_alpha_and_cue_bounds():
     ok = (0.2,) * 5
     assert reliability_score(1.0 + 1e-7, 1.0, 0.0, 1.0, 1.0, ok) == 1.0  # within tolerance, clamped
     assert reliability_score(-1e-7, 0.0, 1.0, 0.0, 0.0, ok) == 0.0
+    lo = reliability_score(torch.tensor([-1e-7]), 0.0, 1.0, 0.0, 0.0, ok)  # tensors are clamped alike
+    hi = reliability_score(torch.tensor([1.0 + 1e-7]), 1.0, 0.0, 1.0, 1.0, ok)
+    assert lo.tolist() == [0.0] and hi.tolist() == [1.0]
     for bad in (1.0 + 1e-5, -1e-5, math.nan):
         with pytest.raises(ValueError, match="must lie in"):
             reliability_score(bad, 0.5, 0.5, 0.5, 0.5, ok)
