@@ -126,7 +126,7 @@ def report(db_path: Path, module: str) -> tuple[int, int]:
     from cosmic_ray.work_db import WorkDB, use_db
     from cosmic_ray.work_item import TestOutcome, WorkerOutcome
 
-    killed = total = unsampled = 0
+    killed = total = unsampled = timeouts = 0
     survivors, errors = [], []
     with use_db(str(db_path), WorkDB.Mode.open) as db:
         pending = len(db.pending_work_items)
@@ -134,18 +134,20 @@ def report(db_path: Path, module: str) -> tuple[int, int]:
             if result.worker_outcome == WorkerOutcome.SKIPPED:
                 unsampled += result.output == SKIP_SAMPLE
                 continue
-            if result.worker_outcome not in (WorkerOutcome.NORMAL, WorkerOutcome.TIMEOUT):
+            if result.worker_outcome != WorkerOutcome.NORMAL or result.test_outcome == TestOutcome.INCOMPETENT:
                 errors.append(f"{item.mutations[0].operator_name} line {item.mutations[0].start_pos[0]}: "
                               f"{result.worker_outcome}")  # the mutant could not be tested: not scored
                 continue
             total += 1
-            if result.worker_outcome == WorkerOutcome.NORMAL and result.test_outcome == TestOutcome.SURVIVED:
+            if result.test_outcome == TestOutcome.SURVIVED:
                 survivors.append((item, result))
-            else:  # tests failed, or a timeout (cosmic-ray's rule: a kill)
+            else:  # the tests failed, or timed out (cosmic-ray's rule: a kill)
                 killed += 1
+                timeouts += result.output == "timeout"
     print(f"\n=== {module}: {killed} / {total} killed ({100.0 * killed / max(total, 1):.1f} %), "
           f"{len(survivors)} survived" + (f"; a seeded sample, {unsampled} more not run" if unsampled else "")
           + (f"; {pending} of the selection not run (time budget)" if pending else "")
+          + (f"; {timeouts} of the kills by timeout" if timeouts else "")
           + (f"; {len(errors)} not testable (not scored): {'; '.join(errors)}" if errors else ""))
     for item, result in survivors:
         m = item.mutations[0]
