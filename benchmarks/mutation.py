@@ -80,7 +80,8 @@ def bin_of(name: str) -> str:
 
 
 def scratch_copy(dest: Path) -> None:
-    """The tracked tree (plus the data link) under `dest`, mapped packages linked into rctad/."""
+    """The tracked tree (plus the data link) under `dest`, mapped packages linked into rctad/; over an
+    existing copy it refreshes every file (the modules under test are unmutated between runs)."""
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
                            capture_output=True, text=True).stdout.split("\n")
     for rel in filter(None, files):
@@ -89,11 +90,12 @@ def scratch_copy(dest: Path) -> None:
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, dest / rel)
     for rel in ("data/nuscenes-synth",):
-        if (ROOT / rel).exists():
+        if (ROOT / rel).exists() and not (dest / rel).is_symlink():
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             os.symlink((ROOT / rel).resolve(), dest / rel)
     for pkg in ("corruptions", "cli", "reports"):
-        os.symlink(f"../{pkg}", dest / "rctad" / pkg)
+        if not (dest / "rctad" / pkg).is_symlink():
+            os.symlink(f"../{pkg}", dest / "rctad" / pkg)
 
 
 def write_config(path: Path, module: str, tests: list[str], timeout: float) -> None:
@@ -176,9 +178,9 @@ def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Pa
     name = module.replace("/", "_").removesuffix(".py")
     cfg, db = work / f"{name}.toml", work / f"{name}.sqlite"
     write_config(cfg, module, tests, args.timeout)
-    if args.recheck and db.exists():  # survivors run again against the current test files
-        for rel in tests:
-            shutil.copy2(ROOT / rel, work / rel)
+    if args.recheck and db.exists():  # survivors run again against the tree (tests, docs) as it is now
+        scratch_copy(work)
+        cosmic_ray("baseline", cfg, work=work, env=env, module=module)
         with sqlite3.connect(db) as con:
             con.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED' AND worker_outcome = 'NORMAL'")
     if not db.exists():  # a kept session resumes where it stopped
