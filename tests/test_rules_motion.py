@@ -142,3 +142,13 @@ def test_agents_from_json():
     assert got[0].label == "pedestrian" and got[0].center.tolist() == [1, 2] and got[0].trajectories.shape == (1, 1, 2)
     with pytest.raises(ValueError, match=r"\[K\]\[T\]\[2\]"):
         M.agents_from_json([{"center": [0, 0], "score": 1, "label": "car", "trajectories": [[0, 0]]}])
+
+
+def test_one_lidar_point_counts_and_a_distance_tie_takes_the_first_gt():
+    rec = record("a", [(10.0, 0.0, "car", 1)])  # a single point: evaluated
+    assert M.evaluate_motion([rec], {}).groups["car"].num_gt == 1
+    # GT 0 and GT 1 both 1 m from the prediction: the first (record order) is taken
+    tie = record("b", [(9.0, 0.0, "car", 5), (11.0, 0.0, "car", 5)])
+    pred = M.AgentPrediction(np.array([10.0, 0.0]), 0.9, "car", np.tile([9.0, 0.0], (6, T, 1)))
+    r = M.evaluate_motion([tie], {"b": [pred]}).groups["car"]
+    assert (r.num_tp, r.minADE) == (1, 0.0)
