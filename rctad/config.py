@@ -1,6 +1,6 @@
 """One dataclass config for the whole toolkit: presets, TOML files and `--set key=value` overrides.
 
-Presets (DESIGN.md): `tiny` (CPU demo and tests), `t` (RCT-AD-T, ResNet-50, 256x704) and
+Presets live in rctad/presets.py: `tiny` (CPU demo and tests), `t` (RCT-AD-T, ResNet-50, 256x704) and
 `l` (RCT-AD-L, ResNet-101, 512x1408). Paper settings (Section IV-B): T_plan = 6, T_mot = 12,
 motion history 6, planning history 3, RCA queue K = 6, tau = 0.85,
 alphas (0.25, 0.30, 0.15, 0.20, 0.10), AdamW lr 1e-4, wd 1e-3, cosine, two stages.
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from rctad.errors import UserError
+from rctad.presets import PRESET_VALUES, PRESETS
 
 CAMERAS = (
     "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT",
@@ -170,60 +171,6 @@ class Config:
         return cfg
 
 
-_TINY_SYNTH: dict[str, Any] = {
-    "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
-    "loss.det_2d": 1.0, "loss.seg_pos_weight": (1.0, 1.0, 1.0, 1.0, 1.0, 100.0),
-    "data.bev_hw": (100, 100), "model.feature_stride": 4,
-    "train.stage1_steps": 2800, "train.stage2_steps": 400, "train.stage2_perception_lr_mult": 0.1,
-    "train.time_budget_s": 6600.0,
-    "train.snapshot_every": 1000,
-}
-
-_PRESETS: dict[str, dict[str, Any]] = {
-    # tiny: trained from scratch on 2 CPU cores (no ImageNet file here): a higher lr, the backbone at
-    # the full lr, one stream per step, and a budget that ends `rctad train` within 10 minutes
-    # (measured: ~1.0-1.4 s per step at 6 x 128x352 on 2 busy cores; see docs/learning-budget.md).
-    "tiny": {
-        "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
-        "loss.det_2d": 1.0,
-        "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 430.0,
-    },
-    # tiny-synth: the recipe of the shipped `tiny-synth` model (docs/learning-budget.md): tiny on a
-    # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features (fp32: bf16
-    # autocast, `train.amp_cpu`, pays only on CPUs with AMX / AVX512-BF16), pedestrian cells weighted in the Eq. 14 BCE, a 110-minute two-stage schedule, and stage 2
-    # fine-tuning perception at a tenth of the lr (the first run's stage 2 at the full lr undid detection).
-    "tiny-synth": _TINY_SYNTH,
-    # tiny-synth-planner: the shipped model's second piece, run from a tiny-synth run's weights
-    # (`--init-from`): 2000 more stage-2 steps (6 epochs of the embedded default's training split) with the
-    # encoder and perception heads frozen (`train.stage2_perception_lr_mult=0`), so that only the planner and
-    # RCA train and the frozen encoder's outputs are computed once per frame. Trained alone on frozen
-    # perception, the planner needs about 10 epochs to leave the constant-velocity prior
-    # (benchmarks/planner_probe.py); 400 end-to-end steps did not (docs/shipped-model.md).
-    "tiny-synth-planner": {
-        **_TINY_SYNTH,
-        "train.stage": 2, "train.stage2_steps": 2000, "train.stage2_perception_lr_mult": 0.0,
-        "train.time_budget_s": 2700.0,
-    },
-    "t": {
-        "data.image_hw": (256, 704), "data.bev_hw": (100, 100),
-        "model.backbone_depth": 50, "model.embed": 256, "model.fpn_levels": 2,
-        "model.encoder_layers": 3, "model.encoder_points": 8, "model.num_queries": 900,
-        "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
-        "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
-        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
-    },
-    "l": {
-        "data.image_hw": (512, 1408), "data.bev_hw": (200, 200),
-        "model.backbone_depth": 101, "model.embed": 256, "model.fpn_levels": 3,
-        "model.encoder_layers": 6, "model.encoder_points": 8, "model.num_queries": 900,
-        "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
-        "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
-        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
-    },
-}
-PRESETS = tuple(_PRESETS)
-
-
 def _section_and_field(cfg: Config, key: str) -> tuple[Any, dataclasses.Field]:
     parts = key.split(".")
     if len(parts) != 2:
@@ -279,10 +226,10 @@ def set_value(cfg: Config, key: str, value: Any) -> None:
 def build_config(preset: str = "tiny", toml_path: str | Path | None = None,
                  overrides: Mapping[str, Any] | None = None) -> Config:
     """Preset, then a TOML file, then the `{"section.key": value}` overrides, in that order."""
-    if preset not in _PRESETS:
+    if preset not in PRESET_VALUES:
         raise ConfigError(f"unknown preset '{preset}'; valid: {', '.join(PRESETS)}")
     cfg = Config(preset=preset)
-    for key, value in _PRESETS[preset].items():
+    for key, value in PRESET_VALUES[preset].items():
         set_value(cfg, key, value)
     if toml_path:
         apply_dict(cfg, load_toml(toml_path))
