@@ -96,6 +96,13 @@ class RCAConfig:
     topk_conf: int = 10             # Conf_t: mean of the top-k detection scores
     straight_through: bool = True   # training only: a fallback frame passes the gradient to f_t (value unchanged)
     route_in_stage1: bool = False   # stage-1 training routes every frame as reliable (RCA.warming_up)
+    # Departures from the paper, each one switch away from its form (docs/paper-to-code.md):
+    conf_cue: str = "decisive"      # Conf_t: "decisive" |2p - 1| at the top-k peaks; "mean": mean score p (paper)
+    calibrate_cues: bool = True     # cues through the two-point calibration (cues.calibrate_cues); off: as computed (paper)
+    attention_input: str = "accepted"  # Eq. 8 CA(F_fused, x): x = "accepted" f~_t; "raw": the encoder's f_t (paper)
+    fallback_reliability: str = "source"  # R a fallback frame enters the bank with: "source" (its history's R_m*),
+                                          # "frame" (the frame's own R_t < tau), "skip" (not stored); paper: not said
+    maintain_reliable_frames: bool = True  # Algorithm 1 step 4 on every frame; off: only on the meta-update path (paper)
 
 
 @dataclass
@@ -147,6 +154,7 @@ class TrainConfig:
     snapshot_every: int = 0         # >0: also keep the weights every N steps as snapshots/stage{s}_step{N}.pt
     log_every: int = 10
     seed: int = 0
+    precise_bn: bool = True         # BatchNorm statistics recomputed over the split after a stage (not in the paper)
 
 
 @dataclass
@@ -282,6 +290,13 @@ def parse_sets(items: Iterable[str] | None) -> dict[str, str]:
     return pairs
 
 
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "rca.conf_cue": ("decisive", "mean"),
+    "rca.attention_input": ("accepted", "raw"),
+    "rca.fallback_reliability": ("source", "frame", "skip"),
+}
+
+
 def validate(cfg: Config) -> None:
     """Values that would fail later, reported now with the fix."""
     weights = cfg.loss.seg_pos_weight
@@ -311,6 +326,11 @@ def validate(cfg: Config) -> None:
         value = getattr(cfg.train, key)
         if not (math.isfinite(value) and value >= 0):
             raise ConfigError(f"train.{key} must be a finite number >= 0, got {value}")
+    for key, allowed in _CHOICES.items():
+        section, name = key.split(".")
+        value = getattr(getattr(cfg, section), name)
+        if value not in allowed:
+            raise ConfigError(f"{key} must be one of {', '.join(allowed)}, got '{value}'")
     if cfg.train.stage not in (0, 1, 2):
         raise ConfigError(f"train.stage must be 0 (both), 1 or 2, got {cfg.train.stage}")
 

@@ -92,6 +92,11 @@ class RCAParams:
     topk_conf: int
     straight_through: bool
     route_in_stage1: bool
+    conf_cue: str
+    calibrate_cues: bool
+    attention_input: str
+    fallback_reliability: str
+    maintain_reliable_frames: bool
     num_queries: int
     track_new_threshold: float
 

@@ -128,9 +128,11 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
 
 def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int = 1) -> dict | None:
     """What the end of a stage measures on the training split with the final weights: BatchNorm
-    statistics of the split, not of its last scene (rctad/train/precise_bn.py), then RCA's cue
-    reference and floor under those statistics (rctad/train/calibrate.py). Returns the cue calibration."""
-    recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world)
+    statistics of the split, not of its last scene (rctad/train/precise_bn.py; `train.precise_bn`, not in
+    the paper: off keeps the moving averages), then RCA's cue reference and floor under those statistics
+    (rctad/train/calibrate.py). Returns the cue calibration."""
+    if cfg.train.precise_bn:
+        recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world)
     return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world)
 
 

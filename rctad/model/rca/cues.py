@@ -5,9 +5,11 @@ Rules (one function each; `None` means the cue is unavailable and Eq. 2 renormal
   segmentation logits, all classes) and the previous frame's occupancy warped to the current pose,
   over the cells the previous grid covered. Both empty: 1. First frame of a scene: None.
 - Conf_t `conf_cue`: at the k most object-like BEV cells (top-k local maxima of the class-max
-  centre heatmap, or the top-k query scores), the decisiveness |2p - 1| of the detection score p,
-  averaged. A trained detector is decisive (objects near 1, background near 0) on clean input and
-  hesitant (p near 0.5) on corrupted input; the rule does not depend on how many objects a scene has.
+  centre heatmap, or the top-k query scores), by `rca.conf_cue`: "decisive" (default, not the paper's
+  rule) the decisiveness |2p - 1| of the detection score p, averaged: a trained detector is decisive
+  (objects near 1, background near 0) on clean input and hesitant (p near 0.5) on corrupted input, and
+  the rule does not depend on how many objects a scene has; "mean" (the paper's "mean detection
+  confidence") the mean of p, which is low on a clean frame with few objects.
 - H_t    `entropy_cue`: mean binary entropy of the segmentation probabilities over cells and classes,
   divided by ln 2 (so in [0, 1]).
 - S_t    `stability_cue`: tracks propagated from the previous frame (score >= thr) against this
@@ -77,16 +79,23 @@ def heatmap_peaks(heatmap_logits: torch.Tensor, k: int) -> tuple[torch.Tensor, t
     return scores, idx
 
 
+CONF_RULES = ("decisive", "mean")
+
+
 def conf_cue(heatmap_logits: torch.Tensor | None = None, det_logits: torch.Tensor | None = None,
-             k: int = 10):
-    """Conf_t from the centre heatmap (K, H, W) or, without it, the query logits (Q, classes)."""
+             k: int = 10, rule: str = "decisive"):
+    """Conf_t from the centre heatmap (K, H, W) or, without it, the query logits (Q, classes), at the
+    top-k scores p: mean |2p - 1| ("decisive") or mean p ("mean", the paper's wording)."""
+    if rule not in CONF_RULES:
+        raise ValueError(f"conf_cue rule must be one of {CONF_RULES}, got {rule!r}")
     if heatmap_logits is not None:
         scores, _ = heatmap_peaks(heatmap_logits, k)
     elif det_logits is not None:
         scores = torch.sigmoid(det_logits.float()).amax(dim=-1).topk(min(k, det_logits.shape[0])).values
     else:
         return None
-    return float((2.0 * scores - 1.0).abs().mean().clamp(0.0, 1.0))
+    values = (2.0 * scores - 1.0).abs() if rule == "decisive" else scores
+    return float(values.mean().clamp(0.0, 1.0))
 
 
 # ---- H_t ------------------------------------------------------------------------------------------

@@ -8,8 +8,12 @@ Per frame and slot (f_t (C, H, W) from the BEV encoder):
   step 3  `meta_update`: for k = 1..K_r blend with the warped argmax-R bank frame (Eq. 3-4), re-score
           (Eq. 2) and stop at R >= tau ("repaired"); otherwise take the warped best history
           ("fallback"). f~_t is pushed into the FILO buffer (Eq. 5) and stored in the bank;
-  step 4  `maintain`: FILO eviction, promotion and decay;
-  step 5  `aggregate`: Eq. 7 over f~_t and the warped memory, then Eq. 8 channel attention.
+  step 4  `maintain`: FILO eviction, promotion and decay (every frame; with `rca.maintain_reliable_frames`
+          off only on the meta-update path, as Algorithm 1 skips it for reliable frames);
+  step 5  `aggregate`: Eq. 7 over f~_t and the warped memory, then Eq. 8 channel attention against
+          f~_t (`rca.attention_input = "accepted"`) or the paper's f_t ("raw").
+The other departures, each a switch: `rca.conf_cue` (cues.py), `rca.calibrate_cues` (the two-point cue
+calibration on or off), `rca.fallback_reliability` (`bank_entry`); docs/paper-to-code.md lists them.
 Decisions (routing, loop exit) are not differentiable; the blend of Eq. 4, Eq. 7 and Eq. 8 are.
 The historical fallback carries no gradient to f_t (its value is detached history); while training with
 `rca.straight_through` (default) the identity gradient is passed to f_t instead, so that the encoder
@@ -139,8 +143,10 @@ class RCA(nn.Module):
             if ctx.clarity is None:
                 ctx.clarity = C.clarity_cue(ctx.images)
             raw = {"iou": iou,
-                   "conf": C.conf_cue(heat, None if det is None else det[0], self.p.topk_conf),
+                   "conf": C.conf_cue(heat, None if det is None else det[0], self.p.topk_conf, self.p.conf_cue),
                    "entropy": C.entropy_cue(seg), "stability": stability, "clarity": ctx.clarity}
+            if not self.p.calibrate_cues:                                   # the paper's form: cues as computed
+                return raw
             return C.calibrate_cues(raw, self.cue_reference.tolist(), CUE_KEYS, self.cue_floor.tolist())
 
     def score(self, cues: dict) -> float:
@@ -178,8 +184,10 @@ class RCA(nn.Module):
 
     # ---- step 5 ---------------------------------------------------------------------------------
     def aggregate(self, f_acc: torch.Tensor, r_acc: float, slot: RcaSlot, ctx: FrameContext,
-                  exclude: list = ()) -> torch.Tensor:
-        """Eq. 7 over f~_t and the warped memory members, then Eq. 8: returns F_final (C, H, W)."""
+                  exclude: list = (), f_ref: torch.Tensor | None = None) -> torch.Tensor:
+        """Eq. 7 over f~_t and the warped memory members, then Eq. 8 CA(F_fused, f_ref) with f_ref the
+        accepted f~_t (default) or, passed in, the encoder's f_t (`rca.attention_input = "raw"`, the
+        paper's form): returns F_final (C, H, W)."""
         feats, poses, rel = [], [], []
         if self.p.filo:
             for e in slot.buffer.entries:
@@ -195,7 +203,8 @@ class RCA(nn.Module):
             members.append(warp_bev(torch.stack(feats), delta, self.grid))  # (N, C, H, W)
             weights += rel
         fused = reliability_fusion(torch.cat(members), torch.tensor(weights, device=f_acc.device))
-        return self.channel_attention(fused[None], f_acc[None])[0]           # Eq. 8
+        ref = f_acc if f_ref is None else f_ref
+        return self.channel_attention(fused[None], ref[None])[0]             # Eq. 8
 
     @property
     def warming_up(self) -> bool:
@@ -205,6 +214,15 @@ class RCA(nn.Module):
         cues are still computed and traced, the bank is filled and Eq. 7-8 train. Stage 2 and
         evaluation run Algorithm 1 in full."""
         return self.training and self.warmup and not self.p.route_in_stage1
+
+    def bank_entry(self, route: str, r_acc: float, r_t: float) -> float | None:
+        """The R the accepted frame enters the bank with (None: not stored). A fallback frame is warped
+        history; stored with that history's R_m* ("source") it can stay argmax R over a burst longer
+        than the bank and be re-warped again and again. "frame" stores it with the frame's own R_t
+        (< tau), "skip" leaves it out of the bank. The paper stores f~_t and does not say with which R."""
+        if route != "fallback" or self.p.fallback_reliability == "source":
+            return r_acc
+        return r_t if self.p.fallback_reliability == "frame" else None
 
     # ---- Algorithm 1 ----------------------------------------------------------------------------
     def forward(self, f_t: torch.Tensor, slot: RcaSlot, ctx: FrameContext) -> tuple[torch.Tensor, dict]:
@@ -229,9 +247,12 @@ class RCA(nn.Module):
                 f_acc = f_acc + (f_t - f_t.detach())                          # value: history; grad: to f_t
             if self.p.filo:
                 exclude.append(slot.buffer.push(f_acc, r_acc, ctx.pose))      # Eq. 5
-        exclude.append(slot.bank.store(f_acc, r_acc, ctx.pose))              # reliable: f_t unchanged
-        if self.p.filo:                                                 # step 4
-            slot.buffer.maintain()
-        final = self.aggregate(f_acc, r_acc, slot, ctx, exclude)              # step 5
+        stored = self.bank_entry(route, r_acc, r_t)
+        if stored is not None:                                                # reliable: f_t unchanged
+            exclude.append(slot.bank.store(f_acc, stored, ctx.pose))
+        if self.p.filo and (self.p.maintain_reliable_frames or route in ("repaired", "fallback")):
+            slot.buffer.maintain()                                            # step 4
+        f_ref = f_t if self.p.attention_input == "raw" else None
+        final = self.aggregate(f_acc, r_acc, slot, ctx, exclude, f_ref)       # step 5
         trace.update(route=route, R_final=r_acc)
         return final, trace
