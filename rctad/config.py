@@ -81,6 +81,7 @@ class ModelConfig:
     plan_modes: int = 6
     det_seg_head: bool = True       # Table VI: Detection and Segmentation Head on/off (off: no det/seg/track/motion outputs)
     heads: int = 8
+    activation_checkpointing: bool = False  # training: recompute backbone and BEV-encoder activations in backward (docs/memory.md)
 
 
 @dataclass
@@ -143,9 +144,13 @@ class TrainConfig:
     warmup_steps: int = 50
     grad_clip: float = 35.0
     accumulate: int = 1
-    batch_size: int = 2             # parallel scene streams per rank
-    stage1_steps: int = 300
+    batch_size: int = 2             # parallel scene streams per rank (derived when global_batch > 0)
+    global_batch: int = 0           # >0: streams over all ranks and accumulation steps; per rank = global / (ranks x accumulate)
+    stage1_steps: int = 300         # derived when stage1_epochs > 0
     stage2_steps: int = 300
+    stage1_epochs: int = 0          # >0: stage 1 runs this many epochs of the training split (rctad/train/plan.py)
+    stage2_epochs: int = 0
+    memory_check: bool = True       # refuse before the first step when the estimate exceeds free memory (rctad/train/memory.py)
     time_budget_s: float = 0.0      # 0: no budget
     amp: bool = True                # on CUDA (bf16 where supported, else fp16)
     amp_cpu: bool = False           # bf16 autocast on CPU too (fast where the CPU has AVX512-BF16 / AMX)
@@ -331,6 +336,9 @@ def validate(cfg: Config) -> None:
         value = getattr(getattr(cfg, section), name)
         if value not in allowed:
             raise ConfigError(f"{key} must be one of {', '.join(allowed)}, got '{value}'")
+    for key in ("global_batch", "stage1_epochs", "stage2_epochs"):
+        if getattr(cfg.train, key) < 0:
+            raise ConfigError(f"train.{key} must be >= 0 (0: off), got {getattr(cfg.train, key)}")
     if cfg.train.stage not in (0, 1, 2):
         raise ConfigError(f"train.stage must be 0 (both), 1 or 2, got {cfg.train.stage}")
 

@@ -41,10 +41,12 @@ def split_records(cfg: Config, dataroot: Path, split: str):
     return load_records(dataroot, cfg.data.version, split, cfg.data)
 
 
-def build_train_stream(cfg: Config, dataroot: Path, *, rank: int = 0, world: int = 1):
-    """The training split as `cfg.train.batch_size` shuffled scene streams per rank (endless)."""
+def build_train_stream(cfg: Config, dataroot: Path, *, rank: int = 0, world: int = 1, records=None):
+    """The training split (`records`, else loaded) as `cfg.train.batch_size` shuffled scene streams per
+    rank (endless)."""
     from rctad.data.loader import SceneStreamLoader
-    records = split_records(cfg, dataroot, cfg.data.train_split)
+    if records is None:
+        records = split_records(cfg, dataroot, cfg.data.train_split)
     return SceneStreamLoader(records, dataroot, tuple(cfg.data.image_hw), cfg.train.batch_size, shuffle=True,
                              seed=cfg.train.seed, rank=rank, world=world, num_workers=cfg.data.num_workers)
 

@@ -18,6 +18,14 @@ _TINY_SYNTH: dict[str, Any] = {
     "train.snapshot_every": 1000,
 }
 
+# Section IV-B: AdamW, cosine, lr 1e-4, wd 1e-3 (the Config defaults), batch 8 for 50 epochs in two parts.
+# The batch is the global one, spread over the ranks (1 stream per GPU on 8 GPUs); the stage steps follow
+# from the epochs over the run's training split (rctad/train/plan.py). The split of the 50 epochs between
+# perception pre-training and end-to-end training is not in the paper: ours is half and half.
+_PAPER_RECIPE: dict[str, Any] = {
+    "train.global_batch": 8, "train.stage1_epochs": 25, "train.stage2_epochs": 25,
+}
+
 PRESET_VALUES: dict[str, dict[str, Any]] = {
     # tiny: trained from scratch on 2 CPU cores (no ImageNet file here): a higher lr, the backbone at
     # the full lr, one stream per step, and a budget that ends `rctad train` within 10 minutes
@@ -49,7 +57,7 @@ PRESET_VALUES: dict[str, dict[str, Any]] = {
         "model.encoder_layers": 3, "model.encoder_points": 8, "model.num_queries": 900,
         "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
         "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
-        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
+        **_PAPER_RECIPE,
     },
     "l": {
         "data.image_hw": (512, 1408), "data.bev_hw": (200, 200),
@@ -57,7 +65,7 @@ PRESET_VALUES: dict[str, dict[str, Any]] = {
         "model.encoder_layers": 6, "model.encoder_points": 8, "model.num_queries": 900,
         "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
         "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
-        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
+        **_PAPER_RECIPE,
     },
 }
 PRESETS = tuple(PRESET_VALUES)

@@ -6,6 +6,12 @@ spatial cross-attention (the BEVFormer construction, in pure PyTorch with `F.gri
 raises a pillar of reference points at `EncoderParams.bev_heights` (`model.bev_heights`), projects them through every camera's
 intrinsics and cam_to_ego, adds learned offsets around each projection, weights the samples with learned
 attention weights, masks points behind or outside a camera, and averages over the cameras that see it.
+
+With `model.activation_checkpointing` (training only) the backbone + FPN and each BEV layer keep only
+their inputs for backward and recompute the rest there (`torch.utils.checkpoint`, non-reentrant): less
+memory per stream, one more forward of those parts per step (docs/memory.md). The recomputed forward
+updates BatchNorm's moving averages a second time; the precise-BN pass after each stage
+(`train.precise_bn`) replaces them anyway.
 """
 from __future__ import annotations
 
@@ -14,6 +20,7 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.utils.checkpoint import checkpoint
 
 from rctad.model.backbone import ResNet, load_torchvision_weights
 from rctad.model.neck import FPN
@@ -173,6 +180,7 @@ class BevEncoder(nn.Module):
         super().__init__()
         grid = p.grid
         self.dim, self.hw = p.embed, tuple(grid.hw)
+        self.activation_checkpointing = p.activation_checkpointing
         out_indices = (0, 1, 2, 3) if p.feature_stride == 4 else (1, 2, 3)      # finest level: stride 4 or 8
         self.backbone = ResNet(p.backbone_depth, out_indices=out_indices, frozen_bn=p.norm_eval)
         if p.pretrained:
@@ -196,9 +204,19 @@ class BevEncoder(nn.Module):
     def image_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, N, 3, H, W) -> per FPN level (B, N, C, H_l, W_l) with camera and level embeddings."""
         b, n = images.shape[:2]
-        levels = self.neck(self.backbone(images.flatten(0, 1)))
+        if self._checkpointing():
+            levels = checkpoint(self._image_levels, images.flatten(0, 1), use_reentrant=False)
+        else:
+            levels = self._image_levels(images.flatten(0, 1))
         return [f.view(b, n, *f.shape[1:]) + self.cam_embed[None, :n, :, None, None]
                 + self.level_embed[k][None, None, :, None, None] for k, f in enumerate(levels)]
+
+    def _image_levels(self, flat_images: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(B*N, 3, H, W) -> the FPN levels (B*N, C, H_l, W_l)."""
+        return tuple(self.neck(self.backbone(flat_images)))
+
+    def _checkpointing(self) -> bool:
+        return self.activation_checkpointing and self.training and torch.is_grad_enabled()
 
     def forward(self, images: torch.Tensor, intrinsics: torch.Tensor, cam_to_ego: torch.Tensor) -> torch.Tensor:
         return self.encode(images, intrinsics, cam_to_ego)[0]
@@ -215,5 +233,8 @@ class BevEncoder(nn.Module):
         query = self.bev_queries.unsqueeze(0).expand(b, -1, -1)              # (B, Q, C)
         pos = self.bev_pos.unsqueeze(0)
         for layer in self.layers:
-            query = layer(query, pos, feats, uv, valid)
+            if self._checkpointing():
+                query = checkpoint(layer, query, pos, feats, uv, valid, use_reentrant=False)
+            else:
+                query = layer(query, pos, feats, uv, valid)
         return query.transpose(1, 2).reshape(b, self.dim, *self.hw), feats

@@ -29,6 +29,7 @@ class EncoderParams:
     bev_heights: tuple[float, ...]
     layers: int
     points: int
+    activation_checkpointing: bool = False
 
 
 @dataclass(frozen=True)
@@ -205,7 +206,7 @@ def encoder_params(cfg: Config) -> EncoderParams:
     return EncoderParams(grid=grid_of(cfg), embed=m.embed, heads=m.heads, backbone_depth=m.backbone_depth,
                          pretrained=m.pretrained, norm_eval=bool(m.norm_eval), feature_stride=m.feature_stride,
                          fpn_levels=m.fpn_levels, bev_heights=tuple(m.bev_heights), layers=m.encoder_layers,
-                         points=m.encoder_points)
+                         points=m.encoder_points, activation_checkpointing=bool(m.activation_checkpointing))
 
 
 def det_params(cfg: Config) -> DetSegParams:

@@ -32,6 +32,7 @@ from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barr
                                       to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
+from rctad.train.plan import check_memory, resolve_plan, toml_header
 from rctad.train.progress import TrainProgress
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
@@ -83,15 +84,21 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: 
 def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_steps: int | None,
            time_budget_s: float | None, show_progress: bool, fail_at_step: int | None,
            overwrite: bool = False) -> TrainResult:
-    from rctad.pipeline import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
+    from rctad.pipeline import build_train_stream, ensure_dataroot, split_records  # lazy: devkit import is slow
     from rctad.model import build_model
 
     stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
+    dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
+    records = split_records(cfg, dataroot, cfg.data.train_split)
+    cfg, plan = resolve_plan(cfg, records, info.world)      # streams per rank, steps per stage (plan.py)
     planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}   # refused here: nothing written yet
     torch.manual_seed(cfg.train.seed)
-    dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
-    stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
-    model = build_model(cfg).to(info.device)
+    stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world, records=records)
+    model = build_model(cfg)
+    plan = check_memory(plan, cfg, model, info.device)      # refused here when the run cannot fit
+    model = model.to(info.device)
+    if info.is_main and show_progress:
+        print("\n".join(plan.lines()), flush=True)
     if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
         init_weights(model, cfg)
     # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
@@ -100,7 +107,7 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
         if overwrite:
             clear_run(run_dir)   # every check has passed: the old run goes as a whole
         run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(run_dir / "config.toml", to_toml(cfg))
+        atomic_write_text(run_dir / "config.toml", toml_header(plan) + to_toml(cfg))
     budget = time_budget_s if time_budget_s is not None else (cfg.train.time_budget_s or None)
     t0 = time.monotonic()
     for s in stages:
