@@ -141,7 +141,9 @@ class TrainConfig:
     stage2_perception_lr_mult: float = 1.0   # stage 2: lr factor of encoder and perception heads (not the planner, RCA)
     cue_reference_quantile: float = 0.05     # RCA cue calibration after a stage: clean reference = this goodness quantile
     frozen_encoder_cache_gib: float = 8.0    # a stage with a frozen encoder keeps its outputs (LRU, on the device); 0: off
-    warmup_steps: int = 50
+    warmup_steps: int = 50          # linear warm-up at the start of each stage (at most a fifth of it)
+    lr_floor: float = 0.01          # the cosine ends at this fraction of the lr
+    decay_norms_biases: bool = False  # weight decay on 1-D parameters (norms, biases) too; off: none on them
     grad_clip: float = 35.0
     accumulate: int = 1
     batch_size: int = 2             # parallel scene streams per rank (derived when global_batch > 0)
@@ -327,6 +329,8 @@ def validate(cfg: Config) -> None:
     if not (0.0 < cfg.train.cue_reference_quantile <= 0.5):
         raise ConfigError("train.cue_reference_quantile must lie in (0, 0.5] (0.5: the median), got "
                           f"{cfg.train.cue_reference_quantile}")
+    if not 0.0 <= cfg.train.lr_floor <= 1.0:
+        raise ConfigError(f"train.lr_floor must lie in [0, 1] (a fraction of train.lr), got {cfg.train.lr_floor}")
     for key in ("lr", "backbone_lr_mult", "stage2_perception_lr_mult"):
         value = getattr(cfg.train, key)
         if not (math.isfinite(value) and value >= 0):

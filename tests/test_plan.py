@@ -83,3 +83,19 @@ def test_a_run_that_cannot_fit_is_refused_before_anything_is_written(monkeypatch
     assert "\n" not in line and "needs about" in line and "8 stream(s)" in line and "4.0 GiB is free" in line
     assert "train.global_batch" in line and "model.activation_checkpointing" in line
     assert not (tmp_path / "run").exists()
+
+
+def test_recipe_settings_not_in_the_paper_are_switches():
+    import torch
+    from rctad.train.optim import build_scheduler, param_groups
+    net = torch.nn.Sequential(torch.nn.Linear(3, 3), torch.nn.LayerNorm(3))
+    default = param_groups(net, cfg_with().train)
+    assert sorted(g["weight_decay"] for g in default) == [0.0, 1e-3]          # none on norms and biases
+    assert {g["weight_decay"] for g in param_groups(net, cfg_with(decay_norms_biases=True).train)} == {1e-3}
+    for floor in (0.01, 0.0):
+        opt = torch.optim.AdamW(net.parameters(), lr=1.0)
+        sched = build_scheduler(opt, 10, 0, cfg_with(lr_floor=floor).train.lr_floor)
+        for _ in range(10):
+            opt.step()
+            sched.step()
+        assert sched.get_last_lr()[0] == pytest.approx(floor)

@@ -3,8 +3,7 @@
 Stage 1 trains perception (backbone, BEV encoder, Detection and Segmentation Head, map head) and
 L_mem, with RCA routing every frame as reliable; stage 2 trains end to end from the stage-1 weights
 (adds motion and planning, RCA routes by tau; `train.stage2_perception_lr_mult` may slow perception
-down there). Frames
-arrive in scene order as B parallel streams per rank; the model's temporal state (RCA memory,
+down there). Frames arrive in scene order as B parallel streams per rank; the model's temporal state (RCA memory,
 tracker, planner LSTM) is carried between steps, detached, and reset at scene starts.
 
 Files in the run directory (rank 0 only): `config.toml`, `metrics.jsonl` (one line per logged
@@ -151,7 +150,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
     freeze_for_stage(model, cfg.train, stage)   # before DDP: it registers only trainable parameters
     ddp = _wrap(model, info)
     optimizer = build_optimizer(model, cfg.train, stage)
-    scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps)
+    scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps, cfg.train.lr_floor)
     use_amp, amp_dtype = _amp_settings(cfg, info.device)
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
     status = StageStatus(stage=stage, total=total)

@@ -42,12 +42,13 @@ def freeze_for_stage(model: nn.Module, cfg: TrainConfig, stage: int) -> None:
 
 
 def param_groups(model: nn.Module, cfg: TrainConfig, stage: int = 1) -> list[dict]:
-    """One group per (lr factor, decay): norms and biases without weight decay."""
+    """One group per (lr factor, decay): norms and biases without weight decay unless
+    `decay_norms_biases` (the paper gives one weight decay and says nothing of which parameters)."""
     groups: dict[tuple[float, bool], list[nn.Parameter]] = {}
     for name, p in model.named_parameters():
         if not p.requires_grad:
             continue
-        groups.setdefault((lr_multiplier(name, cfg, stage), p.ndim <= 1), []).append(p)
+        groups.setdefault((lr_multiplier(name, cfg, stage), p.ndim <= 1 and not cfg.decay_norms_biases), []).append(p)
     return [{"params": params, "lr": cfg.lr * mult, "weight_decay": 0.0 if no_decay else cfg.weight_decay}
             for (mult, no_decay), params in sorted(groups.items())]
 
@@ -65,6 +66,7 @@ def cosine_with_warmup(step: int, total: int, warmup: int, floor: float = 0.01) 
     return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
-def build_scheduler(optimizer: torch.optim.Optimizer, total_steps: int, warmup: int) -> torch.optim.lr_scheduler.LambdaLR:
+def build_scheduler(optimizer: torch.optim.Optimizer, total_steps: int, warmup: int,
+                    floor: float = 0.01) -> torch.optim.lr_scheduler.LambdaLR:
     warmup = min(warmup, max(0, total_steps // 5))
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: cosine_with_warmup(s, total_steps, warmup))
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: cosine_with_warmup(s, total_steps, warmup, floor))
