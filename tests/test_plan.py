@@ -99,3 +99,17 @@ def test_recipe_settings_not_in_the_paper_are_switches():
             opt.step()
             sched.step()
         assert sched.get_last_lr()[0] == pytest.approx(floor)
+
+
+def test_config_toml_of_a_run_records_its_plan(small_dataroot, tmp_path, capsys):
+    from conftest import small_overrides
+    from rctad.config import load_toml, parse_sets
+    from rctad.train.loop import train
+    sets = parse_sets(small_overrides(small_dataroot, ["train.global_batch=2", "train.stage1_epochs=1",
+                                                       "train.stage2_epochs=1"]))
+    train(build_config("tiny", overrides=sets), tmp_path / "run", max_steps=1, show_progress=True)
+    text = (tmp_path / "run" / "config.toml").read_text()
+    assert text.startswith("# plan: stage 1: 8 steps (1 epochs), stage 2: 8 steps (1 epochs) over 16 training frames")
+    assert "# plan: memory estimated at" in text and "plan: global batch 2 = 2 stream(s)" in capsys.readouterr().out
+    stored = load_toml(tmp_path / "run" / "config.toml")["train"]
+    assert (stored["batch_size"], stored["stage1_steps"], stored["global_batch"]) == (2, 8, 2)

@@ -31,7 +31,7 @@ from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barr
                                       to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
-from rctad.train.plan import check_memory, resolve_plan, toml_header
+from rctad.train.plan import enforce_memory, resolve_plan, toml_header, with_memory
 from rctad.train.progress import TrainProgress
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
@@ -94,10 +94,11 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
     torch.manual_seed(cfg.train.seed)
     stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world, records=records)
     model = build_model(cfg)
-    plan = check_memory(plan, cfg, model, info.device)      # refused here when the run cannot fit
-    model = model.to(info.device)
+    plan = with_memory(plan, cfg, model, info.device)
     if info.is_main and show_progress:
         print("\n".join(plan.lines()), flush=True)
+    enforce_memory(plan, cfg)                                # refused here when the run cannot fit
+    model = model.to(info.device)
     if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
         init_weights(model, cfg)
     # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.

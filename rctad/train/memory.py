@@ -3,16 +3,19 @@ first step so that a run that cannot fit is refused with one line instead of bei
 
 The model (docs/memory.md, measured with benchmarks/memory_per_stream.py on CPU, fp32):
 
-    per rank = BASE + 16 B x parameters + streams x per_stream
+    per rank = BASE + 16 B x parameters + streams x PEAK x per_stream
     per_stream = image + bev + rest        (the tensors autograd saves for backward, one stream)
-      image = BYTES_PER_PIXEL[depth] x cameras x H x W          ResNet + FPN
-      bev   = BEV_BYTES_PER_UNIT x layers x cells x C x Z x P x L   BEV layers (deformable sampling)
-      rest  = REST_BYTES_PER_CELL x cells x C                  RCA, heads, planner, losses
+      image = BYTES_PER_PIXEL[depth] x cameras x H x W                 ResNet + FPN
+      bev   = layers x cells x C x (BEV_SAMPLING x Z x P x L + BEV_LAYER)  BEV layers (deformable sampling)
+      rest  = REST_CELL x cells x C + REST_QUERY x queries x decoder layers x C   RCA, heads, planner, losses
 
-16 B per parameter: fp32 weights, gradients and AdamW's two moments. With `model.activation_checkpointing`
-the image and BEV parts keep only their inputs and are recomputed in backward, one region at a time:
-per_stream = rest + max(image, bev / layers). AMP on CUDA is not in the model (not measured here): the
-fp32 figures are an upper bound there. BASE is the process before the model (interpreter, torch, data).
+16 B per parameter: fp32 weights, gradients and AdamW's two moments. PEAK covers what backward holds on
+top of the saved tensors (gradients of activations, workspaces): measured on `t`. The bev and rest
+coefficients are the two-point fit through the `tiny` and `t` presets' measured parts (exact at both).
+With `model.activation_checkpointing` the image and BEV parts keep only their inputs and are recomputed in
+backward, one region at a time: per_stream = rest + max(image, bev / layers). AMP on CUDA is not in the
+model (not measured here): the fp32 figures are an upper bound there. BASE is the process before the
+model's weights (interpreter, torch, data).
 """
 from __future__ import annotations
 
@@ -25,11 +28,13 @@ from rctad.errors import UserError
 
 GIB = float(1 << 30)
 # Saved bytes per input pixel of ResNet + FPN (256 channels, 2 levels), training mode, fp32, measured at
-# 128 x 352 (benchmarks/memory_per_stream.py --backbones); linear in the pixels.
+# 128 x 352 (benchmarks/memory_per_stream.py --backbones); linear in the pixels (t at 256 x 704: 1.745 GiB
+# measured, 1.75 GiB by this rule).
 BYTES_PER_PIXEL = {18: 463.7, 34: 665.0, 50: 1741.4, 101: 2566.7}
-BEV_BYTES_PER_UNIT = 12.3      # tiny preset: 0.044 GiB over 1 x 2500 x 128 x 3 x 4 x 1 units
-REST_BYTES_PER_CELL = 295.0    # tiny preset: 0.088 GiB over 2500 cells x 128 channels
-BASE_BYTES = {"cpu": 0.4 * GIB, "cuda": 0.5 * GIB}   # cpu: measured (tiny, before the first step); cuda: context, assumed
+BEV_SAMPLING, BEV_LAYER = 6.56, 68.8     # tiny: 0.044 GiB, t: 2.744 GiB saved in the BEV layers
+REST_CELL, REST_QUERY = 174.9, 1505.0    # tiny: 0.088 GiB, t: 2.352 GiB saved elsewhere
+PEAK = 1.5                               # t, batch 1: (11.48 GiB peak - 1.23 GiB before backward) / 6.84 GiB saved
+BASE_BYTES = {"cpu": 0.55 * GIB, "cuda": 0.5 * GIB}   # cpu: measured (t, before the step, less the weights); cuda: context, assumed
 BYTES_PER_PARAMETER = 16
 
 
@@ -50,8 +55,9 @@ def stream_parts(cfg) -> dict[str, float]:
     m, d = cfg.model, cfg.data
     cells = d.bev_hw[0] * d.bev_hw[1]
     image = BYTES_PER_PIXEL[m.backbone_depth] * 6 * d.image_hw[0] * d.image_hw[1]
-    bev = BEV_BYTES_PER_UNIT * m.encoder_layers * cells * m.embed * len(m.bev_heights) * m.encoder_points * m.fpn_levels
-    rest = REST_BYTES_PER_CELL * cells * m.embed
+    samples = len(m.bev_heights) * m.encoder_points * m.fpn_levels
+    bev = m.encoder_layers * cells * m.embed * (BEV_SAMPLING * samples + BEV_LAYER)
+    rest = REST_CELL * cells * m.embed + REST_QUERY * m.num_queries * m.decoder_layers * m.embed
     return {"image": image, "bev": bev, "rest": rest}
 
 
@@ -61,6 +67,7 @@ def estimate(cfg, streams: int, parameters: int, device_type: str = "cpu") -> Me
         per_stream = parts["rest"] + max(parts["image"], parts["bev"] / max(1, cfg.model.encoder_layers))
     else:
         per_stream = sum(parts.values())
+    per_stream *= PEAK
     static = BASE_BYTES.get(device_type, BASE_BYTES["cpu"]) + BYTES_PER_PARAMETER * parameters
     return MemoryEstimate(static + streams * per_stream, per_stream, static, streams)
 

@@ -103,17 +103,23 @@ def resolve_plan(cfg, records, world: int = 1):
     return cfg.with_overrides(plan.overrides()), plan
 
 
-def check_memory(plan: TrainPlan, cfg, model, device) -> TrainPlan:
-    """The plan with the memory estimate of this rank and what its device has free; refuses (UserError)
-    a run that does not fit unless `train.memory_check` is off."""
-    from rctad.train.memory import check_fits, estimate, free_bytes
+def with_memory(plan: TrainPlan, cfg, model, device) -> TrainPlan:
+    """The plan with the memory estimate of this rank and what its device has free."""
+    from rctad.train.memory import estimate, free_bytes
 
     parameters = sum(p.numel() for p in model.parameters())
-    est = estimate(cfg, plan.streams_per_rank, parameters, device.type)
     free, where = free_bytes(device)
-    if cfg.train.memory_check:
-        check_fits(est, free, where)
-    return replace(plan, memory=est, free_bytes=free, free_where=where)
+    return replace(plan, memory=estimate(cfg, plan.streams_per_rank, parameters, device.type),
+                   free_bytes=free, free_where=where)
+
+
+def enforce_memory(plan: TrainPlan, cfg) -> None:
+    """Refuses (UserError, one line) a run whose estimate exceeds what is free, unless `train.memory_check`
+    is off."""
+    from rctad.train.memory import check_fits
+
+    if cfg.train.memory_check and plan.memory is not None:
+        check_fits(plan.memory, plan.free_bytes, plan.free_where)
 
 
 def toml_header(plan: TrainPlan) -> str:
