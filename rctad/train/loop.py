@@ -31,7 +31,7 @@ from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barr
                                       to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
-from rctad.train.plan import enforce_memory, resolve_plan, toml_header, with_memory
+from rctad.train.plan import enforce_memory, planned_steps, resolve_plan, toml_header, with_memory
 from rctad.train.progress import TrainProgress
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
@@ -90,7 +90,7 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
     dataroot = ensure_dataroot(cfg.data, announce=info.is_main)
     records = split_records(cfg, dataroot, cfg.data.train_split)
     cfg, plan = resolve_plan(cfg, records, info.world)      # streams per rank, steps per stage (plan.py)
-    planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}   # refused here: nothing written yet
+    planned = {s: planned_steps(cfg, s, max_steps) for s in stages}   # refused here: nothing written yet
     torch.manual_seed(cfg.train.seed)
     stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world, records=records)
     model = build_model(cfg)
@@ -292,15 +292,6 @@ def _amp_settings(cfg: Config, device: torch.device):
     if not (cfg.train.amp and device.type == "cuda"):
         return False, torch.float32
     return True, autocast_dtype(device)
-
-
-def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
-    steps = cfg.train.stage1_steps if stage == 1 else cfg.train.stage2_steps
-    if max_steps is not None:
-        steps = min(steps, max_steps) if steps > 0 else max_steps
-    if steps <= 0:
-        raise UserError(f"stage {stage} has no steps: set train.stage{stage}_steps or pass --max-steps")
-    return steps
 
 
 def init_weights(model, cfg: Config) -> None:

@@ -122,6 +122,16 @@ def enforce_memory(plan: TrainPlan, cfg) -> None:
         check_fits(plan.memory, plan.free_bytes, plan.free_where)
 
 
+def planned_steps(cfg, stage: int, max_steps: int | None) -> int:
+    """The steps stage `stage` runs: the plan's, capped by `max_steps` (`--max-steps`); refuses zero steps."""
+    steps = cfg.train.stage1_steps if stage == 1 else cfg.train.stage2_steps
+    if max_steps is not None:
+        steps = min(steps, max_steps) if steps > 0 else max_steps
+    if steps <= 0:
+        raise UserError(f"stage {stage} has no steps: set train.stage{stage}_steps (or train.stage{stage}_epochs) or pass --max-steps")
+    return steps
+
+
 def toml_header(plan: TrainPlan) -> str:
     """The plan as TOML comments, for the top of the run's config.toml."""
     return "".join(f"# {line}\n" for line in plan.lines())
