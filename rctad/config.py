@@ -1,6 +1,6 @@
 """One dataclass config for the whole toolkit: presets, TOML files and `--set key=value` overrides.
 
-Presets (DESIGN.md): `tiny` (CPU demo and tests), `t` (RCT-AD-T, ResNet-50, 256x704) and
+Presets live in rctad/presets.py: `tiny` (CPU demo and tests), `t` (RCT-AD-T, ResNet-50, 256x704) and
 `l` (RCT-AD-L, ResNet-101, 512x1408). Paper settings (Section IV-B): T_plan = 6, T_mot = 12,
 motion history 6, planning history 3, RCA queue K = 6, tau = 0.85,
 alphas (0.25, 0.30, 0.15, 0.20, 0.10), AdamW lr 1e-4, wd 1e-3, cosine, two stages.
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from rctad.errors import UserError
+from rctad.presets import PRESET_VALUES, PRESETS
 
 CAMERAS = (
     "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT",
@@ -80,6 +81,7 @@ class ModelConfig:
     plan_modes: int = 6
     det_seg_head: bool = True       # Table VI: Detection and Segmentation Head on/off (off: no det/seg/track/motion outputs)
     heads: int = 8
+    activation_checkpointing: bool = False  # training: recompute backbone and BEV-encoder activations in backward (docs/memory.md)
 
 
 @dataclass
@@ -95,6 +97,13 @@ class RCAConfig:
     topk_conf: int = 10             # Conf_t: mean of the top-k detection scores
     straight_through: bool = True   # training only: a fallback frame passes the gradient to f_t (value unchanged)
     route_in_stage1: bool = False   # stage-1 training routes every frame as reliable (RCA.warming_up)
+    # Departures from the paper, each one switch away from its form (docs/paper-to-code.md):
+    conf_cue: str = "decisive"      # Conf_t: "decisive" |2p - 1| at the top-k peaks; "mean": mean score p (paper)
+    calibrate_cues: bool = True     # cues through the two-point calibration (cues.calibrate_cues); off: as computed (paper)
+    attention_input: str = "accepted"  # Eq. 8 CA(F_fused, x): x = "accepted" f~_t; "raw": the encoder's f_t (paper)
+    fallback_reliability: str = "source"  # R a fallback frame enters the bank with: "source" (its history's R_m*),
+                                          # "frame" (the frame's own R_t < tau), "skip" (not stored); paper: not said
+    maintain_reliable_frames: bool = True  # Algorithm 1 step 4 on every frame; off: only on the meta-update path (paper)
 
 
 @dataclass
@@ -132,12 +141,18 @@ class TrainConfig:
     stage2_perception_lr_mult: float = 1.0   # stage 2: lr factor of encoder and perception heads (not the planner, RCA)
     cue_reference_quantile: float = 0.05     # RCA cue calibration after a stage: clean reference = this goodness quantile
     frozen_encoder_cache_gib: float = 8.0    # a stage with a frozen encoder keeps its outputs (LRU, on the device); 0: off
-    warmup_steps: int = 50
+    warmup_steps: int = 50          # linear warm-up at the start of each stage (at most a fifth of it)
+    lr_floor: float = 0.01          # the cosine ends at this fraction of the lr
+    decay_norms_biases: bool = False  # weight decay on 1-D parameters (norms, biases) too; off: none on them
     grad_clip: float = 35.0
     accumulate: int = 1
-    batch_size: int = 2             # parallel scene streams per rank
-    stage1_steps: int = 300
+    batch_size: int = 2             # parallel scene streams per rank (derived when global_batch > 0)
+    global_batch: int = 0           # >0: streams over all ranks and accumulation steps; per rank = global / (ranks x accumulate)
+    stage1_steps: int = 300         # derived when stage1_epochs > 0
     stage2_steps: int = 300
+    stage1_epochs: int = 0          # >0: stage 1 runs this many epochs of the training split (rctad/train/plan.py)
+    stage2_epochs: int = 0
+    memory_check: bool = True       # refuse before the first step when the estimate exceeds free memory (rctad/train/memory.py)
     time_budget_s: float = 0.0      # 0: no budget
     amp: bool = True                # on CUDA (bf16 where supported, else fp16)
     amp_cpu: bool = False           # bf16 autocast on CPU too (fast where the CPU has AVX512-BF16 / AMX)
@@ -146,6 +161,7 @@ class TrainConfig:
     snapshot_every: int = 0         # >0: also keep the weights every N steps as snapshots/stage{s}_step{N}.pt
     log_every: int = 10
     seed: int = 0
+    precise_bn: bool = True         # BatchNorm statistics recomputed over the split after a stage (not in the paper)
 
 
 @dataclass
@@ -168,60 +184,6 @@ class Config:
             set_value(cfg, key, value)
         validate(cfg)
         return cfg
-
-
-_TINY_SYNTH: dict[str, Any] = {
-    "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
-    "loss.det_2d": 1.0, "loss.seg_pos_weight": (1.0, 1.0, 1.0, 1.0, 1.0, 100.0),
-    "data.bev_hw": (100, 100), "model.feature_stride": 4,
-    "train.stage1_steps": 2800, "train.stage2_steps": 400, "train.stage2_perception_lr_mult": 0.1,
-    "train.time_budget_s": 6600.0,
-    "train.snapshot_every": 1000,
-}
-
-_PRESETS: dict[str, dict[str, Any]] = {
-    # tiny: trained from scratch on 2 CPU cores (no ImageNet file here): a higher lr, the backbone at
-    # the full lr, one stream per step, and a budget that ends `rctad train` within 10 minutes
-    # (measured: ~1.0-1.4 s per step at 6 x 128x352 on 2 busy cores; see docs/learning-budget.md).
-    "tiny": {
-        "train.lr": 1e-3, "train.backbone_lr_mult": 1.0, "train.grad_clip": 10.0, "train.batch_size": 1,
-        "loss.det_2d": 1.0,
-        "train.stage1_steps": 320, "train.stage2_steps": 160, "train.time_budget_s": 430.0,
-    },
-    # tiny-synth: the recipe of the shipped `tiny-synth` model (docs/learning-budget.md): tiny on a
-    # 100 x 100 BEV grid (the t preset's 1.02 m cells) that samples stride-4 image features (fp32: bf16
-    # autocast, `train.amp_cpu`, pays only on CPUs with AMX / AVX512-BF16), pedestrian cells weighted in the Eq. 14 BCE, a 110-minute two-stage schedule, and stage 2
-    # fine-tuning perception at a tenth of the lr (the first run's stage 2 at the full lr undid detection).
-    "tiny-synth": _TINY_SYNTH,
-    # tiny-synth-planner: the shipped model's second piece, run from a tiny-synth run's weights
-    # (`--init-from`): 2000 more stage-2 steps (6 epochs of the embedded default's training split) with the
-    # encoder and perception heads frozen (`train.stage2_perception_lr_mult=0`), so that only the planner and
-    # RCA train and the frozen encoder's outputs are computed once per frame. Trained alone on frozen
-    # perception, the planner needs about 10 epochs to leave the constant-velocity prior
-    # (benchmarks/planner_probe.py); 400 end-to-end steps did not (docs/shipped-model.md).
-    "tiny-synth-planner": {
-        **_TINY_SYNTH,
-        "train.stage": 2, "train.stage2_steps": 2000, "train.stage2_perception_lr_mult": 0.0,
-        "train.time_budget_s": 2700.0,
-    },
-    "t": {
-        "data.image_hw": (256, 704), "data.bev_hw": (100, 100),
-        "model.backbone_depth": 50, "model.embed": 256, "model.fpn_levels": 2,
-        "model.encoder_layers": 3, "model.encoder_points": 8, "model.num_queries": 900,
-        "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
-        "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
-        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
-    },
-    "l": {
-        "data.image_hw": (512, 1408), "data.bev_hw": (200, 200),
-        "model.backbone_depth": 101, "model.embed": 256, "model.fpn_levels": 3,
-        "model.encoder_layers": 6, "model.encoder_points": 8, "model.num_queries": 900,
-        "model.decoder_layers": 6, "model.num_map_queries": 100, "model.max_instances": 300,
-        "data.version": "v1.0-trainval", "data.train_split": "train", "data.val_split": "val",
-        "train.batch_size": 8, "train.stage1_steps": 0, "train.stage2_steps": 0,
-    },
-}
-PRESETS = tuple(_PRESETS)
 
 
 def _section_and_field(cfg: Config, key: str) -> tuple[Any, dataclasses.Field]:
@@ -279,10 +241,10 @@ def set_value(cfg: Config, key: str, value: Any) -> None:
 def build_config(preset: str = "tiny", toml_path: str | Path | None = None,
                  overrides: Mapping[str, Any] | None = None) -> Config:
     """Preset, then a TOML file, then the `{"section.key": value}` overrides, in that order."""
-    if preset not in _PRESETS:
+    if preset not in PRESET_VALUES:
         raise ConfigError(f"unknown preset '{preset}'; valid: {', '.join(PRESETS)}")
     cfg = Config(preset=preset)
-    for key, value in _PRESETS[preset].items():
+    for key, value in PRESET_VALUES[preset].items():
         set_value(cfg, key, value)
     if toml_path:
         apply_dict(cfg, load_toml(toml_path))
@@ -335,6 +297,13 @@ def parse_sets(items: Iterable[str] | None) -> dict[str, str]:
     return pairs
 
 
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "rca.conf_cue": ("decisive", "mean"),
+    "rca.attention_input": ("accepted", "raw"),
+    "rca.fallback_reliability": ("source", "frame", "skip"),
+}
+
+
 def validate(cfg: Config) -> None:
     """Values that would fail later, reported now with the fix."""
     weights = cfg.loss.seg_pos_weight
@@ -360,10 +329,20 @@ def validate(cfg: Config) -> None:
     if not (0.0 < cfg.train.cue_reference_quantile <= 0.5):
         raise ConfigError("train.cue_reference_quantile must lie in (0, 0.5] (0.5: the median), got "
                           f"{cfg.train.cue_reference_quantile}")
+    if not 0.0 <= cfg.train.lr_floor <= 1.0:
+        raise ConfigError(f"train.lr_floor must lie in [0, 1] (a fraction of train.lr), got {cfg.train.lr_floor}")
     for key in ("lr", "backbone_lr_mult", "stage2_perception_lr_mult"):
         value = getattr(cfg.train, key)
         if not (math.isfinite(value) and value >= 0):
             raise ConfigError(f"train.{key} must be a finite number >= 0, got {value}")
+    for key, allowed in _CHOICES.items():
+        section, name = key.split(".")
+        value = getattr(getattr(cfg, section), name)
+        if value not in allowed:
+            raise ConfigError(f"{key} must be one of {', '.join(allowed)}, got '{value}'")
+    for key in ("global_batch", "stage1_epochs", "stage2_epochs"):
+        if getattr(cfg.train, key) < 0:
+            raise ConfigError(f"train.{key} must be >= 0 (0: off), got {getattr(cfg.train, key)}")
     if cfg.train.stage not in (0, 1, 2):
         raise ConfigError(f"train.stage must be 0 (both), 1 or 2, got {cfg.train.stage}")
 

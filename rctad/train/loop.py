@@ -3,8 +3,7 @@
 Stage 1 trains perception (backbone, BEV encoder, Detection and Segmentation Head, map head) and
 L_mem, with RCA routing every frame as reliable; stage 2 trains end to end from the stage-1 weights
 (adds motion and planning, RCA routes by tau; `train.stage2_perception_lr_mult` may slow perception
-down there). Frames
-arrive in scene order as B parallel streams per rank; the model's temporal state (RCA memory,
+down there). Frames arrive in scene order as B parallel streams per rank; the model's temporal state (RCA memory,
 tracker, planner LSTM) is carried between steps, detached, and reset at scene starts.
 
 Files in the run directory (rank 0 only): `config.toml`, `metrics.jsonl` (one line per logged
@@ -32,6 +31,7 @@ from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barr
                                       launched_as_main, session, to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
+from rctad.train.plan import enforce_memory, planned_steps, resolve_plan, toml_header, with_memory
 from rctad.train.progress import TrainProgress
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
@@ -83,15 +83,22 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: 
 def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_steps: int | None,
            time_budget_s: float | None, show_progress: bool, fail_at_step: int | None,
            overwrite: bool = False) -> TrainResult:
-    from rctad.pipeline import build_train_stream, ensure_dataroot  # lazy: devkit import is slow
+    from rctad.pipeline import build_train_stream, ensure_dataroot, split_records  # lazy: devkit import is slow
     from rctad.model import build_model
 
     stages = [1, 2] if cfg.train.stage == 0 else [cfg.train.stage]
-    planned = {s: _planned_steps(cfg, s, max_steps) for s in stages}   # refused here: nothing written yet
-    torch.manual_seed(cfg.train.seed)
     cfg, dataroot = ensure_dataroot(cfg, announce=info.is_main)
-    stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world)
-    model = build_model(cfg).to(info.device)
+    records = split_records(cfg, dataroot, cfg.data.train_split)
+    cfg, plan = resolve_plan(cfg, records, info.world)      # streams per rank, steps per stage (plan.py)
+    planned = {s: planned_steps(cfg, s, max_steps) for s in stages}   # refused here: nothing written yet
+    torch.manual_seed(cfg.train.seed)
+    stream = build_train_stream(cfg, dataroot, rank=info.rank, world=info.world, records=records)
+    model = build_model(cfg)
+    plan = with_memory(plan, cfg, model, info.device)
+    if info.is_main and show_progress:
+        print("\n".join(plan.lines()), flush=True)
+    enforce_memory(plan, cfg)                                # refused here when the run cannot fit
+    model = model.to(info.device)
     if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
         init_weights(model, cfg)
     # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
@@ -100,7 +107,7 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
         if overwrite:
             clear_run(run_dir)   # every check has passed: the old run goes as a whole
         run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(run_dir / "config.toml", to_toml(cfg))
+        atomic_write_text(run_dir / "config.toml", toml_header(plan) + to_toml(cfg))
     budget = time_budget_s if time_budget_s is not None else (cfg.train.time_budget_s or None)
     t0 = time.monotonic()
     for s in stages:
@@ -128,9 +135,11 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
 
 def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int = 1) -> dict | None:
     """What the end of a stage measures on the training split with the final weights: BatchNorm
-    statistics of the split, not of its last scene (rctad/train/precise_bn.py), then RCA's cue
-    reference and floor under those statistics (rctad/train/calibrate.py). Returns the cue calibration."""
-    recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world)
+    statistics of the split, not of its last scene (rctad/train/precise_bn.py; `train.precise_bn`, not in
+    the paper: off keeps the moving averages), then RCA's cue reference and floor under those statistics
+    (rctad/train/calibrate.py). Returns the cue calibration."""
+    if cfg.train.precise_bn:
+        recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world)
     return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world)
 
 
@@ -142,7 +151,7 @@ def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path
     freeze_for_stage(model, cfg.train, stage)   # before DDP: it registers only trainable parameters
     ddp = _wrap(model, info)
     optimizer = build_optimizer(model, cfg.train, stage)
-    scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps)
+    scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps, cfg.train.lr_floor)
     use_amp, amp_dtype = _amp_settings(cfg, info.device)
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
     status = StageStatus(stage=stage, total=total)
@@ -285,15 +294,6 @@ def _amp_settings(cfg: Config, device: torch.device):
     if not (cfg.train.amp and device.type == "cuda"):
         return False, torch.float32
     return True, autocast_dtype(device)
-
-
-def _planned_steps(cfg: Config, stage: int, max_steps: int | None) -> int:
-    steps = cfg.train.stage1_steps if stage == 1 else cfg.train.stage2_steps
-    if max_steps is not None:
-        steps = min(steps, max_steps) if steps > 0 else max_steps
-    if steps <= 0:
-        raise UserError(f"stage {stage} has no steps: set train.stage{stage}_steps or pass --max-steps")
-    return steps
 
 
 def init_weights(model, cfg: Config) -> None:
