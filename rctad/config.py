@@ -143,6 +143,7 @@ class TrainConfig:
     frozen_encoder_cache_gib: float = 8.0    # a stage with a frozen encoder keeps its outputs (LRU, on the device); 0: off
     warmup_steps: int = 50          # linear warm-up at the start of each stage (at most a fifth of it)
     lr_floor: float = 0.01          # the cosine ends at this fraction of the lr
+    one_cosine: bool = False        # one warm-up + cosine over both stages; off: a fresh one per stage
     decay_norms_biases: bool = False  # weight decay on 1-D parameters (norms, biases) too; off: none on them
     grad_clip: float = 35.0
     accumulate: int = 1

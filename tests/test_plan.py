@@ -101,6 +101,30 @@ def test_recipe_settings_not_in_the_paper_are_switches():
         assert sched.get_last_lr()[0] == pytest.approx(floor)
 
 
+def test_one_cosine_continues_stage_one_decay_in_stage_two():
+    """train.one_cosine: stage 2 (60 steps) starts where stage 1 (40 steps) left the cosine, with no
+    second warm-up, and ends at the floor; off, stage 2 warms up again and decays on its own."""
+    import math
+
+    import torch
+    from rctad.train.optim import build_scheduler
+
+    def lrs(**kw):
+        opt = torch.optim.AdamW(torch.nn.Linear(2, 2).parameters(), lr=1.0)
+        sched, out = build_scheduler(opt, 60, 10, 0.0, **kw), []
+        for _ in range(60):
+            out.append(sched.get_last_lr()[0])
+            opt.step()
+            sched.step()
+        return out
+    whole = lrs(offset=40, span=100)
+    assert whole[0] == pytest.approx(0.5 * (1 + math.cos(math.pi * 30 / 90)))     # step 40 of 100, warm-up 10
+    assert whole == sorted(whole, reverse=True) and whole[-1] == pytest.approx(0.5 * (1 + math.cos(math.pi * 89 / 90)))
+    fresh = lrs()
+    assert fresh[0] == pytest.approx(1 / 10) and max(fresh) == pytest.approx(1.0)   # its own warm-up (10 <= 60 // 5)
+    assert cfg_with().train.one_cosine is False
+
+
 def test_config_toml_of_a_run_records_its_plan(small_dataroot, tmp_path, capsys):
     from conftest import small_overrides
     from rctad.config import load_toml, parse_sets

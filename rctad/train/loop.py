@@ -116,9 +116,10 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
             continue
         remaining = None if budget is None else budget - (time.monotonic() - t0)
         share = None if remaining is None else remaining * planned[s] / max(1, sum(planned[x] for x in stages if x >= s))
+        span = (sum(planned[x] for x in stages if x < s), sum(planned.values())) if cfg.train.one_cosine else None
         status = _run_stage(model, stream, cfg, s, planned[s], run_dir, info, result,
                             start if start and start["stage"] == s else None,
-                            share, show_progress, fail_at_step)
+                            share, show_progress, fail_at_step, span)
         result.stages.append(status)
         start = None
         result.cue_reference = settle_statistics(model, cfg, dataroot, rank=info.rank, world=info.world)
@@ -145,13 +146,15 @@ def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int
 
 def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path, info: DistInfo,
                result: TrainResult, start: dict | None, budget_s: float | None, show_progress: bool,
-               fail_at_step: int | None) -> StageStatus:
-    """One stage: optimiser, schedule, the step loop, periodic checkpoints."""
+               fail_at_step: int | None, span: tuple[int, int] | None = None) -> StageStatus:
+    """One stage: optimiser, schedule (`span`: its offset into one cosine over the run), the step loop,
+    periodic checkpoints."""
     model.set_stage(stage)  # stage 1: RCA routes every frame as reliable; the loss leaves the planner out
     freeze_for_stage(model, cfg.train, stage)   # before DDP: it registers only trainable parameters
     ddp = _wrap(model, info)
     optimizer = build_optimizer(model, cfg.train, stage)
-    scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps, cfg.train.lr_floor)
+    offset, whole = span or (0, None)
+    scheduler = build_scheduler(optimizer, total, cfg.train.warmup_steps, cfg.train.lr_floor, offset, whole)
     use_amp, amp_dtype = _amp_settings(cfg, info.device)
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
     status = StageStatus(stage=stage, total=total)

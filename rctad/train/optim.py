@@ -67,6 +67,10 @@ def cosine_with_warmup(step: int, total: int, warmup: int, floor: float = 0.01) 
 
 
 def build_scheduler(optimizer: torch.optim.Optimizer, total_steps: int, warmup: int,
-                    floor: float = 0.01) -> torch.optim.lr_scheduler.LambdaLR:
-    warmup = min(warmup, max(0, total_steps // 5))
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: cosine_with_warmup(s, total_steps, warmup, floor))
+                    floor: float = 0.01, offset: int = 0, span: int | None = None) -> torch.optim.lr_scheduler.LambdaLR:
+    """A stage's schedule. Default: its own warm-up and cosine over its `total_steps`. With `span` (the
+    steps of every stage, `train.one_cosine`): one warm-up and one cosine over the whole run, this stage
+    starting `offset` steps into it."""
+    span = total_steps if span is None else span
+    warmup = min(warmup, max(0, span // 5))
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: cosine_with_warmup(s + offset, span, warmup, floor))
