@@ -22,8 +22,8 @@ def eval_command(
     dataroot: Optional[str] = options.DATAROOT,
     version: Optional[str] = options.VERSION,
     split: Optional[str] = typer.Option(None, "--split", help="Split to evaluate (default: the config's val split)."),
-    corrupt: Optional[str] = typer.Option(None, "--corrupt", help="Corruption type, family or 'all' (see `rctad corrupt --list`), or a list of them; TYPE:S runs that type at severity S only."),
-    severity: str = typer.Option("3", "--severity", help="1..5, a list like 1,3,5, or 'all'."),
+    corrupt: Optional[str] = typer.Option(None, "--corrupt", help="Corruption type, family or 'all' (see `rctad corrupt --list`), or a list of them; TYPE:S runs that type at severity S only. RoboBEV's nuScenes-C types (CameraCrash, FrameLost, MotionBlur, ColorQuant, Brightness, LowLight, Fog, Snow; 'nuscenes-c' for all 8) run as `rctad corrupt export` makes them (docs/nuscenes-c.md)."),
+    severity: Optional[str] = typer.Option(None, "--severity", help="Our types: 1..5, a list like 1,3,5, or 'all' (default 3). nuScenes-C types: easy | mid | hard, a list, or 'all' (default mid)."),
     cameras: str = typer.Option("all", "--cameras", help="all | CAM_FRONT,CAM_BACK | k:N (N cameras at random)."),
     frames: str = typer.Option("all", "--frames", help="all | a fraction like 0.3 | bursts:L:M (L frames every M)."),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="Grid directory of a baseline model, for CE / mCE."),
@@ -38,10 +38,10 @@ def eval_command(
                                               "level folder (e.g. nuScenes-C/Fog/mid), or a root of them for a grid."),
 ) -> None:
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
-    from rctad.evaluation.grid import GridSpec, evaluate_grid
+    from rctad.evaluation.grid import evaluate_grid, grid_spec
+    from rctad.evaluation.nuscenes_c import format_published
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg, evaluate
-    from rctad.corruptions.request import parse_severities
     from rctad.evaluation.summary import format_metrics, format_robustness
     from rctad.rundirs import default_out
 
@@ -56,9 +56,11 @@ def eval_command(
         typer.echo(format_metrics(evaluate(req)))
         typer.echo(f"run directory: {out}")
         return
-    spec = GridSpec(corrupt=corrupt, severities=parse_severities(severity), frames=frames, cameras=cameras, baseline=baseline)
+    spec = grid_spec(corrupt, severity, frames=frames, cameras=cameras, baseline=baseline)
     robustness = evaluate_grid(req, spec, on_condition=lambda tag: typer.echo(f"evaluating {tag} ..."))
     typer.echo(format_robustness(robustness))
+    if "published_baseline" in robustness:
+        typer.echo(format_published(robustness["published_baseline"]))
     typer.echo(f"grid directory: {out}")
 
 

@@ -60,11 +60,17 @@ def _link(target: Path, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _write_jpeg(path: Path, image: np.ndarray) -> None:
+def encode_jpeg(image: np.ndarray, what: str = "an image") -> bytes:
+    """The bytes the export writes for a corrupted image (OpenCV JPEG, quality JPEG_QUALITY); the
+    loader's form of nuScenes-C (`rctad.data.stored_corrupt`) decodes these same bytes."""
     ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
-        raise UserError(f"OpenCV could not encode {path} as JPEG")
-    atomic_write_bytes(path, data.tobytes())
+        raise UserError(f"OpenCV could not encode {what} as JPEG")
+    return data.tobytes()
+
+
+def _write_jpeg(path: Path, image: np.ndarray) -> None:
+    atomic_write_bytes(path, encode_jpeg(image, str(path)))
 
 
 def _read(path: Path) -> np.ndarray:

@@ -19,11 +19,15 @@ Sources (repository Daniel-xsy/RoboBEV; read, not copied):
 
 `LEVELS` below pins those values (tests/test_nuscenes_c.py checks each one); the functions are
 ours (`robobev`). None of this changes the registry's own types or severities 1..5.
+
+`NuScenesCLevel` is one type at one level with a seed, validated once: what the export writes into
+`<Type>/<level>` and what `rctad eval --corrupt Fog --severity mid` applies in the loader (on the
+stored image, then the export's JPEG encode and decode; `rctad.data.stored_corrupt`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -33,6 +37,7 @@ from . import robobev
 
 LEVEL_NAMES = ("easy", "mid", "hard")
 NUM_CAMERAS = 6
+ALL_NAME = "nuscenes-c"   # all 8 types, in `--type` / `--corrupt`
 
 
 @dataclass(frozen=True)
@@ -114,3 +119,43 @@ def crashed_cameras(folder: str, level: str, seed: int) -> frozenset:
     s = spec.severities[level_index(level)]
     rng = np.random.default_rng(np.random.SeedSequence([7, int(seed), level_index(level)]))
     return frozenset(int(i) for i in rng.choice(NUM_CAMERAS, size=s, replace=True))
+
+
+def types_named(corrupt: str) -> Optional[list[str]]:
+    """The nuScenes-C types a `--corrupt` list names (`nuscenes-c` for all 8; a part may carry
+    `:LEVEL`), None when it names none of them; UserError when it mixes them with our types."""
+    parts = [p.strip().partition(":")[0].strip() for p in str(corrupt).split(",") if p.strip()]
+    ours = [p for p in parts if p != ALL_NAME and p not in LEVELS]
+    if len(ours) == len(parts):
+        return None
+    if ours:
+        from .registry import resolve
+        resolve(",".join(ours))   # an unknown name is named as such
+        raise UserError(f"do not mix nuScenes-C types ({', '.join(FOLDERS)}) with our types ({', '.join(ours)}) "
+                        f"in one --corrupt: their severities differ (easy / mid / hard vs 1..5); run them apart")
+    return [f for p in parts for f in (FOLDERS if p == ALL_NAME else [p])]
+
+
+@dataclass(frozen=True)
+class NuScenesCLevel:
+    """One nuScenes-C type at one level with the export's seed (module docstring), checked on creation."""
+
+    type: str         # RoboBEV's folder name, e.g. "Fog"
+    level: str        # easy | mid | hard
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        get(self.type)
+        level_index(self.level)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise UserError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+    @property
+    def severity(self) -> int:
+        """RoboBEV's integer severity of this level (docs/CREATE.md), e.g. Fog mid = 4."""
+        return get(self.type).severities[level_index(self.level)]
+
+    def record(self) -> dict:
+        """The run record of metrics.json / grid.json: that of `rctad eval --images-from` on the level
+        folder the export writes with this seed (`images_from.level_record`), less `images_from`."""
+        return {"type": self.type, "severity": self.severity, "level": self.level, "seed": int(self.seed)}

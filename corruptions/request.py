@@ -1,10 +1,12 @@
 """What a command line asks of the corruption suite, parsed once: `--severity 3`, `1,3,5` or `all`
-becomes a tuple of ints in SEVERITIES (the one source of the valid levels)."""
+becomes a tuple of ints in SEVERITIES (the one source of the valid levels); for RoboBEV's nuScenes-C
+types `easy`, `mid,hard` or `all` becomes a tuple of names in `nuscenes_c.LEVEL_NAMES`."""
 from __future__ import annotations
 
 from rctad.errors import UserError
 
 from .base import SEVERITIES
+from .nuscenes_c import LEVEL_NAMES
 
 
 def parse_severities(text: str) -> tuple[int, ...]:
@@ -19,4 +21,15 @@ def parse_severities(text: str) -> tuple[int, ...]:
         levels = f"{SEVERITIES[0]}..{SEVERITIES[-1]}"
         ramp = " (a ramp:A:B schedule is `rctad corrupt export`'s)" if text.strip().startswith("ramp:") else ""
         raise UserError(f"--severity must be {levels}, a list like 1,3,5, or 'all'; got '{text}'{ramp}")
+    return values
+
+
+def parse_levels(text: str) -> tuple[str, ...]:
+    """'mid' | 'easy,hard' | 'all' -> nuScenes-C levels in LEVEL_NAMES order of mention; else one UserError."""
+    if text.strip().lower() == "all":
+        return tuple(LEVEL_NAMES)
+    values = tuple(dict.fromkeys(x.strip().lower() for x in text.split(",") if x.strip()))
+    if not values or any(v not in LEVEL_NAMES for v in values):
+        raise UserError(f"--severity of a nuScenes-C type must be {', '.join(LEVEL_NAMES)}, a list like easy,hard, "
+                        f"or 'all'; got '{text}' (1..5 are the levels of our own types)")
     return values

@@ -18,9 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
+from rctad.corruptions.nuscenes_c import ALL_NAME as NUSCENES_C_ALL
 from rctad.errors import UserError
-
-NUSCENES_C_ALL = "nuscenes-c"
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from rctad.config import Config
 from rctad.geometry import BevGrid
 
 if TYPE_CHECKING:
+    from rctad.corruptions.nuscenes_c import NuScenesCLevel
     from rctad.corruptions.schedule import Schedule
 
 DEFAULT_DATAROOT = Path("data") / "nuscenes-synth"
@@ -63,15 +64,21 @@ class EvalStream:
         return self.loader.one_epoch()
 
 
-def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int = 1, corruption: Schedule | None = None,
+def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int = 1,
+                      corruption: Schedule | NuScenesCLevel | None = None,
                       seed: int = 0, rank: int = 0, world: int = 1, hook=None) -> EvalStream:
     """Scenes in order (no shuffle), with the corruption schedule applied in the data layer's hook
     (or the given `hook`, e.g. `rctad.data.images_from.ManifestFlags`). The schedule's own seed
-    makes the corrupted images; `seed` only names the stream order."""
+    makes the corrupted images; `seed` only names the stream order. A nuScenes-C level corrupts the
+    stored images as the export does (`rctad.data.stored_corrupt`)."""
+    from rctad.corruptions.nuscenes_c import NuScenesCLevel
     from rctad.data.corrupt import ScheduleCorruption
     from rctad.data.loader import SceneStreamLoader
     from rctad.data.record_faults import apply_record_faults
-    if hook is None and corruption is not None:   # lag / extrinsic change the records first (alignment faults)
+    from rctad.data.stored_corrupt import StoredImageCorruption
+    if hook is None and isinstance(corruption, NuScenesCLevel):
+        hook = StoredImageCorruption(corruption, records, dataroot)
+    elif hook is None and corruption is not None:   # lag / extrinsic change the records first (alignment faults)
         records, record_flags = apply_record_faults(corruption, records)
         hook = ScheduleCorruption(corruption, records, record_flags)
     loader = SceneStreamLoader(records, dataroot, tuple(cfg.data.image_hw), batch_size, shuffle=False, seed=seed,

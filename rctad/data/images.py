@@ -105,9 +105,14 @@ def read_jpeg(path: str | Path, reduction: int = 1) -> np.ndarray:
     problem = marker_problem(data)
     if problem is not None:
         raise UserError(f"camera image '{path}' is corrupt ({problem}); re-extract or rewrite the dataset")
+    return decode_jpeg(data, reduction, path)
+
+
+def decode_jpeg(data: np.ndarray, reduction: int = 1, what: str | Path = "JPEG bytes") -> np.ndarray:
+    """Encoded JPEG bytes (uint8 array) -> (h, w, 3) uint8 BGR, libjpeg-reduced by `reduction`."""
     img = cv2.imdecode(data, _REDUCED[reduction])
     if img is None:
-        raise UserError(f"camera image '{path}' is corrupt (OpenCV cannot decode it); re-extract or rewrite the dataset")
+        raise UserError(f"camera image '{what}' is corrupt (OpenCV cannot decode it); re-extract or rewrite the dataset")
     return img
 
 

@@ -3,20 +3,29 @@
 Layout (docs/interfaces.md §4): `<out>/clean/`, `<out>/<type>-s<severity>/`, `grid.json` (the
 conditions and their run directories) and `robustness.json` (RR, mRR, CE, mCE per metric and the
 AUROC of 1 - R_t per corruption). A family or `all` expands to its member types (one condition each).
+
+RoboBEV's nuScenes-C types (`Fog`, ..., `nuscenes-c` for all 8) run at levels easy / mid / hard in
+their loader form (`corruptions.nuscenes_c.NuScenesCLevel`, applied by `rctad.data.stored_corrupt`),
+in `<out>/<Type>-<level>/` as an `--images-from` grid names them; robustness.json then also holds
+`published_baseline` (mCE / mRR against RoboBEV's published DETR3D row, `evaluation.nuscenes_c`).
 """
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Union
 
+from rctad.errors import UserError
 from rctad.evaluation.results import RunMetrics
 from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
 from rctad.utils.rundir import run_directory
 
 if TYPE_CHECKING:
+    from rctad.corruptions.nuscenes_c import NuScenesCLevel
     from rctad.corruptions.schedule import Schedule
+
+Level = Union[int, str]   # a condition's level: one of SEVERITIES (our types) or of nuscenes_c.LEVEL_NAMES
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,24 +35,67 @@ class GridSpec:
     frames: str = "all"          # all | fraction (e.g. 0.3) | bursts:L:M
     cameras: str = "all"         # all | CAM_A,CAM_B | k:N
     baseline: str | None = None  # a grid directory of the named baseline model, for CE / mCE
+    levels: tuple[str, ...] = ()  # nuScenes-C types' levels (corruptions.request.parse_levels), instead of severities
 
-    def conditions(self) -> list[tuple[str, int]]:
-        """(type, severity) in order; a part `TYPE:S` (e.g. `camera_crash:3`) takes severity S alone
-        instead of `severities`."""
-        from rctad.corruptions import resolve
-        from rctad.corruptions.request import parse_severities
-        out: list[tuple[str, int]] = []
+    def conditions(self) -> list[tuple[str, Level]]:
+        """(type, level) in order; a part `TYPE:S` (e.g. `camera_crash:3`, `Fog:hard`) takes level S
+        alone instead of `severities` / `levels`."""
+        from rctad.corruptions import nuscenes_c
+        from rctad.corruptions.request import parse_levels, parse_severities
+        ours = nuscenes_c.types_named(self.corrupt) is None
+        out: list[tuple[str, Level]] = []
         for part in self.corrupt.split(","):
             name, _, level = part.strip().partition(":")
-            severities = parse_severities(level) if level else self.severities
-            out += [(n, s) for n in resolve(name.strip()) for s in severities if (n, s) not in out]
+            if ours:
+                names, levels = _resolve(name.strip()), parse_severities(level) if level else self.severities
+            else:
+                names, levels = nuscenes_c.types_named(name), parse_levels(level) if level else self.levels
+                if not levels:
+                    raise UserError(f"{name.strip()} is a nuScenes-C type: give its levels, --severity easy|mid|hard|all")
+            out += [(n, s) for n in names for s in levels if (n, s) not in out]
         return out
 
-    def schedule(self, name: str, severity: int, seed: int) -> "Schedule":
-        """The schedule of one condition: `severity` is one of `conditions()`' levels, taken as it is."""
+    def schedule(self, name: str, severity: Level, seed: int) -> "Schedule | NuScenesCLevel":
+        """The schedule of one condition: `severity` is one of `conditions()`' levels, taken as it is;
+        a nuScenes-C level has RoboBEV's fixed frame / camera rules, so frames and cameras stay 'all'."""
+        from rctad.corruptions.nuscenes_c import NuScenesCLevel
         from rctad.corruptions.schedule import Schedule, SeverityRule
+        if isinstance(severity, str):
+            if (self.frames, self.cameras) != ("all", "all"):
+                raise UserError("nuScenes-C types have RoboBEV's fixed frame and camera rules; drop --frames / "
+                                "--cameras, or evaluate one of our types (e.g. camera_crash) with a schedule")
+            return NuScenesCLevel(name, severity, seed)
         return Schedule.parse(type=name, severity=SeverityRule(severity), frames=self.frames, cameras=self.cameras,
                               seed=seed)
+
+
+def _resolve(name: str) -> list[str]:
+    """Our types meant by `name` (`corruptions.resolve`); an unknown name's error lists nuScenes-C's too."""
+    from rctad.corruptions import nuscenes_c, resolve
+    try:
+        return resolve(name)
+    except UserError as err:
+        raise UserError(f"{err}; nuScenes-C types (levels easy / mid / hard): {', '.join(nuscenes_c.FOLDERS)} "
+                        f"or '{nuscenes_c.ALL_NAME}'") from None
+
+
+def condition_tag(name: str, severity: Level) -> str:
+    """A condition's run folder: `<type>-s<severity>` (ours), `<Type>-<level>` (nuScenes-C, as `--images-from`)."""
+    return f"{name}-{severity}" if isinstance(severity, str) else f"{name}-s{severity}"
+
+
+def grid_spec(corrupt: str, severity: str | None, frames: str = "all", cameras: str = "all",
+              baseline: str | None = None) -> GridSpec:
+    """`rctad eval --corrupt ... --severity ...` as a GridSpec, the severity parsed once: 1..5 / a list /
+    all for our types (default 3), easy / mid / hard / a list / all for nuScenes-C types (default mid)."""
+    from rctad.corruptions import nuscenes_c
+    from rctad.corruptions.request import parse_levels, parse_severities
+    if nuscenes_c.types_named(corrupt) is None:
+        spec = GridSpec(corrupt, parse_severities(severity or "3"), frames, cameras, baseline)
+    else:
+        spec = GridSpec(corrupt, (), frames, cameras, baseline, levels=parse_levels(severity or "mid"))
+    spec.schedule(*spec.conditions()[0], 0)   # names, levels, frames and cameras checked now
+    return spec
 
 
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
@@ -61,7 +113,7 @@ def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_co
     out = Path(base.out)
     runs: dict[str, dict] = {}
     # every schedule, the baseline and the request are checked before the first condition runs
-    todo = ([("clean", None)] if include_clean else []) + [(f"{n}-s{s}", spec.schedule(n, s, base.seed))
+    todo = ([("clean", None)] if include_clean else []) + [(condition_tag(n, s), spec.schedule(n, s, base.seed))
                                                            for n, s in spec.conditions()]
     if spec.baseline:
         _load_baseline(spec.baseline)
@@ -74,6 +126,9 @@ def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_co
             runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": None if schedule is None else schedule.record()}
         grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
         robustness = summarise(runs, spec.baseline)
+        if any(isinstance(s, str) for _, s in spec.conditions()):   # nuScenes-C levels: mCE against DETR3D
+            from rctad.evaluation.nuscenes_c import against_published
+            robustness["published_baseline"] = against_published(runs)
         if is_main:
             atomic_write_json(staged / "grid.json", grid)
             atomic_write_json(staged / "robustness.json", robustness)

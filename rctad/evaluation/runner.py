@@ -30,6 +30,7 @@ from rctad.runtime.distributed import gather_to_main, launched_as_main, session,
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
 if TYPE_CHECKING:
+    from rctad.corruptions.nuscenes_c import NuScenesCLevel
     from rctad.corruptions.schedule import Schedule
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
@@ -47,7 +48,7 @@ class EvalRequest:
     version: str | None = None
     split: str | None = None
     overrides: dict[str, Any] = field(default_factory=dict)  # inference-time switches, e.g. {"rca.tau": 0.75}
-    corruption: Schedule | None = None                    # images corrupted on the fly (its record goes to metrics.json)
+    corruption: Schedule | NuScenesCLevel | None = None   # images corrupted on the fly (its record goes to metrics.json)
     seed: int = 0
     device: str = "auto"
     batch_size: int = 1
@@ -172,7 +173,7 @@ def _images_from(req: EvalRequest, records):
 
 def corruption_record(req: EvalRequest) -> dict | None:
     """What was done to the images, as metrics.json's run.corruption records it: the schedule's record
-    (`Schedule.record`), a nuScenes-C level folder's (`images_from.level_record`), or None when clean."""
+    (`Schedule.record`, `NuScenesCLevel.record`), a nuScenes-C level folder's (`images_from.level_record`), or None when clean."""
     if req.corruption is not None:
         return req.corruption.record()
     if req.images_from is not None:
