@@ -31,3 +31,39 @@ def test_the_parsed_level_travels_as_it_is_to_the_schedule_and_its_record():
 def test_a_ramp_given_to_eval_says_where_ramps_belong():
     with pytest.raises(UserError, match="rctad corrupt export"):
         parse_severities("ramp:1:5")
+
+
+def test_nuscenes_c_levels_are_parsed_once_and_travel_as_one_level():
+    from rctad.corruptions.nuscenes_c import NuScenesCLevel
+    from rctad.corruptions.request import parse_levels
+    from rctad.evaluation.grid import condition_tag, grid_spec
+    assert parse_levels("all") == ("easy", "mid", "hard") and parse_levels(" hard, easy ") == ("hard", "easy")
+    spec = grid_spec("Fog:hard,Snow", "easy,mid")
+    assert spec.conditions() == [("Fog", "hard"), ("Snow", "easy"), ("Snow", "mid")]
+    level = spec.schedule("Fog", "hard", seed=7)
+    assert level == NuScenesCLevel("Fog", "hard", 7)
+    assert level.record() == {"type": "Fog", "severity": 5, "level": "hard", "seed": 7}   # RoboBEV's Fog hard = 5
+    assert condition_tag("Fog", "hard") == "Fog-hard" and condition_tag("fog", 5) == "fog-s5"
+    assert len(grid_spec("nuscenes-c", "all").conditions()) == 24
+    assert grid_spec("nuscenes-c", None).levels == ("mid",) and grid_spec("fog", None).severities == (3,)
+
+
+@pytest.mark.parametrize("corrupt, severity, needle", [
+    ("Fog", "3", "--severity of a nuScenes-C type must be easy, mid, hard"),
+    ("Fog", "ramp:1:5", "--severity of a nuScenes-C type"),
+    ("fog", "mid", r"--severity must be 1\.\.5"),
+    ("Fog,motion_blur", None, "do not mix nuScenes-C types"),
+    ("Fog,Fogg", None, "unknown corruption 'Fogg'"),
+])
+def test_bad_nuscenes_c_requests_are_one_clear_error(corrupt, severity, needle):
+    from rctad.evaluation.grid import grid_spec
+    with pytest.raises(UserError, match=needle):
+        grid_spec(corrupt, severity)
+
+
+def test_a_nuscenes_c_level_checks_itself():
+    from rctad.corruptions.nuscenes_c import NuScenesCLevel
+    for args, needle in ((("Fogg", "mid"), "unknown nuScenes-C type"), (("Fog", "3"), "severity '3' is not valid"),
+                         (("Fog", "mid", -1), "seed must be")):
+        with pytest.raises(UserError, match=needle):
+            NuScenesCLevel(*args)

@@ -32,3 +32,18 @@ def test_bad_images_from_is_one_line_exit_2_nothing_written(small_checkpoint, sm
     err = capsys.readouterr().err
     assert code == 2 and needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--corrupt", "Fog", "--severity", "3"], "--severity of a nuScenes-C type must be easy, mid, hard"),
+    (["--corrupt", "Fog", "--severity", "mid", "--frames", "0.3"], "fixed frame and camera rules"),
+    (["--corrupt", "Fog,fog"], "do not mix nuScenes-C types"),
+    (["--corrupt", "Fogg"], "nuScenes-C types (levels easy / mid / hard)"),
+])
+def test_bad_nuscenes_c_request_is_one_line_exit_2_nothing_written(small_checkpoint, tmp_path, monkeypatch, capsys,
+                                                                   extra, needle):
+    out = tmp_path / "run"
+    code = _main(["eval", "-c", str(small_checkpoint), "--out", str(out), *extra], monkeypatch)
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
