@@ -81,6 +81,9 @@ def test_a_root_gives_a_grid_with_the_published_baseline(base, small_dataroot, t
     nds = json.loads((out / "FrameLost-easy" / "metrics.json").read_text())["detection"]["NDS"]
     assert row["baseline_NDS"] == 0.3437 and row["CE_percent"] == pytest.approx(100 * (1 - nds) / (1 - 0.3437))
     assert pub["comparable"] is False and "synthetic" in pub["note"] and "NOT comparable" in format_published(pub)
+    from rctad.reports.markdown import write_report
+    md = write_report([out], tmp_path / "report.md", include_paper=False).read_text()
+    assert f"nuScenes-C: mCE {pub['mCE_percent']:.2f} / mRR {pub['mRR_percent']:.2f}" in md and "DETR3D" in md
 
 
 def test_folders_that_are_not_nuscenes_c_layout_are_refused(base, small_dataroot, tmp_path):
