@@ -229,3 +229,15 @@ def small_checkpoint(small_dataroot, tmp_path_factory) -> Path:
     from rctad.train.loop import train
     cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, ["train.stage1_steps=2", "train.stage2_steps=2"])))
     return train(cfg, tmp_path_factory.mktemp("ckpt"), show_progress=False).final_checkpoint
+
+
+EVAL_TASKS = ("detection", "tracking", "segmentation", "mapping", "motion", "planning")   # metrics.json blocks
+
+
+@pytest.fixture(scope="session")
+def small_eval_base(small_checkpoint, small_dataroot, tmp_path_factory):
+    """An EvalRequest of `small_checkpoint` on synth_val (replace `out` and the corruption per run)."""
+    from rctad.evaluation.runner import EvalRequest
+    sets = {k: v for k, v in parse_sets(small_overrides(small_dataroot)).items() if k.startswith("data.")}
+    return EvalRequest(checkpoint=small_checkpoint, out=tmp_path_factory.mktemp("ev") / "x", overrides=sets,
+                       split="synth_val", seed=0)

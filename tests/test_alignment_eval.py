@@ -5,20 +5,17 @@ import dataclasses
 import numpy as np
 import pytest
 
-from conftest import small_overrides
+from conftest import EVAL_TASKS, small_overrides
 from rctad.config import parse_sets
 from rctad.corrupt_export import ExportRequest, run_export
 from rctad.corruptions.schedule import Schedule
 
-TASKS = ("detection", "tracking", "segmentation", "mapping", "motion", "planning")
+TASKS = EVAL_TASKS
 
 
 @pytest.fixture(scope="module")
-def base(small_checkpoint, small_dataroot, tmp_path_factory):
-    from rctad.evaluation.runner import EvalRequest
-    sets = {k: v for k, v in parse_sets(small_overrides(small_dataroot)).items() if k.startswith("data.")}
-    return EvalRequest(checkpoint=small_checkpoint, out=tmp_path_factory.mktemp("ev") / "x", overrides=sets,
-                       split="synth_val", seed=0)
+def base(small_eval_base):
+    return small_eval_base
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import json
 import pytest
 import torch
 
-from conftest import small_overrides
+from conftest import EVAL_TASKS, small_overrides
 from rctad.config import build_config, parse_sets
 from rctad.corrupt_export import ExportRequest, run_export
 from rctad.corruptions import nuscenes_c
@@ -18,7 +18,7 @@ from rctad.corruptions.nuscenes_c import NuScenesCLevel
 SEED = 3
 LEVELS = [(t, lv) for t in nuscenes_c.FOLDERS for lv in nuscenes_c.LEVEL_NAMES]
 NETWORK_HW = "32,96"   # stored 180x320: the loader decodes at libjpeg reduction 2 (the metrics test: 1, at 64x176)
-TASKS = ("detection", "tracking", "segmentation", "mapping", "motion", "planning")
+TASKS = EVAL_TASKS
 
 
 def _export(root, out, **kw):
