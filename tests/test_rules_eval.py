@@ -75,6 +75,19 @@ def test_range_bands_drop_edges_without_cells():
     assert names == ["0-30 m", "30-40 m"]
 
 
+def test_range_band_checks_start_at_zero_and_at_the_last_kept_edge():
+    names, _ = S.range_bands(BevGrid(2.0, (4, 4)), edges=(1.0,))  # centres at 0.5 and 1.5 m
+    assert names == ["0-1 m", "1-2 m"]                             # the first band starts at 0, not 1
+    # centres at 5 / 15 / 25 / 35 m: after 10 and 20, the edge 22 leaves [20, 22) empty and is dropped
+    names, _ = S.range_bands(BevGrid(40.0, (8, 8)), edges=(10.0, 20.0, 22.0))
+    assert names == ["0-10 m", "10-20 m", "20-40 m"]
+
+
+def test_grid_dict_of_a_grid_that_is_not_square():
+    assert S.grid_dict(BevGrid(40.0, (4, 8))) == {"range_m": 40.0, "hw": [4, 8], "resolution_m": [20.0, 10.0],
+                                                  "frame": "ego, row +x forward, column +y left"}
+
+
 def test_bands_accumulate_per_band_and_grid_dict():
     grid = BevGrid(40.0, HW)
     acc = S.SegmentationAccumulator(TWO, grid)
