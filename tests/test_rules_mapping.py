@@ -44,6 +44,8 @@ def test_threshold_is_inclusive_and_match_is_greedy_without_fallback():
     assert M.match_sample(np.array([0.3, 0.7]), dist, 1.0).tolist() == [False, True]
     assert M.match_sample(np.array([0.5, 0.5]), dist, 1.0).tolist() == [True, False]  # tie: first wins
     assert M.match_sample(np.array([0.5]), np.zeros((1, 0)), 1.0).tolist() == [False]
+    # fewer predictions than GT: one prediction nearest to the third GT is a TP (one flag per GT)
+    assert M.match_sample(np.array([0.5]), np.array([[3.0, 2.0, 0.1]]), 1.0).tolist() == [True]
 
 
 def test_voc_ap_envelope_and_edges():
