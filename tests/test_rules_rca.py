@@ -95,6 +95,18 @@ def test_decay_weight_and_tick():
     assert len(filo.FiloBuffer(1, 0.5)) == 0
 
 
+def test_a_pushed_entry_starts_at_age_zero_and_competes_at_its_full_reliability():
+    b = buf(capacity=1, beta=0.5)
+    old = push(b, 0.6, age=1)                                   # retention 0.6 e^-0.5 = 0.364
+    new = b.push(torch.zeros(1, 1, 1), 0.55, torch.eye(4))      # age 0 (not set by the helper)
+    assert (new.age, new.weight) == (0, 1.0) and b.retention(new) == pytest.approx(0.55)
+    assert b.evict() == [old]                                   # at age 1 it would go (0.334 < 0.364)
+    b = buf(capacity=1, beta=0.5)
+    old = push(b, 0.9, age=1)                                   # 0.546
+    new = b.push(torch.zeros(1, 1, 1), 0.5, torch.eye(4))
+    assert b.evict() == [new]                                   # at age -1 it would stay (0.824)
+
+
 def test_eviction_order():
     b = buf(capacity=2, beta=0.0)  # retention = reliability
     low, mid, high = push(b, 0.2), push(b, 0.5), push(b, 0.9)
