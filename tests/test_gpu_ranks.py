@@ -119,7 +119,7 @@ def test_ranks_stop_together_and_resume_each_with_its_own_state(small_dataroot, 
 
     run = tmp_path / "run"
     _spawn(_train_rank, 2, str(small_dataroot), str(run), False, str(tmp_path))
-    first = [torch.load(tmp_path / f"rank{r}_0.pt") for r in range(2)]
+    first = [torch.load(tmp_path / f"rank{r}_0.pt", weights_only=True) for r in range(2)]
     assert [(f["step"], f["stopped_by"]) for f in first] == [(1, "time_budget")] * 2, first
     ckpt = load_checkpoint(run / "last.pt")
     assert ckpt["step"] == 1 and [p["sampler"]["rank"] for p in ckpt["ranks"]] == [0, 1]
@@ -128,7 +128,7 @@ def test_ranks_stop_together_and_resume_each_with_its_own_state(small_dataroot, 
 
     _spawn(_train_rank, 2, str(small_dataroot), str(run), True, str(tmp_path))
     for r in range(2):
-        again = torch.load(tmp_path / f"rank{r}_1.pt")
+        again = torch.load(tmp_path / f"rank{r}_1.pt", weights_only=True)
         assert again["step"] == 2 and torch.equal(again["prev_final"][0], saved[r]), f"rank {r}"
 
 
@@ -151,7 +151,7 @@ def _calibration_rank(rank, world, port, checkpoint, dataroot, result_dir):
 def test_calibration_and_precise_bn_with_more_ranks_than_scenes(micro_checkpoint, small_dataroot, tmp_path):
     import math
     _spawn(_calibration_rank, 3, str(micro_checkpoint), str(small_dataroot), str(tmp_path))   # 2 training scenes
-    got = [torch.load(tmp_path / f"calib{r}.pt") for r in range(3)]
+    got = [torch.load(tmp_path / f"calib{r}.pt", weights_only=True) for r in range(3)]
     assert [g["played"] for g in got] == [8, 8, 0], "rank 2's padding steps are not played (item 9)"
     assert all(torch.equal(g["bn_mean"], got[0]["bn_mean"]) for g in got) and got[0]["bn_mean"].isfinite().all()
     calib = got[0]["calib"]
