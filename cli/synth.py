@@ -27,16 +27,22 @@ def synth(
     version: str = typer.Option("v1.0-mini", "--version", help="Table folder name (devkit version)."),
     workers: int = typer.Option(2, "--workers", help="Rendering processes."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing dataroot (atomically)."),
+    other_categories: bool = typer.Option(True, "--other-categories/--no-other-categories",
+                                          help="Objects of the categories outside the 10 detection classes "
+                                               "(off: the set as written before they were added)."),
 ) -> None:
     """Write the synthetic world (13 tables, six cameras, LIDAR_TOP, map expansion) to --out."""
     from rctad.synth import read_summary, write_dataset
 
     root = write_dataset(out, scenes=scenes, samples_per_scene=samples_per_scene, image_hw=_parse_hw(image_size),
-                         seed=seed, version=version, workers=workers, overwrite=overwrite)
+                         seed=seed, version=version, workers=workers, overwrite=overwrite,
+                         other_categories=other_categories)
     s = read_summary(root)
     typer.echo(f"wrote {root} ({s['version']}): {s['scenes']} scenes, {s['samples']} samples, "
                f"{s['image_hw'][0]}x{s['image_hw'][1]} images, {s['seconds']:.1f} s")
     typer.echo("boxes per class: " + ", ".join(f"{k} {v}" for k, v in s["boxes_per_class"].items()))
+    if s.get("boxes_other_categories"):
+        typer.echo("boxes of other categories: " + ", ".join(f"{k} {v}" for k, v in s["boxes_other_categories"].items()))
     typer.echo("commands: " + ", ".join(f"{k} {v}" for k, v in s["commands"].items()))
     typer.echo("splits: " + ", ".join(f"{k} ({len(v)} scenes)" for k, v in s["splits"].items())
                + (" (devkit mini_train / mini_val apply too)" if s["scenes"] == 10 and s["version"].endswith("mini") else ""))

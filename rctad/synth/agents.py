@@ -35,6 +35,7 @@ class Agent:
     rider: bool = True
     colours: tuple = ()         # band colours, bottom to top
     top: tuple = ()
+    body: tuple | None = None   # (lateral offset, w, l, h) of the drawn solid inside the box (None: the box)
 
     def attributes(self) -> list[str]:
         return [attribute_for(self.cls, float(v), self.parked, self.rider) for v in self.speed]

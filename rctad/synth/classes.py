@@ -91,6 +91,42 @@ CLASSES = {
     "traffic_cone": ObjectClass("traffic_cone", "movable_object.trafficcone", (0.42, 0.42, 0.9), 0.1, Look(
         ((0.1, _c((30, 30, 30),)), (0.55, _c((250, 110, 20),)), (0.75, _c((245, 245, 245),)), (1.0, _c((250, 110, 20),))), None)),
 }
+# The other 13 categories' objects (none maps to a detection class: the devkit's
+# category_to_detection_name returns None for each), placed by others.py. Sizes are our estimates of
+# such objects (a wheelie bin, a trash bag, a stroller, a dog, a van ambulance); a bicycle rack's box is
+# the rack area with its bicycles (the annotator instructions), drawn as a low rail (RACK_RAIL).
+OTHER_CLASSES = {
+    "pushable_pullable": ObjectClass("", "movable_object.pushable_pullable", (0.6, 0.75, 1.05), 0.12, Look(
+        ((0.15, _c((25, 25, 25),)), (1.0, _c((30, 90, 40), (40, 60, 130), (90, 90, 95), (200, 150, 30)))), None)),
+    "debris": ObjectClass("", "movable_object.debris", (0.6, 1.0, 0.7), 0.25, Look(
+        ((1.0, _c((20, 20, 22), (120, 100, 70), (90, 95, 60), (150, 150, 150))),), None)),
+    "bicycle_rack": ObjectClass("", "static_object.bicycle_rack", (2.0, 4.0, 1.3), 0.0, Look(
+        ((0.3, _c((120, 120, 125),)), (1.0, _c((170, 170, 175), (60, 60, 65)))), None)),
+    "stroller": ObjectClass("", "human.pedestrian.stroller", (0.6, 0.95, 1.1), 0.08, Look(
+        ((0.35, _c((25, 25, 28),)), (1.0, _c((40, 60, 120), (120, 40, 60), (60, 60, 60), (200, 190, 170)))), None)),
+    "wheelchair": ObjectClass("", "human.pedestrian.wheelchair", (0.7, 1.1, 1.35), 0.06, Look(
+        ((0.4, _c((35, 35, 38),)), (0.75, _c((30, 35, 70), (90, 90, 95), (150, 130, 90))), (1.0, _SKIN)), None)),
+    "personal_mobility": ObjectClass("", "human.pedestrian.personal_mobility", (0.6, 1.2, 1.8), 0.06, Look(
+        ((0.12, _c((30, 30, 30),)), (0.5, _c((30, 35, 70), (25, 25, 25))), (0.88, _c((230, 230, 230), (40, 120, 200), (210, 40, 40))),
+         (1.0, _SKIN)), None)),
+    "animal": ObjectClass("", "animal", (0.35, 0.85, 0.6), 0.2, Look(
+        ((0.45, _c((90, 60, 35), (30, 28, 26), (200, 190, 170))), (1.0, _c((120, 80, 45), (40, 36, 32), (220, 210, 190)))),
+        None)),
+    "ambulance": ObjectClass("", "vehicle.emergency.ambulance", (2.2, 6.0, 2.7), 0.05, Look(
+        ((0.15, _DARK), (0.55, _c((245, 245, 240),)), (0.7, _c((215, 30, 30), (240, 200, 30))), (1.0, _c((245, 245, 240),))),
+        None)),
+    "police": ObjectClass("", "vehicle.emergency.police", (1.95, 4.8, 1.65), 0.05, Look(
+        ((0.15, _DARK), (0.6, _c((245, 245, 245), (30, 40, 90))), (0.9, _c((60, 80, 100),)), (1.0, _c((30, 60, 200),))),
+        None)),
+}
+RACK_RAIL = (0.15, 0.75)   # width, height (m) of the drawn rail along a rack's far edge
+
+
+def object_class(cls: str) -> ObjectClass:
+    """A detection class's or another category's object class."""
+    return CLASSES[cls] if cls in CLASSES else OTHER_CLASSES[cls]
+
+
 # Pedestrian sub-categories (all map to the "pedestrian" detection class).
 PEDESTRIAN_CATEGORIES = (("human.pedestrian.adult", 0.8, 1.0), ("human.pedestrian.child", 0.1, 0.72),
                          ("human.pedestrian.construction_worker", 0.07, 1.0), ("human.pedestrian.police_officer", 0.03, 1.0))
@@ -98,7 +134,7 @@ WORKER_SHIRT = ((250, 140, 20), (230, 230, 40))
 
 
 def sample_size(cls: str, rng: np.random.Generator, scale: float = 1.0) -> tuple[float, float, float]:
-    oc = CLASSES[cls]
+    oc = object_class(cls)
     f = 1 + oc.jitter * np.clip(rng.standard_normal(3), -2, 2)
     w, l, h = (np.asarray(oc.wlh) * f)
     return float(w), float(l), float(h * scale)
@@ -106,7 +142,7 @@ def sample_size(cls: str, rng: np.random.Generator, scale: float = 1.0) -> tuple
 
 def sample_colours(cls: str, rng: np.random.Generator, category: str = "") -> tuple:
     """Per-instance band colours (bottom to top) and top colour, each jittered by up to +-12 %."""
-    look = CLASSES[cls].look
+    look = object_class(cls).look
     jit = rng.uniform(0.88, 1.12)
     cols = []
     for i, (_, choices) in enumerate(look.bands):
@@ -122,16 +158,21 @@ def sample_colours(cls: str, rng: np.random.Generator, category: str = "") -> tu
 
 
 def band_fractions(cls: str) -> tuple[float, ...]:
-    return tuple(b for b, _ in CLASSES[cls].look.bands)
+    return tuple(b for b, _ in object_class(cls).look.bands)
 
 
 def attribute_for(cls: str, speed: float, parked: bool, has_rider: bool) -> str:
-    """One nuScenes attribute for an annotation ("" for cones and barriers, as in nuScenes)."""
-    if cls in ("traffic_cone", "barrier"):
+    """One nuScenes attribute for an annotation, by the annotator instructions' rules
+    (nuscenes-devkit docs/instructions_nuscenes.md, "Attributes"): vehicles with four or more wheels
+    (emergency vehicles included) get vehicle.*, bicycles, motorcycles and personal mobility vehicles
+    cycle.*, humans pedestrian.* (strollers and wheelchairs: their category is human.pedestrian.* and
+    the box includes the person in it); cones, barriers, debris, pushable / pullable objects, bicycle
+    racks and animals none ("")."""
+    if cls in ("traffic_cone", "barrier", "debris", "pushable_pullable", "bicycle_rack", "animal"):
         return ""
-    if cls == "pedestrian":
+    if cls in ("pedestrian", "stroller", "wheelchair"):
         return "pedestrian.moving" if speed > 0.3 else "pedestrian.standing"
-    if cls in ("bicycle", "motorcycle"):
+    if cls in ("bicycle", "motorcycle", "personal_mobility"):
         return "cycle.with_rider" if has_rider else "cycle.without_rider"
     if parked:
         return "vehicle.parked"

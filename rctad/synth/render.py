@@ -91,10 +91,17 @@ def building_solids(world: World) -> list[Solid]:
 
 
 def agent_solids(scene: Scene, k: int) -> list[Solid]:
+    """The drawn (and lidar-hit) box of every agent at key frame k: its annotation box, or its `body`
+    (a bicycle rack's rail inside the rack area)."""
     out = []
     for i, a in enumerate(scene.agents):
         x, y, yaw = a.poses[k]
-        out.append(Solid(np.array([x, y, a.wlh[2] / 2]), a.wlh, float(yaw), band_fractions(a.cls),
+        wlh = a.wlh
+        if a.body is not None:
+            lateral, *wlh = a.body
+            x, y = x - lateral * np.sin(yaw), y + lateral * np.cos(yaw)
+            wlh = tuple(wlh)
+        out.append(Solid(np.array([x, y, wlh[2] / 2]), wlh, float(yaw), band_fractions(a.cls),
                          a.colours, a.top, i + 1))
     return out
 

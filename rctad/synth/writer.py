@@ -31,6 +31,7 @@ from rctad.synth.agents import build_scene
 from rctad.synth.lidar import cast
 from rctad.synth.maps import write_maps
 from rctad.synth.motion import command_of
+from rctad.synth.others import STREAM, add_other_categories
 from rctad.synth.render import SceneRenderer, agent_solids, ego_to_global
 from rctad.synth.rig import lidar_to_ego
 from rctad.utils.io import atomic_write_text
@@ -104,13 +105,19 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def rebuild(scenes: int, samples_per_scene: int, seed: int, version: str, textures: bool = True):
+def rebuild(scenes: int, samples_per_scene: int, seed: int, version: str, textures: bool = True,
+            other_categories: bool = True):
     """The in-memory worlds, ground textures (of the locations in use) and scenes of a set, exactly as
-    `write_dataset` builds them: (worlds {location: World}, textures {location: GroundTexture}, [Scene])."""
+    `write_dataset` builds them: (worlds {location: World}, textures {location: GroundTexture}, [Scene]).
+    other_categories: add the objects of the categories outside the detection classes (others.py),
+    from their own random stream, after every other agent."""
     plan, _ = scene_plan(scenes, version)
     worlds = {loc: build_world(loc, seed) for loc in LOCATIONS}
     scene_objs = [build_scene(worlds[loc], i, name, samples_per_scene, np.random.default_rng([seed, i]))
                   for i, (name, loc) in enumerate(plan)]
+    if other_categories:
+        for i, sc in enumerate(scene_objs):
+            add_other_categories(sc, worlds[sc.location], np.random.default_rng([seed, i, STREAM]), annotated(sc))
     used = sorted({s.location for s in scene_objs})
     tex = {loc: _texture(worlds[loc], seed) for loc in used} if textures else {}
     return worlds, tex, scene_objs
@@ -188,8 +195,11 @@ def _rounded(obj):
 
 
 def summarize(scenes, tables: dict, splits: dict, seconds: float, params: dict) -> dict:
-    from rctad.config import COMMANDS
-    boxes = Counter(sc.agents[i].cls for sc in scenes for i in annotated(sc) for _ in range(len(sc.ego)))
+    from rctad.config import COMMANDS, DETECTION_CLASSES
+    boxes = Counter(sc.agents[i].cls for sc in scenes for i in annotated(sc) for _ in range(len(sc.ego))
+                    if sc.agents[i].cls in DETECTION_CLASSES)
+    others = Counter(sc.agents[i].category for sc in scenes for i in annotated(sc) for _ in range(len(sc.ego))
+                     if sc.agents[i].cls not in DETECTION_CLASSES)
     cmds = Counter()
     for sc in scenes:
         for k in range(len(sc.ego)):
@@ -197,19 +207,24 @@ def summarize(scenes, tables: dict, splits: dict, seconds: float, params: dict) 
             cmds["none (scene end)" if c is None else COMMANDS[c]] += 1
     return {"generator": "rctad.synth", "complete": True, **params, "splits": splits,
             "scenes": len(scenes), "samples": len(tables["sample"]),
-            "boxes_per_class": dict(sorted(boxes.items())), "commands": dict(sorted(cmds.items())),
+            "boxes_per_class": dict(sorted(boxes.items())), "boxes_other_categories": dict(sorted(others.items())),
+            "commands": dict(sorted(cmds.items())),
             "seconds": round(seconds, 1)}
 
 
 def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, image_hw=(900, 1600), seed: int = 0,
-                  version: str = "v1.0-mini", workers: int = 2, overwrite: bool = False) -> Path:
-    """Write a synthetic nuScenes-format dataset; returns the dataroot (`out_dir`)."""
+                  version: str = "v1.0-mini", workers: int = 2, overwrite: bool = False,
+                  other_categories: bool = True) -> Path:
+    """Write a synthetic nuScenes-format dataset; returns the dataroot (`out_dir`). other_categories=False
+    writes the set without the objects of the categories outside the detection classes (others.py):
+    the set as it was before they were added, with every other byte the same."""
     t0 = time.time()
     out_dir = Path(out_dir).expanduser().absolute()
     image_hw = tuple(int(v) for v in image_hw)
     _check(out_dir, scenes, samples_per_scene, image_hw, version, workers, overwrite, seed)
     _, splits = scene_plan(scenes, version)
-    worlds, textures, scene_objs = rebuild(scenes, samples_per_scene, seed, version)
+    worlds, textures, scene_objs = rebuild(scenes, samples_per_scene, seed, version,
+                                           other_categories=other_categories)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_partials(out_dir)
     root = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}-{time.time_ns() % 10**9}"
@@ -233,7 +248,7 @@ def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, ima
             _write_json(root / version / f"{name}.json", records)
         _write_json(root / version / "splits.json", splits)
         params = {"version": version, "seed": seed, "samples_per_scene": samples_per_scene,
-                  "image_hw": list(image_hw)}
+                  "image_hw": list(image_hw), "other_categories": other_categories}
         _write_json(root / MARKER, summarize(scene_objs, tables, splits, time.time() - t0, params))
         if out_dir.exists():
             trash = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
