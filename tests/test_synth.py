@@ -161,11 +161,32 @@ def test_projected_boxes_land_on_their_pixels(small, nusc):
     assert hits >= 30, (hits, misses)
 
 
-def test_all_commands_occur_in_the_default_world():
+@pytest.fixture(scope="module")
+def default_scenes():
     from rctad.synth.writer import rebuild
-    _, _, scenes = rebuild(scenes=10, samples_per_scene=40, seed=0, version="v1.0-mini", textures=False)
-    cmds = Counter(command_of(s.ego, k) for s in scenes for k in range(len(s.ego)))
+    return rebuild(scenes=10, samples_per_scene=40, seed=0, version="v1.0-mini", textures=False)[2]
+
+
+def test_all_commands_occur_in_the_default_world(default_scenes):
+    cmds = Counter(command_of(s.ego, k) for s in default_scenes for k in range(len(s.ego)))
     assert cmds[0] > 0 and cmds[1] > 0 and cmds[2] > 0, cmds
+
+
+def test_every_other_category_occurs_in_the_default_world_at_its_rate(default_scenes):
+    """Each of the 9 other kinds is placed; per kind the instances stay within the Poisson expectation
+    (guaranteed ones + RATES x scenes, +- 4 sigma), and most requested objects find a place."""
+    from rctad.synth.classes import OTHER_CLASSES
+    from rctad.synth.others import GUARANTEED, RACK_SCENES, RATES
+    from rctad.synth.tables import annotated
+    n = len(default_scenes)
+    placed = Counter(sc.agents[i].cls for sc in default_scenes for i in annotated(sc)
+                     if sc.agents[i].cls in OTHER_CLASSES)
+    assert set(placed) == set(OTHER_CLASSES), placed
+    for cls in OTHER_CLASSES:
+        expected = RATES[cls] * n + sum(GUARANTEED[i % len(GUARANTEED)] == cls for i in range(n)) \
+            + (cls == "bicycle_rack") * sum(i % RACK_SCENES[0] == RACK_SCENES[1] for i in range(n))
+        assert placed[cls] <= expected + 4 * np.sqrt(expected) + 1, (cls, placed[cls], expected)
+    assert sum(placed.values()) >= 0.5 * (sum(RATES.values()) * n + n), placed
 
 
 def test_default_names_are_the_devkit_mini_splits():
@@ -191,6 +212,8 @@ def _submission(nusc, split: str, tracking: bool) -> dict:
                 continue   # the devkit drops such GT boxes; predicting them would be false positives
             cat = nusc.get("category", nusc.get("instance", ann["instance_token"])["category_token"])["name"]
             name = category_to_detection_name(cat)
+            if name is None:
+                continue   # the categories outside the detection classes
             attr = nusc.get("attribute", ann["attribute_tokens"][0])["name"] if ann["attribute_tokens"] else ""
             box = {"sample_token": sample["token"], "translation": ann["translation"], "size": ann["size"],
                    "rotation": ann["rotation"], "velocity": list(nusc.box_velocity(tok)[:2])}
