@@ -145,7 +145,8 @@ def card_markdown(card: dict) -> str:
              f"| code | rctad {card['code_version']}, trained at commit `{card['code_commit']}` |",
              f"| training | {t['steps']} steps in {t['wall_s'] / 60:.0f} min ({t['machine']}) |",
              f"| training data | {d['description']}; splits {d['train_split']} / {d['val_split']} |",
-             f"| data fingerprint | `{d['fingerprint']['sha256']}` ({d['fingerprint']['files']} files) |", "",
+             f"| training data fingerprint | `{d['fingerprint']['sha256']}` ({d['fingerprint']['files']} files) |",
+             *_eval_data_rows(d), "",
              "## Clean val metrics (`rctad eval --checkpoint " + card["name"] + "`)", "",
              "| mAP | NDS | AMOTA | mIoU | map mAP | L2 avg (m) | collision avg (%) | const. velocity L2 / collision |",
              "|---|---|---|---|---|---|---|---|",
@@ -165,6 +166,17 @@ def card_markdown(card: dict) -> str:
                          f"{_fmt(row.get('clean_reliable'))} |")
         lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def _eval_data_rows(data: dict) -> list[str]:
+    """The card's row of the data its metrics were measured on, where that is not the training data."""
+    ev = data.get("eval_fingerprint") or data["fingerprint"]
+    if ev["sha256"] == data["fingerprint"]["sha256"]:
+        return []
+    rows = [f"| evaluation data fingerprint | `{ev['sha256']}` ({ev['files']} files) |"]
+    if data.get("eval_note"):
+        rows += ["", data["eval_note"]]
+    return rows
 
 
 def _fmt(v) -> str:
@@ -187,28 +199,41 @@ def grid_rows(grid_dir: Path) -> dict:
     return rows
 
 
-def ship_model(checkpoint: Path, name: str, out_dir: Path, *, command: str, commit: str, machine: str,
-               train_info: dict | None = None, summary: str = "", grid_dir: Path | None = None) -> dict:
-    """Write NAME.pt (fp16), NAME.probe.pt, NAME.json and NAME.md into `out_dir`; returns the card.
-    The card's clean metrics come from `rctad eval` of the fp16 weights on the checkpoint's val split."""
+def _measure(weights: Path, out_dir: Path, name: str) -> dict:
+    """`rctad eval` of `weights` (clean) on its config's val split, the probe (inputs written to
+    NAME.probe.pt, outputs replayed) and the dataroot's fingerprint: what a card records of its data."""
     import tempfile
 
-    from rctad import __version__
     from rctad.data.fingerprint import dataroot_fingerprint
     from rctad.data.frames import FrameDataset
     from rctad.evaluation.runner import EvalRequest, evaluate, load_model_for_eval
     from rctad.pipeline import ensure_dataroot, split_records
-    from rctad.utils.io import atomic_write_json, atomic_write_text
     from rctad.zoo import sha256_file
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    weights = write_fp16_weights(checkpoint, out_dir / f"{name}.pt")
     model, cfg = load_model_for_eval(weights, {}, torch.device("cpu"))
     cfg, root = ensure_dataroot(cfg)
     with tempfile.TemporaryDirectory() as tmp:
         clean = evaluate(EvalRequest(checkpoint=weights, out=Path(tmp) / "clean", device="cpu"))
     probe = probe_inputs(FrameDataset(split_records(cfg, root, cfg.data.val_split), root, tuple(cfg.data.image_hw)))
     probe_path = atomic_save(probe, out_dir / f"{name}.probe.pt")
+    return {"cfg": cfg, "clean": headline(clean),
+            "fingerprint": dataroot_fingerprint(root, cfg.data.version, "all"),
+            "probe": {"inputs": probe_path.name, "sha256": sha256_file(probe_path), "tokens": probe["sample_token"],
+                      "outputs": run_probe(model, probe)}}
+
+
+def ship_model(checkpoint: Path, name: str, out_dir: Path, *, command: str, commit: str, machine: str,
+               train_info: dict | None = None, summary: str = "", grid_dir: Path | None = None) -> dict:
+    """Write NAME.pt (fp16), NAME.probe.pt, NAME.json and NAME.md into `out_dir`; returns the card.
+    The card's clean metrics come from `rctad eval` of the fp16 weights on the checkpoint's val split."""
+    from rctad import __version__
+    from rctad.utils.io import atomic_write_json, atomic_write_text
+    from rctad.zoo import sha256_file
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    weights = write_fp16_weights(checkpoint, out_dir / f"{name}.pt")
+    m = _measure(weights, out_dir, name)
+    cfg = m["cfg"]
     info = dict(train_info or {})
     card = {
         "name": name, "weights": weights.name, "sha256": sha256_file(weights), "bytes": weights.stat().st_size,
@@ -220,11 +245,35 @@ def ship_model(checkpoint: Path, name: str, out_dir: Path, *, command: str, comm
         "data": {"description": "the embedded default (`rctad synth` defaults: seed 0, 10 scenes x 40 samples, "
                                 "1600x900)" if not cfg.data.dataroot else f"dataroot {cfg.data.dataroot}",
                  "version": cfg.data.version, "train_split": cfg.data.train_split, "val_split": cfg.data.val_split,
-                 "fingerprint": dataroot_fingerprint(root, cfg.data.version, "all")},
-        "metrics": {"clean": headline(clean), "grid": grid_rows(grid_dir) if grid_dir else {}},
-        "probe": {"inputs": probe_path.name, "sha256": sha256_file(probe_path), "tokens": probe["sample_token"],
-                  "outputs": run_probe(model, probe)},
+                 "fingerprint": m["fingerprint"], "eval_fingerprint": m["fingerprint"]},
+        "metrics": {"clean": m["clean"], "grid": grid_rows(grid_dir) if grid_dir else {}},
+        "probe": m["probe"],
     }
+    atomic_write_json(out_dir / f"{name}.json", card)
+    atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
+    return card
+
+
+def remeasure_card(out_dir: Path, name: str, *, note: str, grid_dir: Path | None = None) -> dict:
+    """Measure a shipped model's card again on the data its config names now (the embedded default as
+    this code writes it), weights untouched: the clean metrics, the probe (NAME.probe.pt rewritten from
+    the current val frames) and, with `grid_dir` (a `rctad demo` run on these weights), the grid rows.
+    `data.fingerprint` stays the training data's; `data.eval_fingerprint` becomes the data measured on,
+    `data.eval_note` says why they differ. Returns the card."""
+    import json
+
+    from rctad.utils.io import atomic_write_json, atomic_write_text
+    from rctad.zoo import verified_weights
+
+    weights, _ = verified_weights(name, out_dir)
+    card = json.loads((out_dir / f"{name}.json").read_text())
+    m = _measure(weights, out_dir, name)
+    card["data"]["eval_fingerprint"] = m["fingerprint"]
+    card["data"]["eval_note"] = note
+    card["metrics"]["clean"] = m["clean"]
+    if grid_dir is not None:
+        card["metrics"]["grid"] = grid_rows(grid_dir)
+    card["probe"] = m["probe"]
     atomic_write_json(out_dir / f"{name}.json", card)
     atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
     return card

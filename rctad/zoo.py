@@ -4,8 +4,9 @@ A shipped model NAME is three files in `rctad/weights/`:
 - `NAME.pt`: an rctad checkpoint (`rctad.runtime.checkpoint` format) holding fp16 weights and the
   training config, nothing else (no optimiser, no stream state);
 - `NAME.json`: its model card (`ModelCard`): the exact training command, code version and commit, the
-  fingerprint of the training data, wall time, machine, the weights' sha256 and the metrics that
-  `rctad eval` gives with these weights, clean and under the demo's corruption grid;
+  fingerprints of the training data and of the data its metrics were measured on, wall time, machine,
+  the weights' sha256 and the metrics that `rctad eval` gives with these weights, clean and under the
+  demo's corruption grid;
 - `NAME.md`: the same card for people.
 
 `resolve_checkpoint("NAME")` returns the weights' path after checking that the card is of this code
@@ -36,7 +37,8 @@ class ModelCard:
     weights: str                 # file name inside WEIGHTS_DIR
     sha256: str
     code_version: str            # rctad.__version__ the weights were carded with
-    data: dict[str, Any]         # what it was trained and scored on (dataroot, version, splits, fingerprint)
+    data: dict[str, Any]         # what it was trained on (dataroot, version, splits, fingerprint) and scored on
+                                 # (eval_fingerprint: equal, or later data the card was measured again on)
     fields: dict[str, Any]       # everything else of the card (command, commit, wall, machine, metrics, probe)
 
     @classmethod
@@ -191,12 +193,13 @@ _FINGERPRINTS: dict[tuple[str, str], str] = {}
 
 def data_warning(checkpoint: Path, dataroot: Path, version: str, weights_dir: Path | None = None) -> str | None:
     """A warning line when a shipped model is scored on a dataroot of its card's version whose
-    fingerprint differs from the card's (its metrics are then not the card's); None otherwise."""
+    fingerprint differs from the one its card's metrics were measured on (`data.eval_fingerprint`, else
+    the training data's `data.fingerprint`): its metrics are then not the card's; None otherwise."""
     weights_dir = shipped_dir(weights_dir)
     from rctad.data.fingerprint import dataroot_fingerprint
 
     card = card_for_weights(checkpoint, weights_dir)
-    recorded = (card.data.get("fingerprint") or {}) if card else {}
+    recorded = (card.data.get("eval_fingerprint") or card.data.get("fingerprint") or {}) if card else {}
     if not recorded.get("sha256") or version != card.data.get("version"):
         return None
     key = (str(Path(dataroot).resolve()), version)

@@ -113,6 +113,31 @@ def test_data_warning_only_when_the_fingerprint_differs(carded, small_dataroot, 
     assert zoo.data_warning(tmp_path / "not-shipped.pt", other, card["data"]["version"], folder) is None
 
 
+def test_remeasured_card_keeps_the_training_fingerprint_and_warns_against_the_evaluation_one(carded, small_dataroot,
+                                                                                              tmp_path):
+    """A card measured again (benchmarks/ship_model.py --remeasure) on other data than it was trained on:
+    weights untouched, data.fingerprint still the training data's, data.eval_fingerprint the data measured
+    on, and the dataroot warning compares against the latter."""
+    from rctad.shipping import remeasure_card
+    folder = _copy(carded[0], tmp_path)
+    path = folder / "small-test.json"
+    card = json.loads(path.read_text())
+    trained_on = {"scope": "all", "files": 1, "sha256": "ab" * 32}       # as if trained on other data
+    card["data"]["fingerprint"] = card["data"]["eval_fingerprint"] = trained_on
+    path.write_text(json.dumps(card))
+    weights = folder / "small-test.pt"
+    assert "differs from the data" in zoo.data_warning(weights, small_dataroot, card["data"]["version"], folder)
+    zoo._FINGERPRINTS.clear()
+    new = remeasure_card(folder, "small-test", note="measured again after a data change")
+    assert new["data"]["fingerprint"] == trained_on and new["sha256"] == zoo.sha256_file(weights) == card["sha256"]
+    assert new["data"]["eval_fingerprint"]["sha256"] == carded[1]["data"]["fingerprint"]["sha256"]
+    assert new["metrics"]["clean"] == carded[1]["metrics"]["clean"]
+    assert zoo.data_warning(weights, small_dataroot, card["data"]["version"], folder) is None
+    md = (folder / "small-test.md").read_text()
+    assert "| evaluation data fingerprint |" in md and "measured again after a data change" in md
+    assert "3 probe frames match" in zoo.verify_shipped("small-test", folder)
+
+
 def test_cli_refuses_unknown_and_damaged_models_with_one_line(carded, tmp_path):
     folder = _copy(carded[0], tmp_path)
     env = {**ENV, zoo.WEIGHTS_DIR_ENV: str(folder)}
