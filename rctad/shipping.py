@@ -158,6 +158,7 @@ def card_markdown(card: dict) -> str:
     grid = card["metrics"].get("grid") or {}
     if grid:
         lines += ["## Under the demo's corruption grid", "",
+                  *([card["metrics"]["grid_note"], ""] if card["metrics"].get("grid_note") else []),
                   "| condition | RCA | NDS | mIoU | L2 avg | collision avg | AUROC of 1 - R_t | clean frames reliable |",
                   "|---|---|---|---|---|---|---|---|"]
         for tag, row in grid.items():
@@ -273,6 +274,11 @@ def remeasure_card(out_dir: Path, name: str, *, note: str, grid_dir: Path | None
     card["metrics"]["clean"] = m["clean"]
     if grid_dir is not None:
         card["metrics"]["grid"] = grid_rows(grid_dir)
+        card["metrics"].pop("grid_note", None)
+    elif card["metrics"].get("grid") and not card["metrics"].get("grid_note"):
+        old = card["data"]["fingerprint"]["sha256"]
+        card["metrics"]["grid_note"] = (f"Measured on the training data (fingerprint `{old[:12]}...`), not "
+                                        f"measured again on the evaluation data.")
     card["probe"] = m["probe"]
     atomic_write_json(out_dir / f"{name}.json", card)
     atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
