@@ -163,6 +163,8 @@ class TrainConfig:
     log_every: int = 10
     seed: int = 0
     precise_bn: bool = True         # BatchNorm statistics recomputed over the split after a stage (not in the paper)
+    bn_frames: int = 64             # training key frames that pass plays (rctad/train/precise_bn.py)
+    calibration_frames: int = 48    # training key frames each cue-calibration pass plays, clean then black (calibrate.py)
 
 
 @dataclass
@@ -327,6 +329,10 @@ def validate(cfg: Config) -> None:
                               f"{','.join(str(v) for v in hw)}")
     if not (math.isfinite(cfg.train.frozen_encoder_cache_gib) and cfg.train.frozen_encoder_cache_gib >= 0):
         raise ConfigError(f"train.frozen_encoder_cache_gib must be a finite number >= 0, got {cfg.train.frozen_encoder_cache_gib}")
+    for key in ("bn_frames", "calibration_frames"):
+        if getattr(cfg.train, key) < 1:
+            raise ConfigError(f"train.{key} must be >= 1 (the training key frames the pass after a stage plays), "
+                              f"got {getattr(cfg.train, key)}")
     if not (0.0 < cfg.train.cue_reference_quantile <= 0.5):
         raise ConfigError("train.cue_reference_quantile must lie in (0, 0.5] (0.5: the median), got "
                           f"{cfg.train.cue_reference_quantile}")

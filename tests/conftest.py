@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import cv2
@@ -19,6 +20,40 @@ import pytest
 
 from rctad.config import CAMERAS, parse_sets
 from rctad.geometry import matrix_to_quat, yaw_to_quat
+
+# ---- running the suite in parallel (pyproject: `-n auto --dist loadfile`, pytest-xdist) -----------
+# Each worker takes whole files (module fixtures are built once), the files that cost the most CPU
+# first so that the last file to start is a short one; measured per file, single-threaded, 2026-12-21
+# (a file not listed runs after these, in collection order). The order never changes a result.
+HEAVY_FILES_FIRST = ("test_workflow.py", "test_train.py", "test_eval_runner.py", "test_images_from.py",
+                     "test_demo.py", "test_nuscenes_c_loader.py", "test_synth.py", "test_gpu_ranks.py",
+                     "test_alignment_eval.py", "test_report.py", "test_plan.py", "test_zoo.py",
+                     "test_encoder_cache.py", "test_activation_checkpointing.py")
+
+
+def pytest_xdist_auto_num_workers(config) -> int:
+    """`-n auto`: one worker per CPU this process may run on (xdist alone would count physical cores
+    where psutil is installed, or every core of the host)."""
+    return len(os.sched_getaffinity(0))
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    rank = {name: i for i, name in enumerate(HEAVY_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))      # stable: order within a file kept
+
+
+def _threads_per_worker() -> None:
+    """Under xdist, the cores split between the workers: torch and the subprocesses the tests start
+    (which read OMP_NUM_THREADS) take their share, instead of every worker using every core."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
+    if workers > 0:
+        import torch
+        share = max(1, len(os.sched_getaffinity(0)) // workers)
+        os.environ.setdefault("OMP_NUM_THREADS", str(share))
+        torch.set_num_threads(share)
+
+
+_threads_per_worker()
 
 HANDMADE_VERSION = "v1.0-handmade"
 LOCATIONS = ("singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport")
@@ -208,7 +243,8 @@ def small_dataroot(tmp_path_factory) -> Path:
 # A small, fast variant of the tiny preset for tests that train or evaluate (the real tiny preset is
 # what `rctad train` uses).
 SMALL_MODEL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=20", "model.num_map_queries=8",
-               "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1"]
+               "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1",
+               "train.bn_frames=4", "train.calibration_frames=4"]   # the passes after a stage: 4 frames, not 64 / 48
 
 
 # A micro variant for the multi-rank tests (tests/test_gpu_ranks.py): each rank trains and evaluates

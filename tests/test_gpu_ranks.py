@@ -161,8 +161,8 @@ def test_calibration_and_precise_bn_with_more_ranks_than_scenes(micro_checkpoint
 
 
 # ---- item 6: evaluation under torchrun with a slow scorer ---------------------------------------
-SHORT_TIMEOUT_S = 3.0          # the default group's timeout here (NCCL's watchdog, scaled down)
-SLOW_SCORER_S = 5.0            # rank 0's first scoring takes longer than that
+SHORT_TIMEOUT_S = 6.0          # the default group's timeout here (NCCL's watchdog, scaled down)
+SLOW_SCORER_S = 9.0            # rank 0's first scoring takes longer than that
 
 
 def _grid_rank(rank, world, port, checkpoint, dataroot, out, result_dir):

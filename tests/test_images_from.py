@@ -79,7 +79,8 @@ def test_a_root_gives_a_grid_with_the_published_baseline(base, small_dataroot, t
     assert pub["comparable"] is False and "synthetic" in pub["note"] and "NOT comparable" in format_published(pub)
     from rctad.reports.markdown import write_report
     md = write_report([out], tmp_path / "report.md", include_paper=False).read_text()
-    assert f"nuScenes-C: mCE {pub['mCE_percent']:.2f} / mRR {pub['mRR_percent']:.2f}" in md and "DETR3D" in md
+    pct = {k: "-" if pub[k] is None else f"{pub[k]:.2f}" for k in ("mCE_percent", "mRR_percent")}   # RR: None at clean NDS 0
+    assert f"nuScenes-C: mCE {pct['mCE_percent']} / mRR {pct['mRR_percent']}" in md and "DETR3D" in md
 
 
 def test_folders_that_are_not_nuscenes_c_layout_are_refused(base, small_dataroot, tmp_path):

@@ -109,6 +109,19 @@ def test_precise_bn_switch_decides_whether_the_statistics_are_recomputed(monkeyp
     assert calls == ["bn", "cues", "cues"]
 
 
+def test_the_passes_after_a_stage_play_the_configured_frame_counts(monkeypatch):
+    import rctad.train.loop as loop
+    calls = []
+    monkeypatch.setattr(loop, "recompute_batchnorm_stats", lambda *a, frames=None, **k: calls.append(("bn", frames)))
+    monkeypatch.setattr(loop, "calibrate_reliability", lambda *a, frames=None, **k: calls.append(("cues", frames)))
+    loop.settle_statistics(None, build_config("tiny"), Path("."))
+    loop.settle_statistics(None, build_config("tiny", overrides={"train.bn_frames": 5, "train.calibration_frames": 3}),
+                           Path("."))
+    assert calls == [("bn", 64), ("cues", 48), ("bn", 5), ("cues", 3)]
+    with pytest.raises(ConfigError, match=r"train\.calibration_frames must be >= 1"):
+        build_config("tiny", overrides={"train.calibration_frames": 0})
+
+
 @pytest.mark.parametrize("key,bad", [("rca.conf_cue", "median"), ("rca.attention_input", "fused"),
                                      ("rca.fallback_reliability", "drop")])
 def test_switch_values_are_validated(key, bad):

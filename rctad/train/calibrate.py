@@ -9,12 +9,15 @@ Both are buffers saved with the weights. A clean frame then scores 1 on every cu
 and a frame without signal near 0, with degraded frames in between.
 
 It plays 48 training key frames spread over the split in eval mode (rctad/train/frame_pass.py; the
-black frames need no RNG). Under DDP every rank measures its own scenes and the values are averaged
+black frames need no RNG; `train.calibration_frames`). The black frames of one camera rig are one and
+the same input, so the floor pass runs the image encoder once per distinct input (an EncoderCache,
+rctad/runtime/encoder_cache.py; bit-identical on the CPU, tests/test_calibrate.py). Under DDP every rank measures its own scenes and the values are averaged
 over the ranks that measured the cue (`mean_over_measuring_ranks`: with more ranks than calibration
 scenes the empty ranks' NaN medians are left out), so every rank holds the same buffers.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -35,12 +38,26 @@ def calibrate_reliability(model, cfg, dataroot, *, rank: int = 0, world: int = 1
     rca.cue_floor.fill_(float("nan"))
     model.eval()
     ref = _cue_quantiles(model, cfg, dataroot, None, rank, world, frames, cfg.train.cue_reference_quantile)
-    floor = _cue_quantiles(model, cfg, dataroot, Schedule.parse(type="camera_crash", severity="5"), rank, world,
-                           frames, 0.5)
+    with encoder_runs_once_per_input(model):
+        floor = _cue_quantiles(model, cfg, dataroot, Schedule.parse(type="camera_crash", severity="5"), rank, world,
+                               frames, 0.5)
     model.train(was_training)
     rca.cue_reference.copy_(ref.to(rca.cue_reference.dtype))
     rca.cue_floor.copy_(floor.to(rca.cue_floor.dtype))
     return {"reference": dict(zip(CUE_KEYS, ref.tolist())), "floor": dict(zip(CUE_KEYS, floor.tolist()))}
+
+
+@contextlib.contextmanager
+def encoder_runs_once_per_input(model):
+    """Inside, the model's encoder outputs come from a cache of its own (the one set before, e.g. a
+    frozen-encoder stage's, is put back after)."""
+    from rctad.runtime.encoder_cache import EncoderCache
+
+    saved, model.encoder_cache = model.encoder_cache, EncoderCache()
+    try:
+        yield model.encoder_cache
+    finally:
+        model.encoder_cache = saved
 
 
 def goodness_quantile(values: list[float], key: str, q: float) -> float:

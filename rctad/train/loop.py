@@ -140,8 +140,8 @@ def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int
     the paper: off keeps the moving averages), then RCA's cue reference and floor under those statistics
     (rctad/train/calibrate.py). Returns the cue calibration."""
     if cfg.train.precise_bn:
-        recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world)
-    return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world)
+        recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world, frames=cfg.train.bn_frames)
+    return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world, frames=cfg.train.calibration_frames)
 
 
 def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path, info: DistInfo,
