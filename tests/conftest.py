@@ -9,9 +9,11 @@
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
+import shutil
 from pathlib import Path
 
 import cv2
@@ -54,6 +56,23 @@ def _threads_per_worker() -> None:
 
 
 _threads_per_worker()
+
+def built_once(tmp_path_factory, name: str, make) -> Path:
+    """`make(folder)` for a session fixture, run by one xdist worker for all of them (the others wait
+    on a lock and read what it returned); without xdist, in a fresh temporary folder. The fixtures
+    built so are deterministic by seed and read-only for the tests, so sharing them changes nothing."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        return Path(make(tmp_path_factory.mktemp(name)))
+    shared = tmp_path_factory.getbasetemp().parent / f"shared-{name}"
+    with open(f"{shared}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        done = shared / ".built"
+        if not done.is_file():
+            shutil.rmtree(shared, ignore_errors=True)     # a worker that died half-way
+            shared.mkdir(parents=True)
+            done.write_text(str(make(shared)))
+        return Path(done.read_text())
+
 
 HANDMADE_VERSION = "v1.0-handmade"
 LOCATIONS = ("singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport")
@@ -228,7 +247,7 @@ def write_handmade(root: Path, *, samples: int = 8, image_hw=(90, 160), version:
 
 @pytest.fixture(scope="session")
 def handmade_dataroot(tmp_path_factory) -> Path:
-    return write_handmade(tmp_path_factory.mktemp("handmade"))
+    return built_once(tmp_path_factory, "handmade", write_handmade)
 
 
 @pytest.fixture(scope="session")
@@ -236,8 +255,8 @@ def small_dataroot(tmp_path_factory) -> Path:
     """3 scenes x 8 samples at 180x320 from `rctad.synth.write_dataset` (custom splits
     synth_train: 2 scenes, synth_val: 1 scene). Read-only for the tests that share it."""
     from rctad.synth import write_dataset
-    return Path(write_dataset(tmp_path_factory.mktemp("synth"), scenes=3, samples_per_scene=8,
-                              image_hw=(180, 320), seed=0, version="v1.0-mini", workers=1))
+    return built_once(tmp_path_factory, "synth", lambda d: write_dataset(d, scenes=3, samples_per_scene=8, image_hw=(180, 320),
+                                                                         seed=0, version="v1.0-mini", workers=1))
 
 
 # A small, fast variant of the tiny preset for tests that train or evaluate (the real tiny preset is
@@ -264,7 +283,7 @@ def small_checkpoint(small_dataroot, tmp_path_factory) -> Path:
     from rctad.config import build_config
     from rctad.train.loop import train
     cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, ["train.stage1_steps=2", "train.stage2_steps=2"])))
-    return train(cfg, tmp_path_factory.mktemp("ckpt"), show_progress=False).final_checkpoint
+    return built_once(tmp_path_factory, "ckpt", lambda d: train(cfg, d, show_progress=False).final_checkpoint)
 
 
 EVAL_TASKS = ("detection", "tracking", "segmentation", "mapping", "motion", "planning")   # metrics.json blocks

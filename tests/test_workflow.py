@@ -1,7 +1,7 @@
 """The README's four-command workflow, typed as a user types it, in an empty folder: `rctad train`
 (capped at 2 steps per stage), `rctad eval --corrupt blur`, `rctad ablate --no-filo`, `rctad report`.
 The embedded default there is a small 10-scene mini-format set written first (so the mini splits
-apply) at a small image size; the commands do not know it is small."""
+apply), 2 samples per scene at a small image size; the commands do not know it is small."""
 import os
 import subprocess
 import sys
@@ -20,7 +20,7 @@ def _rctad(args, cwd, timeout=900):
 def workdir(tmp_path_factory):
     from rctad.synth import write_dataset
     root = tmp_path_factory.mktemp("empty")
-    write_dataset(root / "data" / "nuscenes-synth", scenes=10, samples_per_scene=3, image_hw=(90, 160), seed=0,
+    write_dataset(root / "data" / "nuscenes-synth", scenes=10, samples_per_scene=2, image_hw=(90, 160), seed=0,
                   version="v1.0-mini", workers=1)
     return root
 
