@@ -9,8 +9,11 @@
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
+import os
+import shutil
 from pathlib import Path
 
 import cv2
@@ -19,6 +22,57 @@ import pytest
 
 from rctad.config import CAMERAS, parse_sets
 from rctad.geometry import matrix_to_quat, yaw_to_quat
+
+# ---- running the suite in parallel (pyproject: `-n auto --dist loadfile`, pytest-xdist) -----------
+# Each worker takes whole files (module fixtures are built once), the files that cost the most CPU
+# first so that the last file to start is a short one; measured per file, single-threaded, 2026-12-21
+# (a file not listed runs after these, in collection order). The order never changes a result.
+HEAVY_FILES_FIRST = ("test_workflow.py", "test_train.py", "test_eval_runner.py", "test_images_from.py",
+                     "test_demo.py", "test_nuscenes_c_loader.py", "test_synth.py", "test_gpu_ranks.py",
+                     "test_alignment_eval.py", "test_report.py", "test_plan.py", "test_zoo.py",
+                     "test_encoder_cache.py", "test_activation_checkpointing.py")
+
+
+def pytest_xdist_auto_num_workers(config) -> int:
+    """`-n auto`: one worker per CPU this process may run on (xdist alone would count physical cores
+    where psutil is installed, or every core of the host)."""
+    return len(os.sched_getaffinity(0))
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    rank = {name: i for i, name in enumerate(HEAVY_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))      # stable: order within a file kept
+
+
+def _threads_per_worker() -> None:
+    """Under xdist, the cores split between the workers: torch and the subprocesses the tests start
+    (which read OMP_NUM_THREADS) take their share, instead of every worker using every core."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
+    if workers > 0:
+        import torch
+        share = max(1, len(os.sched_getaffinity(0)) // workers)
+        os.environ.setdefault("OMP_NUM_THREADS", str(share))
+        torch.set_num_threads(share)
+
+
+_threads_per_worker()
+
+def built_once(tmp_path_factory, name: str, make) -> Path:
+    """`make(folder)` for a session fixture, run by one xdist worker for all of them (the others wait
+    on a lock and read what it returned); without xdist, in a fresh temporary folder. The fixtures
+    built so are deterministic by seed and read-only for the tests, so sharing them changes nothing."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        return Path(make(tmp_path_factory.mktemp(name)))
+    shared = tmp_path_factory.getbasetemp().parent / f"shared-{name}"
+    with open(f"{shared}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        done = shared / ".built"
+        if not done.is_file():
+            shutil.rmtree(shared, ignore_errors=True)     # a worker that died half-way
+            shared.mkdir(parents=True)
+            done.write_text(str(make(shared)))
+        return Path(done.read_text())
+
 
 HANDMADE_VERSION = "v1.0-handmade"
 LOCATIONS = ("singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport")
@@ -193,7 +247,7 @@ def write_handmade(root: Path, *, samples: int = 8, image_hw=(90, 160), version:
 
 @pytest.fixture(scope="session")
 def handmade_dataroot(tmp_path_factory) -> Path:
-    return write_handmade(tmp_path_factory.mktemp("handmade"))
+    return built_once(tmp_path_factory, "handmade", write_handmade)
 
 
 @pytest.fixture(scope="session")
@@ -201,14 +255,15 @@ def small_dataroot(tmp_path_factory) -> Path:
     """3 scenes x 8 samples at 180x320 from `rctad.synth.write_dataset` (custom splits
     synth_train: 2 scenes, synth_val: 1 scene). Read-only for the tests that share it."""
     from rctad.synth import write_dataset
-    return Path(write_dataset(tmp_path_factory.mktemp("synth"), scenes=3, samples_per_scene=8,
-                              image_hw=(180, 320), seed=0, version="v1.0-mini", workers=1))
+    return built_once(tmp_path_factory, "synth", lambda d: write_dataset(d, scenes=3, samples_per_scene=8, image_hw=(180, 320),
+                                                                         seed=0, version="v1.0-mini", workers=1))
 
 
 # A small, fast variant of the tiny preset for tests that train or evaluate (the real tiny preset is
 # what `rctad train` uses).
 SMALL_MODEL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=20", "model.num_map_queries=8",
-               "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1"]
+               "model.decoder_layers=1", "model.max_instances=16", "train.warmup_steps=2", "train.log_every=1",
+               "train.bn_frames=4", "train.calibration_frames=4"]   # the passes after a stage: 4 frames, not 64 / 48
 
 
 # A micro variant for the multi-rank tests (tests/test_gpu_ranks.py): each rank trains and evaluates
@@ -228,7 +283,7 @@ def small_checkpoint(small_dataroot, tmp_path_factory) -> Path:
     from rctad.config import build_config
     from rctad.train.loop import train
     cfg = build_config("tiny", overrides=parse_sets(small_overrides(small_dataroot, ["train.stage1_steps=2", "train.stage2_steps=2"])))
-    return train(cfg, tmp_path_factory.mktemp("ckpt"), show_progress=False).final_checkpoint
+    return built_once(tmp_path_factory, "ckpt", lambda d: train(cfg, d, show_progress=False).final_checkpoint)
 
 
 EVAL_TASKS = ("detection", "tracking", "segmentation", "mapping", "motion", "planning")   # metrics.json blocks
