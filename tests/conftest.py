@@ -28,8 +28,8 @@ from rctad.geometry import matrix_to_quat, yaw_to_quat
 # first so that the last file to start is a short one; measured per file, single-threaded, 2026-12-21
 # (a file not listed runs after these, in collection order). The order never changes a result.
 HEAVY_FILES_FIRST = ("test_workflow.py", "test_train.py", "test_eval_runner.py", "test_images_from.py",
-                     "test_demo.py", "test_nuscenes_c_loader.py", "test_synth.py", "test_gpu_ranks.py",
-                     "test_alignment_eval.py", "test_report.py", "test_plan.py", "test_zoo.py",
+                     "test_demo.py", "test_nuscenes_c_loader.py", "test_synth.py", "test_synth_others.py",
+                     "test_gpu_ranks.py", "test_alignment_eval.py", "test_report.py", "test_plan.py", "test_zoo.py",
                      "test_encoder_cache.py", "test_activation_checkpointing.py")
 
 
