@@ -7,7 +7,7 @@ from pathlib import Path
 
 from rctad.ablation.variants import Variant
 from rctad.evaluation.results import RunMetrics
-from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.evaluation.runner import EvalRequest, evaluate_later
 from rctad.utils.io import atomic_write_json
 
 
@@ -42,7 +42,8 @@ def _run_ablation(base: EvalRequest, variants: list[Variant], retrain: bool, tra
 
     check_request(base)
     with run_directory(Path(base.out), base.overwrite, enabled=is_main) as staged:   # the ablation is one unit
-        rows = [_variant_row(base, v, staged, retrain, train_fn, on_variant, reuse, is_main) for v in variants]
+        pending = [_variant_row(base, v, staged, retrain, train_fn, on_variant, reuse, is_main) for v in variants]
+        rows = [row(metrics.result()) for row, metrics in pending]   # scorings queued in an overlapped_scoring() block
         summary = {"checkpoint": str(base.checkpoint), "variants": rows}
         if is_main:
             atomic_write_json(staged / "ablation.json", summary)
@@ -50,8 +51,10 @@ def _run_ablation(base: EvalRequest, variants: list[Variant], retrain: bool, tra
 
 
 def _variant_row(base: EvalRequest, v: Variant, out: Path, retrain: bool, train_fn, on_variant,
-                 reuse: dict[str, Path] | None, is_main: bool) -> dict:
-    """Evaluate (or retrain, or reuse) one variant into out / v.name; its row of ablation.json."""
+                 reuse: dict[str, Path] | None, is_main: bool):
+    """Evaluate (or retrain, or reuse) one variant into out / v.name: (its row of ablation.json as a
+    function of the metrics, the future of those metrics)."""
+    from rctad.evaluation.overlap import done
     if on_variant is not None and is_main:
         on_variant(v)
     checkpoint, how = base.checkpoint, "inference-time switch"
@@ -63,15 +66,18 @@ def _variant_row(base: EvalRequest, v: Variant, out: Path, retrain: bool, train_
     req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{Path(base.out).name}/{v.name}",
                               overrides={**base.overrides, **v.overrides})
     if reuse and v.name in reuse:
-        metrics = _copy_run(Path(reuse[v.name]), out / v.name) if is_main else {}
+        metrics = done(_copy_run(Path(reuse[v.name]), out / v.name) if is_main else {})
         how = f"{how}; reused {reuse[v.name]}"
     else:
-        metrics = evaluate(req)
-    record = RunMetrics.from_dict(metrics)
-    return {"variant": v.name, "table": v.table, "description": v.description, "how": how,
-            "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
-            "dir": v.name,
-            "NDS": record.nds, "mAP": record.map}
+        metrics = evaluate_later(req)
+
+    def row(values: dict) -> dict:
+        record = RunMetrics.from_dict(values)
+        return {"variant": v.name, "table": v.table, "description": v.description, "how": how,
+                "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
+                "dir": v.name,
+                "NDS": record.nds, "mAP": record.map}
+    return row, metrics
 
 
 def format_summary(summary: dict) -> str:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Union
 
 from rctad.errors import UserError
 from rctad.evaluation.results import RunMetrics
-from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.evaluation.runner import EvalRequest, evaluate_later
 from rctad.utils.io import atomic_write_json
 from rctad.utils.rundir import run_directory
 
@@ -119,11 +119,13 @@ def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_co
         _load_baseline(spec.baseline)
     check_request(base)
     with run_directory(out, base.overwrite, enabled=is_main) as staged:   # the grid is one unit
-        for tag, schedule in todo:
+        for tag, schedule in todo:   # in an overlapped_scoring() block, scoring runs beside the next condition
             if on_condition is not None and is_main:
                 on_condition(tag)
             req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}", corruption=schedule)
-            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": None if schedule is None else schedule.record()}
+            runs[tag] = {"dir": tag, "metrics": evaluate_later(req), "corruption": None if schedule is None else schedule.record()}
+        for run in runs.values():
+            run["metrics"] = run["metrics"].result()
         grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
         robustness = summarise(runs, spec.baseline)
         if any(isinstance(s, str) for _, s in spec.conditions()):   # nuScenes-C levels: mCE against DETR3D

@@ -119,12 +119,38 @@ def check_request(req: EvalRequest) -> None:
         check_run_target(Path(req.out), req.overwrite)
 
 
+def evaluate_later(req: EvalRequest):
+    """`evaluate(req)` with its inference now and its writing and scoring in the worker of an active
+    `rctad.evaluation.overlap.overlapped_scoring()` block (inline without one, and under torchrun);
+    returns a future of the metrics dict. The grid and the ablation queue their conditions this way."""
+    from rctad.evaluation.overlap import done, run_or_submit
+    with session(req.device) as info:
+        if info.world > 1:
+            return done(share_from_main(_evaluate(req, info), info))
+        return run_or_submit(finish_evaluation, _infer(req, info))
+
+
 def _evaluate(req: EvalRequest, info) -> dict:
-    from rctad.evaluation.planning import resolve_protocol
-    from rctad.evaluation.predictions import score_predictions, write_predictions
-    from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
+    pending = _infer(req, info)
+    return finish_evaluation(pending) if info.is_main else {}
+
+
+@dataclass
+class PendingEvaluation:
+    """What inference leaves for the writing and scoring half (picklable: it may cross to the worker)."""
+    req: EvalRequest
+    cfg: Config
+    dataroot: Path
+    split: str
+    records: list
+    predictions: list[SamplePrediction]
+    device: str
+    infer_s: float
+
+
+def _infer(req: EvalRequest, info) -> PendingEvaluation | None:
+    from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
     from rctad.utils.io import check_free_space
-    from rctad.utils.rundir import run_directory
     from rctad.zoo import data_warning
 
     check_request(req)
@@ -145,16 +171,29 @@ def _evaluate(req: EvalRequest, info) -> dict:
     predictions = _run_model(model, stream, info.device)
     predictions = _gather(predictions, info)
     if not info.is_main:
-        return {}
+        return None
+    return PendingEvaluation(req, cfg, dataroot, split, list(records), predictions, str(info.device),
+                             time.monotonic() - t0)
+
+
+def finish_evaluation(p: PendingEvaluation) -> dict:
+    """Write the run directory of an inferred evaluation and score it; returns its metrics dict."""
+    from rctad.evaluation.planning import resolve_protocol
+    from rctad.evaluation.predictions import score_predictions, write_predictions
+    from rctad.pipeline import bev_grid
+    from rctad.utils.rundir import run_directory
+
+    req, cfg, records, predictions = p.req, p.cfg, p.records, p.predictions
+    t0 = time.monotonic()
     with run_directory(Path(req.out), req.overwrite) as out:   # staged: `req.out` is never a mix of two runs
         atomic_write_text(out / "config.toml", to_toml(cfg))
         write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
-        metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, dataroot, cfg.data.version, split,
-                                                         planning_protocol=resolve_protocol(req.planning_protocol),
+        metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, p.dataroot, cfg.data.version,
+                                                         p.split, planning_protocol=resolve_protocol(req.planning_protocol),
                                                          protocols=req.protocols))
         if metrics.planning:
             metrics.planning["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
-        metrics.run = _run_info(req, cfg, dataroot, split, info.device, time.monotonic() - t0)
+        metrics.run = _run_info(req, cfg, p.dataroot, p.split, p.device, p.infer_s + time.monotonic() - t0)
         metrics.reliability = reliability_summary(predictions)
         atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, corruption_record(req)))
         atomic_write_json(out / "metrics.json", metrics.to_dict())

@@ -1,0 +1,58 @@
+"""Scoring of one evaluation overlapped with the inference of the next, on the machine's other core.
+
+An evaluation is inference (torch: the model over the split) and then writing the prediction files
+and scoring them (NumPy and the devkit, one Python thread). A grid, its RCA-off twin and an ablation
+run many evaluations one after the other; inside `overlapped_scoring()` the second half of each runs
+in one worker process while the main process goes on with the next inference
+(`rctad.evaluation.runner.evaluate_later`). The worker writes and scores exactly what the inline
+path does, from the same pickled predictions with the same code, so every file and metric is the
+same bytes (tests/test_overlap.py); only the order in which the run folders appear changes.
+
+    with overlapped_scoring():
+        pending = [evaluate_later(req) for req in requests]   # inference now, scoring queued
+        metrics = [p.result() for p in pending]                # waits for the worker
+
+Outside the block (and under torchrun) `evaluate_later` scores inline and returns a finished result.
+"""
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from typing import Callable, Iterator
+
+_POOL: list[Executor] = []
+
+
+def scoring_pool() -> Executor | None:
+    """The worker of the innermost `overlapped_scoring()` block, or None."""
+    return _POOL[-1] if _POOL else None
+
+
+def done(value) -> Future:
+    """A finished future holding `value` (what `evaluate_later` returns without a worker)."""
+    fut: Future = Future()
+    fut.set_result(value)
+    return fut
+
+
+def run_or_submit(fn: Callable, *args) -> Future:
+    """`fn(*args)` in the worker when one is active, else now."""
+    pool = scoring_pool()
+    return pool.submit(fn, *args) if pool is not None else done(fn(*args))
+
+
+@contextlib.contextmanager
+def overlapped_scoring(enabled: bool = True) -> Iterator[Executor | None]:
+    """One scoring worker (a spawned process: no torch threads are forked) for the block; nested
+    blocks join the outer one. On leaving, the queued scorings finish first."""
+    if not enabled or _POOL:
+        yield scoring_pool()
+        return
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    _POOL.append(pool)
+    try:
+        yield pool
+    finally:
+        _POOL.pop()
+        pool.shutdown(wait=True)

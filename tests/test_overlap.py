@@ -1,0 +1,59 @@
+"""Overlapped scoring (rctad/evaluation/overlap.py): a grid and an ablation whose writing and scoring
+ran in the worker process beside the next inference hold the same files and metrics as inline runs."""
+import dataclasses
+import json
+
+from rctad.ablation import no_filo, tau_sweep
+from rctad.ablation.run import run_ablation
+from rctad.evaluation.grid import GridSpec, evaluate_grid
+from rctad.evaluation.overlap import overlapped_scoring, scoring_pool
+from rctad.evaluation.runner import EvalRequest, evaluate_later
+from rctad.runtime.encoder_cache import shared_encoder_outputs
+
+
+def _without_wall(metrics: dict) -> dict:
+    return {**metrics, "run": {k: v for k, v in metrics["run"].items() if k != "wall_s"}}
+
+
+def _files(root) -> dict:
+    """Every file under `root` by relative path: metrics.json without its wall time, others as bytes."""
+    out = {}
+    for f in sorted(p for p in root.rglob("*") if p.is_file()):
+        rel = str(f.relative_to(root))
+        out[rel] = _without_wall(json.loads(f.read_text())) if f.name == "metrics.json" else f.read_bytes()
+    return out
+
+
+def _demo_like(base: EvalRequest, out, spec: GridSpec) -> None:
+    evaluate_grid(dataclasses.replace(base, out=out / "grid"), spec)
+    schedule = spec.schedule("motion_blur", 3, base.seed)
+    run_ablation(dataclasses.replace(base, out=out / "ablate", corruption=schedule), [no_filo(), *tau_sweep([0.75])],
+                 reuse={"tau_0.85": out / "grid" / "motion_blur-s3"})
+
+
+def test_overlapped_grid_and_ablation_equal_inline_runs(small_checkpoint, small_dataroot, tmp_path):
+    spec = GridSpec(corrupt="motion_blur", severities=(3,), frames="bursts:2:4")
+    base = EvalRequest(checkpoint=small_checkpoint, out=tmp_path, device="cpu")
+    _demo_like(base, tmp_path / "inline", spec)
+    with shared_encoder_outputs(), overlapped_scoring() as pool:
+        _demo_like(base, tmp_path / "overlapped", spec)
+        assert len(pool._processes) == 1        # the scorings went to the worker
+    inline, overlapped = _files(tmp_path / "inline"), _files(tmp_path / "overlapped")
+    assert "grid/robustness.json" in inline and "ablate/no_filo/predictions/detection.json" in inline
+    assert set(inline) == set(overlapped)
+    for name in inline:   # a run's config.toml and run record name its own folder
+        if name.endswith("config.toml"):
+            continue
+        a, b = inline[name], overlapped[name]
+        if name.endswith("metrics.json"):
+            a, b = json.dumps(a).replace("/inline/", "/X/"), json.dumps(b).replace("/overlapped/", "/X/")
+        elif name.endswith("ablation.json"):
+            a, b = a.replace(b"/inline/", b"/X/"), b.replace(b"/overlapped/", b"/X/")
+        assert a == b, name
+
+
+def test_without_a_block_evaluation_is_inline(small_checkpoint, tmp_path):
+    assert scoring_pool() is None
+    fut = evaluate_later(EvalRequest(checkpoint=small_checkpoint, out=tmp_path / "run", device="cpu"))
+    assert fut.done() and fut.result()["detection"] is not None
+    assert scoring_pool() is None
