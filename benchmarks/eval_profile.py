@@ -1,0 +1,110 @@
+"""Where one evaluation of a checkpoint spends its CPU: inference with the encoder cache cold and warm
+(and the image cache cold and warm), writing the prediction files, and each scoring block
+(protocols, detection, tracking, planning, motion, segmentation, mapping) on its own.
+
+    python benchmarks/eval_profile.py [--checkpoint tiny-synth] [--corrupt motion_blur:4 --frames bursts:4:10]
+                                      [--cprofile OUT.txt]
+
+CPU time is `time.process_time()` (every thread of this process: torch's intra-op threads and the JPEG
+decode threads), the steady number on a shared machine; wall time and the load average are printed
+beside it. With --cprofile the cold inference pass also runs under cProfile and the top functions
+(cumulative) go to OUT.txt.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+
+
+@contextmanager
+def phase(name: str, rows: list):
+    c0, w0 = time.process_time(), time.monotonic()
+    yield
+    rows.append((name, time.process_time() - c0, time.monotonic() - w0))
+    print(f"{name:<34} cpu {rows[-1][1]:7.2f} s  wall {rows[-1][2]:7.2f} s  load {os.getloadavg()[0]:.1f}", flush=True)
+
+
+def main() -> None:
+    from rctad.evaluation import detection, mapping, motion, planning, tracking
+    from rctad.evaluation.grid import GridSpec
+    from rctad.evaluation.predictions import (read_json, read_mapping, read_motion, read_plans, score_segmentation,
+                                              write_predictions)
+    from rctad.evaluation.protocols.scoring import score_protocols
+    from rctad.evaluation.runner import _run_model, load_model_for_eval
+    from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
+    from rctad.runtime.encoder_cache import shared_encoder_outputs
+    from rctad.zoo import resolve_checkpoint
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--checkpoint", default="tiny-synth")
+    ap.add_argument("--corrupt", default=None, help="TYPE:SEVERITY, e.g. motion_blur:4")
+    ap.add_argument("--frames", default="bursts:4:10")
+    ap.add_argument("--cprofile", default=None)
+    args = ap.parse_args()
+    print(f"torch threads {torch.get_num_threads()}, cores {os.cpu_count()}")
+    rows: list = []
+    dev = torch.device("cpu")
+    with phase("load model and records", rows):
+        ckpt = resolve_checkpoint(args.checkpoint).path
+        model, cfg = load_model_for_eval(ckpt, {}, dev)
+        cfg, root = ensure_dataroot(cfg)
+        records = split_records(cfg, root, cfg.data.val_split)
+    schedule = None
+    if args.corrupt:
+        name, _, sev = args.corrupt.partition(":")
+        schedule = GridSpec(args.corrupt, (int(sev),), frames=args.frames).schedule(name, int(sev), 0)
+
+    def infer(m):
+        torch.manual_seed(0)
+        return _run_model(m, build_eval_stream(cfg, root, records, corruption=schedule), dev)
+
+    with shared_encoder_outputs():
+        prof = cProfile.Profile() if args.cprofile else None
+        with phase("inference, both caches cold", rows):
+            if prof:
+                prof.enable()
+            preds = infer(model)
+            if prof:
+                prof.disable()
+        with phase("inference, both caches warm", rows):
+            infer(model)
+        off, _ = load_model_for_eval(ckpt, {"rca.enabled": False}, dev)
+        with phase("inference RCA off, caches warm", rows):
+            infer(off)
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        with phase("write prediction files", rows):
+            write_predictions(d, preds, records, grid=bev_grid(cfg))
+        r, v, s = str(root), cfg.data.version, cfg.data.val_split
+        with phase("score: protocols (vad) + input checks", rows):
+            score_protocols(d, records, r, v, ("vad",))
+        with phase("score: detection (devkit)", rows):
+            detection.evaluate_detection(read_json(d / "detection.json"), r, v, s)
+        with phase("score: tracking (devkit)", rows):
+            tracking.evaluate_tracking(read_json(d / "tracking.json"), r, v, s)
+        with phase("score: planning", rows):
+            planning.evaluate_planning(records, read_plans(d / "planning.jsonl"), planning.PROTOCOL_AVERAGED, False)
+        with phase("score: motion", rows):
+            motion.evaluate_motion(records, read_motion(d / "motion.jsonl"))
+        with phase("score: segmentation", rows):
+            score_segmentation(d / "segmentation.npz", records)
+        with phase("score: mapping", rows):
+            mapping.evaluate_mapping(records, read_mapping(d / "mapping.jsonl"))
+    print(f"{'total':<34} cpu {sum(x[1] for x in rows):7.2f} s  wall {sum(x[2] for x in rows):7.2f} s")
+    if prof:
+        buf = io.StringIO()
+        pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(40)
+        Path(args.cprofile).write_text(buf.getvalue())
+
+
+if __name__ == "__main__":
+    main()
