@@ -7,6 +7,9 @@ Writes the synthetic nuScenes-format set if absent, then:
   4   trains the tiny preset from scratch for a short budget and evaluates it clean, to show that
       training works (the report labels it a short training run and draws its loss curve);
   5   measures runtime and writes the markdown report.
+Steps 1-4's evaluations share one encoder cache (rctad/runtime/encoder_cache.py: the RCA-off grid and
+the ablations run no encoder pass of their own) and score in a worker process beside the next
+inference (rctad/evaluation/overlap.py); both leave every number as an evaluation alone gives it.
 Without a shipped model (an installation that lacks rctad/weights) the short run's weights stand in
 for it and the log says so. `quick` shrinks every budget so the whole chain runs in a few minutes
 (what the test suite exercises) and evaluates the short run's weights unless `model` is given (the
@@ -35,15 +38,16 @@ class DemoPlan:
     ablate_on: str            # the grid's corruption type the ablations run under (at its top severity)
     frames: str               # schedule of the grid: intermittent degradation, as RCA's claim needs
     bench_iters: int
+    settle_frames: tuple[int, int]   # the short run's end-of-stage BatchNorm and calibration passes (train/loop.py)
 
 
-FULL = DemoPlan(stage1_steps=60, stage2_steps=100, time_budget_s=180.0,   # stage 1 ends by its steps: the BatchNorm
-                # and calibration pass after it (about a minute here) would otherwise eat stage 2's share
+FULL = DemoPlan(stage1_steps=40, stage2_steps=40, time_budget_s=120.0, settle_frames=(16, 16),   # stage 1 ends by its
+                # steps: the BatchNorm and calibration pass after it would otherwise eat stage 2's share
                 corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(2, 4),
                 taus=(0.65, 0.75, 0.85), alpha_sweep=True, ablate_on="motion_blur", frames="bursts:4:10",
                 bench_iters=10)
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
-QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, corruptions="motion_blur", severities=(2, 4),
+QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, settle_frames=(8, 8), corruptions="motion_blur", severities=(2, 4),
                  taus=(0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2)
 
 
@@ -53,7 +57,9 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     """Every step of the module docstring; returns the report's path. `model`: a shipped model's name
     or a checkpoint path to evaluate (default: the shipped `tiny-synth`)."""
     from rctad.evaluation.bench import run_bench
-    from rctad.evaluation.runner import EvalRequest, evaluate
+    from rctad.evaluation.overlap import overlapped_scoring
+    from rctad.evaluation.runner import EvalRequest, evaluate_later
+    from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.reports.markdown import write_report
     from rctad.train.loop import train
     from rctad.zoo import DEFAULT_SHIPPED, resolve_checkpoint, shipped_names
@@ -68,25 +74,29 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     cfg = build_config("tiny", overrides=sets)
 
     log(f"[1/5] short training run: the tiny preset from scratch (budget {plan.time_budget_s:.0f} s) -> {out / 'train'}")
-    result = train(cfg, out / "train", overwrite=True, time_budget_s=plan.time_budget_s, device=device)
+    result = train(cfg, out / "train", overwrite=True, time_budget_s=plan.time_budget_s, device=device,
+                   settle_frames=plan.settle_frames)
     short = result.final_checkpoint
     steps = "+".join(str(s.step) for s in result.stages)
-    runs = [out / "train"]
-    if model or (not quick and DEFAULT_SHIPPED in shipped_names()):   # --quick: the chain on the short run
-        evaluate(EvalRequest(checkpoint=short, out=out / "short_run", device=device, overwrite=True,
-                             name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
-        runs.append(out / "short_run")
-        resolved = resolve_checkpoint(model or DEFAULT_SHIPPED)
-        checkpoint, label = resolved.path, (resolved.card.name if resolved.card else str(resolved.path))
-        log(f"      {resolved.why}")
-    else:
-        checkpoint, label = short, "short training run"
-        log("      --quick: the short run's weights stand in for the shipped model" if quick and shipped_names()
-            else "      no shipped model in this installation: the short run's weights stand in for it")
-    base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets,
-                       overwrite=True)   # a demo rerun replaces its own parts, each as a whole
-    grids = _grids(base, plan, label, out, log)
-    _ablations(base, plan, out, log)
+    with shared_encoder_outputs(), overlapped_scoring():   # one encoder pass per distinct frame; scoring beside inference
+        runs, short_run = [out / "train"], None
+        if model or (not quick and DEFAULT_SHIPPED in shipped_names()):   # --quick: the chain on the short run
+            short_run = evaluate_later(EvalRequest(checkpoint=short, out=out / "short_run", device=device, overwrite=True,
+                                                   name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
+            runs.append(out / "short_run")
+            resolved = resolve_checkpoint(model or DEFAULT_SHIPPED)
+            checkpoint, label = resolved.path, (resolved.card.name if resolved.card else str(resolved.path))
+            log(f"      {resolved.why}")
+        else:
+            checkpoint, label = short, "short training run"
+            log("      --quick: the short run's weights stand in for the shipped model" if quick and shipped_names()
+                else "      no shipped model in this installation: the short run's weights stand in for it")
+        base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets,
+                           overwrite=True)   # a demo rerun replaces its own parts, each as a whole
+        grids = _grids(base, plan, label, out, log)
+        _ablations(base, plan, out, log)
+        if short_run is not None:
+            short_run.result()
     run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets, overwrite=True)
     log("[5/5] writing the report")
     report = write_report([*grids, *runs, out / "ablate", out / "bench"], out / "report.md")

@@ -61,14 +61,20 @@ class TrainResult:
     cue_reference: dict | None = None   # RCA cue calibration (reference and floor) after the last stage
 
 
+SETTLE_FRAMES = (64, 48)   # training frames of the BatchNorm pass and of each calibration pass (settle_statistics)
+
+
 def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
           max_steps: int | None = None, time_budget_s: float | None = None, device: str = "auto",
-          show_progress: bool = True, fail_at_step: int | None = None) -> TrainResult:
+          show_progress: bool = True, fail_at_step: int | None = None,
+          settle_frames: tuple[int, int] | None = None) -> TrainResult:
     """Run both stages (or `cfg.train.stage`) and return where the weights are.
 
     `max_steps` caps the optimiser steps of each stage; `time_budget_s` caps the wall time of the
     whole call (split over the stages in proportion to their planned steps). `fail_at_step` injects a
-    NaN loss at that global step (for the test of the non-finite guard). An existing run in `run_dir`
+    NaN loss at that global step (for the test of the non-finite guard). `settle_frames`: the training
+    frames of the end-of-stage BatchNorm and calibration passes (`settle_statistics`), default (64, 48);
+    the demo's short run takes fewer. An existing run in `run_dir`
     is continued (`resume`), replaced (`overwrite`) or refused; one writer at a time (rctad.utils.rundir).
     """
     run_dir = Path(run_dir)
@@ -77,12 +83,12 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: 
     with session(device) as info:   # nested in an ablation's session: that one destroys the group
         with exclusive_writer(run_dir) if info.is_main else contextlib.nullcontext():
             return _train(cfg, run_dir, start, info, max_steps, time_budget_s, show_progress, fail_at_step,
-                          overwrite)
+                          overwrite, settle_frames or SETTLE_FRAMES)
 
 
 def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_steps: int | None,
            time_budget_s: float | None, show_progress: bool, fail_at_step: int | None,
-           overwrite: bool = False) -> TrainResult:
+           overwrite: bool = False, settle_frames: tuple[int, int] = SETTLE_FRAMES) -> TrainResult:
     from rctad.pipeline import build_train_stream, ensure_dataroot, split_records  # lazy: devkit import is slow
     from rctad.model import build_model
 
@@ -122,7 +128,8 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
                             share, show_progress, fail_at_step, span)
         result.stages.append(status)
         start = None
-        result.cue_reference = settle_statistics(model, cfg, dataroot, rank=info.rank, world=info.world)
+        result.cue_reference = settle_statistics(model, cfg, dataroot, rank=info.rank, world=info.world,
+                                                 frames=settle_frames)
         if info.is_main and s == 1 and len(stages) > 1:
             _save(run_dir / "stage1.pt", model, None, None, None, stream, cfg, status)
     if info.is_main:
@@ -134,14 +141,15 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
     return result
 
 
-def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int = 1) -> dict | None:
+def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int = 1,
+                      frames: tuple[int, int] = SETTLE_FRAMES) -> dict | None:
     """What the end of a stage measures on the training split with the final weights: BatchNorm
     statistics of the split, not of its last scene (rctad/train/precise_bn.py; `train.precise_bn`, not in
     the paper: off keeps the moving averages), then RCA's cue reference and floor under those statistics
     (rctad/train/calibrate.py). Returns the cue calibration."""
     if cfg.train.precise_bn:
-        recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world)
-    return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world)
+        recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world, frames=frames[0])
+    return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world, frames=frames[1])
 
 
 def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path, info: DistInfo,
