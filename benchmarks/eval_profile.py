@@ -34,11 +34,8 @@ def phase(name: str, rows: list):
 
 
 def main() -> None:
-    from rctad.evaluation import detection, mapping, motion, planning, tracking
     from rctad.evaluation.grid import GridSpec
-    from rctad.evaluation.predictions import (read_json, read_mapping, read_motion, read_plans, score_segmentation,
-                                              write_predictions)
-    from rctad.evaluation.protocols.scoring import score_protocols
+    from rctad.evaluation.predictions import write_predictions
     from rctad.evaluation.runner import _run_model, load_model_for_eval
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
     from rctad.runtime.encoder_cache import shared_encoder_outputs
@@ -49,6 +46,8 @@ def main() -> None:
     ap.add_argument("--corrupt", default=None, help="TYPE:SEVERITY, e.g. motion_blur:4")
     ap.add_argument("--frames", default="bursts:4:10")
     ap.add_argument("--cprofile", default=None)
+    ap.add_argument("--samples", type=int, default=0, help="infer the first N val samples only (0: all; no scoring)")
+    ap.add_argument("--predictions", default=None, help="score this predictions/ folder instead of inferring")
     args = ap.parse_args()
     print(f"torch threads {torch.get_num_threads()}, cores {os.cpu_count()}")
     rows: list = []
@@ -58,6 +57,8 @@ def main() -> None:
         model, cfg = load_model_for_eval(ckpt, {}, dev)
         cfg, root = ensure_dataroot(cfg)
         records = split_records(cfg, root, cfg.data.val_split)
+        if args.samples:
+            records = records[:args.samples]
     schedule = None
     if args.corrupt:
         name, _, sev = args.corrupt.partition(":")
@@ -67,6 +68,8 @@ def main() -> None:
         torch.manual_seed(0)
         return _run_model(m, build_eval_stream(cfg, root, records, corruption=schedule), dev)
 
+    if args.predictions:
+        return score(Path(args.predictions), records, cfg, root, rows)
     with shared_encoder_outputs():
         prof = cProfile.Profile() if args.cprofile else None
         with phase("inference, both caches cold", rows):
@@ -80,30 +83,43 @@ def main() -> None:
         off, _ = load_model_for_eval(ckpt, {"rca.enabled": False}, dev)
         with phase("inference RCA off, caches warm", rows):
             infer(off)
-    with tempfile.TemporaryDirectory() as tmp:
-        d = Path(tmp)
-        with phase("write prediction files", rows):
-            write_predictions(d, preds, records, grid=bev_grid(cfg))
-        r, v, s = str(root), cfg.data.version, cfg.data.val_split
-        with phase("score: protocols (vad) + input checks", rows):
-            score_protocols(d, records, r, v, ("vad",))
-        with phase("score: detection (devkit)", rows):
-            detection.evaluate_detection(read_json(d / "detection.json"), r, v, s)
-        with phase("score: tracking (devkit)", rows):
-            tracking.evaluate_tracking(read_json(d / "tracking.json"), r, v, s)
-        with phase("score: planning", rows):
-            planning.evaluate_planning(records, read_plans(d / "planning.jsonl"), planning.PROTOCOL_AVERAGED, False)
-        with phase("score: motion", rows):
-            motion.evaluate_motion(records, read_motion(d / "motion.jsonl"))
-        with phase("score: segmentation", rows):
-            score_segmentation(d / "segmentation.npz", records)
-        with phase("score: mapping", rows):
-            mapping.evaluate_mapping(records, read_mapping(d / "mapping.jsonl"))
-    print(f"{'total':<34} cpu {sum(x[1] for x in rows):7.2f} s  wall {sum(x[2] for x in rows):7.2f} s")
     if prof:
         buf = io.StringIO()
         pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(40)
         Path(args.cprofile).write_text(buf.getvalue())
+    if args.samples:
+        return total(rows)
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        with phase("write prediction files", rows):
+            write_predictions(d, preds, records, grid=bev_grid(cfg))
+        score(d, records, cfg, root, rows)
+
+
+def score(d: Path, records, cfg, root, rows: list) -> None:
+    from rctad.evaluation import detection, mapping, motion, planning, tracking
+    from rctad.evaluation.predictions import read_json, read_mapping, read_motion, read_plans, score_segmentation
+    from rctad.evaluation.protocols.scoring import score_protocols
+    r, v, s = str(root), cfg.data.version, cfg.data.val_split
+    with phase("score: protocols (vad) + input checks", rows):
+        score_protocols(d, records, r, v, ("vad",))
+    with phase("score: detection (devkit)", rows):
+        detection.evaluate_detection(read_json(d / "detection.json"), r, v, s)
+    with phase("score: tracking (devkit)", rows):
+        tracking.evaluate_tracking(read_json(d / "tracking.json"), r, v, s)
+    with phase("score: planning", rows):
+        planning.evaluate_planning(records, read_plans(d / "planning.jsonl"), planning.PROTOCOL_AVERAGED, False)
+    with phase("score: motion", rows):
+        motion.evaluate_motion(records, read_motion(d / "motion.jsonl"))
+    with phase("score: segmentation", rows):
+        score_segmentation(d / "segmentation.npz", records)
+    with phase("score: mapping", rows):
+        mapping.evaluate_mapping(records, read_mapping(d / "mapping.jsonl"))
+    total(rows)
+
+
+def total(rows: list) -> None:
+    print(f"{'total':<34} cpu {sum(x[1] for x in rows):7.2f} s  wall {sum(x[2] for x in rows):7.2f} s")
 
 
 if __name__ == "__main__":
