@@ -57,3 +57,16 @@ def test_without_a_block_evaluation_is_inline(small_checkpoint, tmp_path):
     fut = evaluate_later(EvalRequest(checkpoint=small_checkpoint, out=tmp_path / "run", device="cpu"))
     assert fut.done() and fut.result()["detection"] is not None
     assert scoring_pool() is None
+
+
+def test_an_error_in_the_worker_comes_back_as_the_same_user_error(tmp_path):
+    import pytest
+    from rctad.errors import UserError
+    from rctad.evaluation.overlap import run_or_submit
+    from rctad.utils.rundir import check_run_target
+    target = tmp_path / "a_file"
+    target.write_text("x")
+    with overlapped_scoring():
+        fut = run_or_submit(check_run_target, target, False)
+        with pytest.raises(UserError, match="is a file"):
+            fut.result()

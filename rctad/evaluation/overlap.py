@@ -45,14 +45,17 @@ def run_or_submit(fn: Callable, *args) -> Future:
 @contextlib.contextmanager
 def overlapped_scoring(enabled: bool = True) -> Iterator[Executor | None]:
     """One scoring worker (a spawned process: no torch threads are forked) for the block; nested
-    blocks join the outer one. On leaving, the queued scorings finish first."""
+    blocks join the outer one. On leaving, the queued scorings finish first; on an error (or Ctrl-C)
+    the ones not started are dropped."""
     if not enabled or _POOL:
         yield scoring_pool()
         return
     pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
     _POOL.append(pool)
+    failed = True
     try:
         yield pool
+        failed = False
     finally:
         _POOL.pop()
-        pool.shutdown(wait=True)
+        pool.shutdown(wait=True, cancel_futures=failed)
