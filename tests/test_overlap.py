@@ -70,3 +70,16 @@ def test_an_error_in_the_worker_comes_back_as_the_same_user_error(tmp_path):
         fut = run_or_submit(check_run_target, target, False)
         with pytest.raises(UserError, match="is a file"):
             fut.result()
+
+
+def test_a_script_without_a_main_guard_is_not_rerun_by_the_worker(tmp_path):
+    import subprocess
+    import sys
+    script, log = tmp_path / "unguarded.py", tmp_path / "runs.txt"
+    script.write_text("from rctad.evaluation.overlap import overlapped_scoring, run_or_submit\n"
+                      f"open({str(log)!r}, 'a').write('ran\\n')\n"
+                      "with overlapped_scoring():\n"
+                      "    assert run_or_submit(abs, -3).result() == 3\n")
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert log.read_text() == "ran\n"

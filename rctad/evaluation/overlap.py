@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import sys
+import types
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Callable, Iterator
 
@@ -51,6 +53,8 @@ def overlapped_scoring(enabled: bool = True) -> Iterator[Executor | None]:
         yield scoring_pool()
         return
     pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    with _main_not_rerun():
+        pool.submit(int).result()   # the worker starts now (a spawn pool starts it at the first submit)
     _POOL.append(pool)
     failed = True
     try:
@@ -59,3 +63,18 @@ def overlapped_scoring(enabled: bool = True) -> Iterator[Executor | None]:
     finally:
         _POOL.pop()
         pool.shutdown(wait=True, cancel_futures=failed)
+
+
+@contextlib.contextmanager
+def _main_not_rerun() -> Iterator[None]:
+    """Start the worker without the parent's `__main__`: a spawned child otherwise runs the parent's
+    main script again (multiprocessing's "safe importing of the main module"), and a script that calls
+    `run_demo` without an `if __name__ == "__main__"` guard would run the demo a second time inside the
+    worker. The worker needs only rctad's functions, which it imports by name."""
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")   # no __file__, no __spec__: nothing to rerun
+    try:
+        yield
+    finally:
+        if main is not None:
+            sys.modules["__main__"] = main
