@@ -3,7 +3,7 @@ smallest test selection that covers it; a mutant that leaves every test green "s
 
     nice -n 15 env OMP_NUM_THREADS=1 python benchmarks/mutation.py MODULE [MODULE ...]
         [--tests tests/test_a.py ...] [--timeout 120] [--keep DIR] [--all-operators] [--sample N --seed S]
-        [--minutes M] [--recheck]
+        [--minutes M] [--recheck] [--conftest]
     python benchmarks/mutation.py --list          # the modules and their default test files
 
 Not in CI (slow: one pytest run per mutant). Needs the `mutation` extra (pip install -e '.[mutation]').
@@ -98,9 +98,16 @@ def scratch_copy(dest: Path) -> None:
             os.symlink(f"../{pkg}", dest / "rctad" / pkg)
 
 
-def write_config(path: Path, module: str, tests: list[str], timeout: float) -> None:
-    cmd = (f"{sys.executable} -m pytest -x -q -p no:cacheprovider --noconftest -o addopts= "
-           + " ".join(tests))
+def pytest_options(conftest: bool) -> str:
+    """Serial, quiet, stop at the first failure, the project's addopts cleared; xdist (if installed) off."""
+    import importlib.util
+    opts = "-x -q -p no:cacheprovider -o addopts="
+    opts += "" if conftest else " --noconftest"
+    return opts + (" -p no:xdist" if importlib.util.find_spec("xdist") else "")
+
+
+def write_config(path: Path, module: str, tests: list[str], timeout: float, conftest: bool = False) -> None:
+    cmd = f"{sys.executable} -m pytest {pytest_options(conftest)} " + " ".join(tests)
     lines = ["[cosmic-ray]", f'module-path = "{module}"', f"timeout = {timeout}", "excluded-modules = []",
              f'test-command = "{cmd}"', "", "[cosmic-ray.distributor]", 'name = "local"', ""]
     path.write_text("\n".join(lines))
@@ -177,7 +184,7 @@ def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Pa
     env = dict(os.environ, PYTHONPATH=str(work), OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
     name = module.replace("/", "_").removesuffix(".py")
     cfg, db = work / f"{name}.toml", work / f"{name}.sqlite"
-    write_config(cfg, module, tests, args.timeout)
+    write_config(cfg, module, tests, args.timeout, args.conftest)
     if args.recheck and db.exists():  # survivors run again against the tree (tests, docs) as it is now
         scratch_copy(work)
         cosmic_ray("baseline", cfg, work=work, env=env, module=module)
@@ -205,6 +212,8 @@ def main() -> None:
                     "in random order, so those done by then are a uniform subsample")
     ap.add_argument("--recheck", action="store_true", help="with --keep: run the survivors of the kept session "
                     "again against the test files as they are now (after new tests were written)")
+    ap.add_argument("--conftest", action="store_true", help="load tests/conftest.py (for integration test files "
+                    "given with --tests; the rule tests need none)")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args()
     if args.list or not args.modules:

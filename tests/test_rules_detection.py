@@ -94,3 +94,44 @@ def test_tracking_entries_filter_classes_scores_ids_and_cap():
     assert TR.make_submission({})["meta"] == D.META
     r = TR.TrackingResult(0.5, 1.0, 0.4, 3.0, 2, 9, extra={"mota": 0.1}).to_dict()
     assert r["protocol"] == TR.PROTOCOL and r["mota"] == 0.1 and r["IDS"] == 3.0
+
+
+def test_velocity_is_the_pose_rotation_of_the_ground_velocity_on_a_tilted_pose():
+    """A pose with roll (real ego poses have some): velocity = (R @ (vx, vy, 0))[:2], the ego velocity has no
+    vertical part; the attribute reads columns 7:9 only (not the yaw in column 6)."""
+    a = 0.3
+    pose = np.eye(4)
+    pose[:3, :3] = [[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]  # roll by 0.3 rad
+    (b,) = D.boxes_to_global(np.array([[0.0, 0.0, 2.0, 1, 1, 1, 0.0, 3.0, 2.0]]), pose)
+    assert b["velocity"] == pytest.approx([3.0, 2.0 * np.cos(a)])
+    assert b["translation"] == pytest.approx([0.0, -2.0 * np.sin(a), 2.0 * np.cos(a)])
+    rec = SimpleNamespace(token="t", ego_to_global=np.eye(4))
+    boxes = np.zeros((2, 9))
+    boxes[0, 6] = 1.0  # a turned box at rest
+    boxes[1, 8] = 0.5  # moving along y only
+    out = D.detection_entries(rec, boxes, [0.9, 0.8], [0, 0])
+    assert [e["attribute_name"] for e in out] == ["vehicle.parked", "vehicle.moving"]
+
+
+def test_result_defaults():
+    d = D.DetectionResult(0.5, 0.6, {}, {}, 1, 2).to_dict()
+    assert (d["samples_added_empty"], d["samples_dropped"], d["scored_by"], d["eval_set"]) == \
+        (0, 0, "nuscenes-devkit 1.2.0", "")
+    from rctad.evaluation import tracking as TR
+    t = TR.TrackingResult(0.5, 1.0, 0.4, 3.0, 2, 9).to_dict()
+    assert (t["samples_added_empty"], t["samples_dropped"], t["scored_by"], t["eval_set"]) == \
+        (0, 0, "nuscenes-devkit 1.2.0", "")
+    assert set(t) == {"protocol", "AMOTA", "AMOTP", "recall", "IDS", "num_samples", "num_boxes",
+                      "samples_added_empty", "samples_dropped", "scored_by", "eval_set"}
+
+
+def test_tracks_are_put_in_scene_token_order_and_stay_defaultdicts():
+    from collections import defaultdict
+
+    from rctad.evaluation import tracking as TR
+    gt = defaultdict(list, {"s2": [1], "s0": [2], "s1": [3]})
+    ev = SimpleNamespace(tracks_gt=gt, tracks_pred={"b": 1, "a": 2})
+    TR.in_scene_token_order(ev)
+    assert list(ev.tracks_gt) == ["s0", "s1", "s2"] and list(ev.tracks_pred) == ["a", "b"]
+    assert isinstance(ev.tracks_gt, defaultdict) and ev.tracks_gt["new"] == []
+    assert type(ev.tracks_pred) is dict and ev.tracks_pred == {"a": 2, "b": 1}
