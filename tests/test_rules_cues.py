@@ -133,3 +133,70 @@ def test_calibrate_cues():
     assert Q.calibrate_cues({"iou": 0.4}, [math.nan], ("iou",))["iou"] == 0.4
     assert Q.calibrate_cues({"iou": None}, [0.9], ("iou",))["iou"] is None
     assert Q.calibrate_cues({"entropy": 0.5}, [1.0], ("entropy",))["entropy"] == 0.0  # g_ref 0: neutral
+
+
+def test_iou_cue_empty_threshold_and_every_class():
+    half = torch.tensor([[[0.5]]])
+    assert Q.iou_cue(half, torch.tensor([[[0.25]]])) == pytest.approx(0.5)  # a union of 0.5 is not "empty"
+    assert Q.iou_cue(torch.full((1, 1, 1), 1e-7), torch.zeros(1, 1, 1)) == 1.0  # union <= 1e-6: both empty
+    occ = torch.tensor([[[1.0]], [[0.0]], [[0.5]]])  # (3, 1, 1): every class counts, without a mask
+    assert Q.iou_cue(occ, torch.tensor([[[0.5]], [[1.0]], [[0.5]]])) == pytest.approx(1.0 / 2.5)
+
+
+def test_conf_cue_defaults_rules_and_query_count():
+    logits = torch.full((1, 12, 12), -20.0)
+    for n in range(11):  # 11 separated peaks: 10 decisive (p = 1), the 11th hesitant (p = .5)
+        logits[0, 2 * (n // 6), 2 * (n % 6)] = 20.0 if n < 10 else 0.0
+    assert Q.conf_cue(logits) == pytest.approx(1.0)  # k = 10 by default
+    assert Q.conf_cue(logits, k=11) == pytest.approx(10 / 11)
+    assert Q.conf_cue(logits, k=11, rule="mean") == pytest.approx(10.5 / 11)
+    det = torch.tensor([[20.0, -20.0], [-20.0, 0.0], [-20.0, -20.0]])  # 3 queries, 2 classes
+    assert Q.conf_cue(det_logits=det, k=5) == pytest.approx(2 / 3)  # all three queries: |1|, |0|, |-1|
+    with pytest.raises(ValueError, match="conf_cue rule"):
+        Q.conf_cue(logits, rule="max")
+
+
+def test_denormalise_clamps_to_the_unit_range():
+    out = Q.denormalise(normalised(torch.tensor([1.5, -0.5, 0.25]).view(3, 1, 1).expand(3, 2, 2)))
+    assert out[:, 0, 0].tolist() == pytest.approx([1.0, 0.0, 0.25])
+
+
+def with_gray(monkeypatch, gray):
+    """clarity_terms of an image whose luma is `gray` (N, 1, H, W) exactly."""
+    monkeypatch.setattr(Q, "luma", lambda rgb: gray)
+    return Q.clarity_terms(torch.zeros(gray.shape[0], 3, *gray.shape[2:]))
+
+
+def rows3(values):
+    """(1, 1, 3, W) luma: the row repeated three times (the noise estimate needs 3 x 3 at least)."""
+    return torch.tensor(values, dtype=torch.float32).view(1, 1, 1, -1).expand(1, 1, 3, len(values)).contiguous()
+
+
+def test_clipping_levels_are_inclusive_at_2_and_253_of_255(monkeypatch):
+    """Clipped: luma <= 2/255 or >= 253/255; the fraction of clipped pixels ramps to 0 at CLIP_MAX.
+    2/256 < .00783 < 2/255 < .00786 < 2/254 and 253/256 < .9920 < 253/255 < .9922 < 253/254."""
+    few = with_gray(monkeypatch, rows3([2 / 255] + [0.5] * 9))  # exactly 2/255: clipped
+    assert few["clipping"].item() == pytest.approx(1.0 - 0.1 / 0.3)
+    top = with_gray(monkeypatch, rows3([253 / 255] + [0.5] * 9))  # exactly 253/255: clipped
+    assert top["clipping"].item() == pytest.approx(1.0 - 0.1 / 0.3)
+    near = with_gray(monkeypatch, rows3([0.00783, 0.00786, 0.9920, 0.9922] + [0.5] * 6))
+    assert near["clipping"].item() == pytest.approx(1.0 - 0.2 / 0.3)  # .00783 and .9922 only
+
+
+def test_noise_term_is_a_fourth_power_falloff(monkeypatch):
+    """A 3x3 luma with a centre spike of height a: Immerkaer's response 4a at one place, sigma =
+    sqrt(pi / 2) * 4a / 6; a chosen so that sigma = 2 * SIGMA0: noise term 1 / (1 + 2^4)."""
+    a = 2 * Q.SIGMA0 * 6 / (4 * math.sqrt(math.pi / 2))
+    gray = torch.full((1, 1, 3, 3), 0.5)
+    gray[0, 0, 1, 1] += a
+    assert with_gray(monkeypatch, gray)["noise"].item() == pytest.approx(1 / 17, rel=1e-5)
+    gray = torch.full((1, 1, 3, 3), 0.5)
+    gray[0, 0, 1, 1] += a / 2  # sigma = SIGMA0: the term is one half
+    assert with_gray(monkeypatch, gray)["noise"].item() == pytest.approx(0.5, rel=1e-5)
+
+
+def test_contrast_term_ramps_to_std_ok(monkeypatch):
+    """Nine pixels 0.5 +/- d (two each) and 0.5 (five): unbiased std d / sqrt(2); d = STD_OK gives 1 / sqrt(2)."""
+    d = Q.STD_OK
+    gray = torch.tensor([[0.5 - d, 0.5, 0.5 + d], [0.5, 0.5, 0.5], [0.5 + d, 0.5, 0.5 - d]]).view(1, 1, 3, 3)
+    assert with_gray(monkeypatch, gray)["contrast"].item() == pytest.approx(1 / math.sqrt(2), rel=1e-5)
