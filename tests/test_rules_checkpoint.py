@@ -120,3 +120,18 @@ def test_restore_loads_everything_and_the_rng():
     parts = [Loads() for _ in range(5)]
     loop._restore({"model": "m"}, {"sampler": "p", "rng": state}, *parts)  # weights-only start
     assert [p.got for p in parts] == ["m", None, None, None, "p"]
+
+
+def test_cuda_states_restore_as_many_as_both_have(monkeypatch):
+    """Saved on 1 GPU, 2 visible: 1 restored; saved on 3, 2 visible: the first 2, onto devices 0 and 1;
+    the saved list comes from get_rng_state_all only where CUDA is there."""
+    calls = []
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
+    monkeypatch.setattr(torch.cuda, "set_rng_state", lambda s, i: calls.append((int(s[0]), i)))
+    monkeypatch.setattr(torch.cuda, "get_rng_state_all", lambda: ["g0", "g1"])
+    saved = [torch.tensor([10 + i], dtype=torch.uint8) for i in range(3)]
+    assert C.set_cuda_rng_states(saved[:1]) == 1 and calls == [(10, 0)]
+    calls.clear()
+    assert C.set_cuda_rng_states(saved) == 2 and calls == [(10, 0), (11, 1)]
+    assert C.rng_state()["cuda"] == ["g0", "g1"]

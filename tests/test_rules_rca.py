@@ -162,6 +162,8 @@ def test_channel_attention_gate_and_identity():
     ca = fusion.ChannelAttention(8, reduction=4)
     assert ca.mlp[0].in_features == 16 and ca.mlp[0].out_features == 4 and ca.mlp[2].out_features == 8
     assert fusion.ChannelAttention(32, reduction=4).mlp[0].out_features == 8
+    assert fusion.ChannelAttention(40).mlp[0].out_features == 10  # reduction 4 by default
+    assert fusion.ChannelAttention(12, reduction=4).mlp[0].out_features == 4  # at least 4 hidden units
     cur = torch.randn(2, 8, 3, 3)
     assert torch.allclose(ca(cur, cur), cur, rtol=0, atol=1e-6)  # empty memory: f_t (to rounding)
     fused = torch.randn(2, 8, 3, 3)
