@@ -194,3 +194,16 @@ def test_random_stream_purposes_are_pinned():
     assert (S._FRAMES, S._CAMERAS, S._TYPE, S._PIXELS) == (1, 2, 3, 4)
     seq = Schedule("fog", seed=7).pixel_seed("scene-1", 2, 3)
     assert seq.entropy == [4, 7, zlib.crc32(b"scene-1"), 2, 3]
+
+
+def test_stuck_refuses_a_previous_frame_of_another_size_or_dtype():
+    from rctad.corruptions import sensor
+    image = np.full((2, 2, 3), 200, np.uint8)
+    with pytest.raises(UserError, match="previous frame"):
+        corrupt(image, "stuck", 5, seed=0, previous=np.zeros((2, 3, 3), np.uint8))  # another size
+    with pytest.raises(UserError, match="previous frame"):
+        sensor.stuck(image, 1.0, np.random.default_rng(0), np.zeros((2, 2, 3), np.float32))  # another dtype
+    assert np.array_equal(sensor.stuck(image, 1.0, np.random.default_rng(0), image * 0), image * 0)  # p = 1
+    assert np.array_equal(sensor.stuck(image, 0.0, np.random.default_rng(0), image * 0), image)  # p = 0
+    assert np.array_equal(sensor.frame_lost(image, 1.0, np.random.default_rng(0)), image * 0)
+    assert np.array_equal(sensor.frame_lost(image, 0.0, np.random.default_rng(0)), image)
