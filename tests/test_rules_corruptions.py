@@ -207,3 +207,40 @@ def test_stuck_refuses_a_previous_frame_of_another_size_or_dtype():
     assert np.array_equal(sensor.stuck(image, 0.0, np.random.default_rng(0), image * 0), image)  # p = 0
     assert np.array_equal(sensor.frame_lost(image, 1.0, np.random.default_rng(0)), image * 0)
     assert np.array_equal(sensor.frame_lost(image, 0.0, np.random.default_rng(0)), image)
+
+
+def test_registry_names_families_and_listing():
+    from rctad.corruptions.registry import TYPES, resolve
+    assert list(FAMILIES) == ["blur", "occlusion", "exposure", "noise", "sensor", "weather", "alignment"]
+    assert FAMILIES["sensor"] == ("camera_crash", "frame_lost", "stuck") and TYPES["fog"] == "weather"
+    assert list(REGISTRY) == [n for fam in FAMILIES.values() for n in fam]  # in family order
+    assert resolve("stuck") == ["stuck"] and resolve("all") == list(TYPES)
+    assert resolve("fog, weather,blur ,fog") == ["fog", "color_quant", "snow", "gaussian_blur", "motion_blur",
+                                                 "defocus_blur"]  # in order, each once
+    with pytest.raises(UserError, match="unknown corruption 'fgo'"):
+        resolve("fog,fgo")
+    rows = {r[0]: r for r in parameter_rows()}
+    assert rows["defocus_blur"][3][:2] == ["3/0.1", "4/0.5"]  # a tuple joined by "/", floats as %.3g
+    assert rows["frame_lost"][3][0] == "0.167" and rows["shot_noise"][3] == ["60", "25", "12", "5", "3"]
+    assert rows["camera_crash"][1:3] == ("sensor", "(levels = cameras in a schedule)")
+
+
+def test_corrupt_checks_severity_name_and_seed():
+    from rctad.corruptions.registry import check_severity, get
+    image = np.full((2, 2, 3), 200, np.uint8)
+    assert [check_severity(s) for s in (1, 5, np.int64(3))] == [1, 5, 3]
+    for bad in (0, 6, True, np.bool_(True), 3.0, "3"):
+        with pytest.raises(UserError, match="severity"):
+            check_severity(bad)
+    with pytest.raises(UserError, match="unknown corruption type 'blur'"):
+        get("blur")  # a family is not a type
+    for bad in (-1, True, 1.5):
+        with pytest.raises(UserError, match="seed must be a non-negative integer"):
+            corrupt(image, "gaussian_noise", 1, seed=bad)
+    by_seq = corrupt(image, "gaussian_noise", 3, seed=np.random.SeedSequence(7))
+    assert np.array_equal(by_seq, corrupt(image, "gaussian_noise", 3, seed=np.random.SeedSequence(7)))
+    assert np.array_equal(corrupt(image, "gaussian_noise", 3, seed=0), corrupt(image, "gaussian_noise", 3))
+    assert np.array_equal(corrupt(image, "gaussian_noise", 3, seed=np.int64(4)), corrupt(image, "gaussian_noise", 3, seed=4))
+    with pytest.raises(UserError):
+        corrupt(image, "stuck", 1, previous=np.zeros((2, 2), np.uint8))  # the previous frame is checked too
+    assert (image == 200).all()  # the input is never modified
