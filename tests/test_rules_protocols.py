@@ -56,3 +56,14 @@ def test_result_block():
     assert u["L2"]["2s"] == 4.0
     none = C.ProtocolPlanning("vad", "V", "r", steps, steps, "averaged", 0, 0, 0).to_dict()
     assert none["L2"] == {"1s": None, "2s": None, "3s": None, "avg": None}
+
+
+def test_lidar_height_matters_under_a_tilted_lidar_and_rows_average_unscaled():
+    """A lidar pitched by 90 deg about the ego y axis (R = rotation about y; lidar z = ego x): an origin at the
+    lidar's own height gives p - t = (x, 0, 0), which is lidar (0, 0, x), so (0, 0) in lidar xy; any other
+    height would leak into the lidar x."""
+    t = lidar(x=0.0, y=0.0, z=1.8)
+    t[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]
+    got = C.ego_plan_to_lidar(np.array([[0.0, 0.0], [0.1, 0.0]]), t)  # static: no heading turn
+    assert got == pytest.approx(np.zeros((2, 2)), abs=1e-12)
+    assert C.mean_rows([np.full(6, 2.0), np.full(6, 4.0)]).tolist() == [3.0] * 6  # scale 1 by default
