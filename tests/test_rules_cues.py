@@ -200,3 +200,34 @@ def test_contrast_term_ramps_to_std_ok(monkeypatch):
     d = Q.STD_OK
     gray = torch.tensor([[0.5 - d, 0.5, 0.5 + d], [0.5, 0.5, 0.5], [0.5 + d, 0.5, 0.5 - d]]).view(1, 1, 3, 3)
     assert with_gray(monkeypatch, gray)["contrast"].item() == pytest.approx(1 / math.sqrt(2), rel=1e-5)
+
+
+def blur_oracle(g):
+    """Crete-Roffet blur effect of a 2-D list by loops: the 9-tap box mean over the pixels inside the image
+    (no padding counted), per direction 1 - sum(max(0, |dF| - |dB|)) / sum(|dF|), the larger of the two."""
+    h, w = len(g), len(g[0])
+
+    def box(i, j, di, dj):
+        vals = [g[i + k * di][j + k * dj] for k in range(-4, 5) if 0 <= i + k * di < h and 0 <= j + k * dj < w]
+        return sum(vals) / len(vals)
+
+    out = []
+    for di, dj in ((1, 0), (0, 1)):
+        s_f = s_v = 0.0
+        for i in range(h - di):
+            for j in range(w - dj):
+                d_f = abs(g[i + di][j + dj] - g[i][j])
+                d_b = abs(box(i + di, j + dj, di, dj) - box(i, j, di, dj))
+                s_f, s_v = s_f + d_f, s_v + max(0.0, d_f - d_b)
+        out.append((s_f - s_v) / s_f if s_f > 1e-8 else 1.0)
+    return max(out)
+
+
+def test_blur_effect_against_a_loop_oracle():
+    g = torch.rand(2, 1, 6, 11, generator=torch.Generator().manual_seed(3))
+    got = Q.blur_effect(g)
+    for n in range(2):
+        assert got[n].item() == pytest.approx(blur_oracle(g[n, 0].tolist()), rel=1e-5)
+    edge = torch.zeros(1, 1, 6, 6)
+    edge[..., 3:] = 1.0  # a step along x only: the y measure sees no differences and reads 1
+    assert Q.blur_effect(edge).item() == 1.0
