@@ -180,6 +180,85 @@ def cosmic_ray(*args, work: Path, env: dict, module: str, budget_s: float | None
                  "the baseline must pass: run the test files on the unmutated tree first")
 
 
+def in_process(db_path: Path, module: str, tests: list[str], timeout: float) -> None:
+    """Run the pending mutants of a session in this process: each mutated source is executed as the module
+    (its package attribute, sys.modules entry and every global bound to the module or to one of its
+    functions / classes swapped, see `bind`), then pytest.main runs the test files. The imports (torch,
+    ...) are paid once, not once per mutant: on a loaded machine that is minutes per mutant. Only for modules whose test files import the
+    module, or names from it, and whose functions no other module stores in a table at import (the corruption
+    registry does: corruptions/ runs through cosmic-ray)."""
+    import importlib
+    import types
+
+    import pytest
+    from cosmic_ray.mutating import mutate_code
+    from cosmic_ray.plugins import get_operator
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
+
+    sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+    name = module.removesuffix(".py").replace("/", ".")
+    name = name if name.startswith("rctad.") else f"rctad.{name}"
+    original = importlib.import_module(name)
+    source = (ROOT / module).read_text()
+    parent, short = name.rsplit(".", 1)
+    test_mods = [importlib.import_module(Path(t).stem) for t in tests]
+
+    def bind(old, new):
+        """Every reference to the module, or to a function / class of it, in the test modules and the loaded
+        rctad modules (`from .checkpoint import load_checkpoint` elsewhere) now points at `new`'s."""
+        sys.modules[name] = new
+        setattr(importlib.import_module(parent), short, new)
+        names = {id(v): k for k, v in vars(old).items()
+                 if isinstance(v, (types.FunctionType, type)) and getattr(v, "__module__", None) == name}
+        holders = test_mods + [m for k, m in list(sys.modules.items()) if k.startswith("rctad.") and k != name and m]
+        for holder in holders:
+            for key, value in list(vars(holder).items()):
+                if value is old:
+                    setattr(holder, key, new)
+                elif id(value) in names and hasattr(new, names[id(value)]):
+                    setattr(holder, key, getattr(new, names[id(value)]))
+
+    def alarm(signum, frame):
+        raise TimeoutError("mutant timed out")
+
+    signal.signal(signal.SIGALRM, alarm)
+    opts = ["-x", "-q", "-p", "no:cacheprovider", "--noconftest", "-o", "addopts=", "-p", "no:randomly"]
+    if pytest.main([*opts, *tests]) != 0:
+        sys.exit(f"the tests fail on the unmutated {module}: fix them first")
+    with use_db(str(db_path), WorkDB.Mode.open) as db:
+        for item in list(db.pending_work_items):
+            m = item.mutations[0]
+            code = mutate_code(source, get_operator(m.operator_name)(**(m.operator_args or {})), m.occurrence)
+            if code is None:
+                db.set_result(item.job_id, WorkResult(output="no mutation", worker_outcome=WorkerOutcome.NO_TEST))
+                continue
+            mod = types.ModuleType(name)
+            mod.__file__, mod.__package__ = str(ROOT / module), parent
+            sys.modules[name] = mod
+            try:
+                exec(compile(code, str(ROOT / module), "exec"), mod.__dict__)
+            except Exception as err:  # the mutant does not even import: a kill
+                bind(mod, original)
+                db.set_result(item.job_id, WorkResult(output=repr(err), test_outcome=TestOutcome.KILLED,
+                                                      worker_outcome=WorkerOutcome.NORMAL, diff=""))
+                continue
+            bind(original, mod)
+            signal.alarm(int(timeout))
+            try:
+                rc = pytest.main([*opts, *tests])
+            except TimeoutError:
+                rc = 1
+            finally:
+                signal.alarm(0)
+                bind(mod, original)
+            import difflib
+            diff = "\n".join(difflib.unified_diff(source.splitlines(), code.splitlines(), lineterm="", n=0))
+            outcome = TestOutcome.SURVIVED if rc == 0 else TestOutcome.KILLED
+            db.set_result(item.job_id, WorkResult(output=f"in process, pytest exit {int(rc)}", test_outcome=outcome,
+                                                  worker_outcome=WorkerOutcome.NORMAL, diff=diff))
+
+
 def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Path) -> tuple[int, int]:
     env = dict(os.environ, PYTHONPATH=str(work), OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
     name = module.replace("/", "_").removesuffix(".py")
@@ -193,7 +272,11 @@ def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Pa
     if not db.exists():  # a kept session resumes where it stopped
         cosmic_ray("init", cfg, db, work=work, env=env, module=module)
         select(db, args.all_operators, args.sample, args.seed)
-        cosmic_ray("baseline", cfg, work=work, env=env, module=module)
+        if not args.in_process:
+            cosmic_ray("baseline", cfg, work=work, env=env, module=module)
+    if args.in_process:
+        in_process(db, module, tests, args.timeout)
+        return report(db, module)
     cosmic_ray("exec", cfg, db, work=work, env=env, module=module,
                budget_s=None if args.minutes is None else 60.0 * args.minutes)
     return report(db, module)
@@ -214,6 +297,8 @@ def main() -> None:
                     "again against the test files as they are now (after new tests were written)")
     ap.add_argument("--conftest", action="store_true", help="load tests/conftest.py (for integration test files "
                     "given with --tests; the rule tests need none)")
+    ap.add_argument("--in-process", action="store_true", help="run the mutants in this process on the checkout's "
+                    "tests (see in_process; the module file itself is never written)")
     ap.add_argument("--list", action="store_true")
     args = ap.parse_args()
     if args.list or not args.modules:
