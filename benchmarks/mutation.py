@@ -265,8 +265,9 @@ def run_module(module: str, tests: list[str], args: argparse.Namespace, work: Pa
     cfg, db = work / f"{name}.toml", work / f"{name}.sqlite"
     write_config(cfg, module, tests, args.timeout, args.conftest)
     if args.recheck and db.exists():  # survivors run again against the tree (tests, docs) as it is now
-        scratch_copy(work)
-        cosmic_ray("baseline", cfg, work=work, env=env, module=module)
+        if not args.in_process:  # (in process: the checkout's tests, baseline run by in_process)
+            scratch_copy(work)
+            cosmic_ray("baseline", cfg, work=work, env=env, module=module)
         with sqlite3.connect(db) as con:
             con.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED' AND worker_outcome = 'NORMAL'")
     if not db.exists():  # a kept session resumes where it stopped

@@ -135,3 +135,6 @@ def test_cuda_states_restore_as_many_as_both_have(monkeypatch):
     calls.clear()
     assert C.set_cuda_rng_states(saved) == 2 and calls == [(10, 0), (11, 1)]
     assert C.rng_state()["cuda"] == ["g0", "g1"]
+    calls.clear()
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # a count without a usable driver
+    assert C.set_cuda_rng_states(saved) == 0 and calls == [] and C.rng_state()["cuda"] == []

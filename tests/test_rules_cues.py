@@ -231,3 +231,13 @@ def test_blur_effect_against_a_loop_oracle():
     edge = torch.zeros(1, 1, 6, 6)
     edge[..., 3:] = 1.0  # a step along x only: the y measure sees no differences and reads 1
     assert Q.blur_effect(edge).item() == 1.0
+
+
+def test_entropy_where_the_sigmoid_reaches_zero_and_contrast_per_image(monkeypatch):
+    """sigmoid(-200) is 0 in float32: the clamp to [1e-6, 1 - 1e-6] keeps H_t finite (about 2e-5 bits);
+    the contrast term is the std of each image, not of the batch."""
+    assert Q.entropy_cue(torch.full((1, 2, 2), -200.0)) == pytest.approx(0.0, abs=1e-4)
+    d = Q.STD_OK
+    one = torch.tensor([[0.5 - d, 0.5, 0.5 + d], [0.5, 0.5, 0.5], [0.5 + d, 0.5, 0.5 - d]])
+    gray = torch.stack([one, torch.full((3, 3), 0.5)]).view(2, 1, 3, 3)  # contrasty, flat
+    assert with_gray(monkeypatch, gray)["contrast"].tolist() == pytest.approx([1 / math.sqrt(2), 0.0], rel=1e-5)
