@@ -244,3 +244,15 @@ def test_corrupt_checks_severity_name_and_seed():
     with pytest.raises(UserError):
         corrupt(image, "stuck", 1, previous=np.zeros((2, 2), np.uint8))  # the previous frame is checked too
     assert (image == 200).all()  # the input is never modified
+
+
+def test_random_flag_says_which_types_depend_on_the_seed():
+    fixed = {n for n, s in REGISTRY.items() if not s.random}
+    assert fixed == {"brightness", "camera_crash", "color_quant", "contrast", "defocus_blur", "gamma",
+                     "gaussian_blur", "lag"}
+    image = np.random.default_rng(0).integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    previous = np.zeros_like(image)
+    for name in sorted(fixed):
+        assert np.array_equal(corrupt(image, name, 3, seed=1, previous=previous),
+                              corrupt(image, name, 3, seed=2, previous=previous)), name
+    assert len({corrupt(image, "frame_lost", 3, seed=k).tobytes() for k in range(10)}) == 2  # lost or not
