@@ -197,7 +197,8 @@ def test_default_names_are_the_devkit_mini_splits():
     assert sorted(splits["synth_val"]) == sorted(dev["mini_val"])
 
 
-def _submission(nusc, split: str, tracking: bool) -> dict:
+def gt_submission(nusc, split: str, tracking: bool) -> dict:
+    """Every GT box of a detection (tracking) class with points in `split`, as a prediction of score 1."""
     from nuscenes.eval.detection.utils import category_to_detection_name
     from nuscenes.utils.splits import get_scenes_of_split
     names = set(get_scenes_of_split(split, nusc))
@@ -234,7 +235,7 @@ def test_gt_submission_scores_perfectly(small, nusc, tmp_path):
     from nuscenes.eval.detection.evaluate import DetectionEval
     from nuscenes.eval.tracking.evaluate import TrackingEval
     det = tmp_path / "det.json"
-    det.write_text(json.dumps(_submission(nusc, "synth_val", tracking=False)))
+    det.write_text(json.dumps(gt_submission(nusc, "synth_val", tracking=False)))
     ev = DetectionEval(nusc, config_factory("detection_cvpr_2019"), str(det), "synth_val", str(tmp_path / "d"),
                        verbose=False)
     metrics, _ = ev.evaluate()
@@ -242,7 +243,7 @@ def test_gt_submission_scores_perfectly(small, nusc, tmp_path):
     assert min(metrics.mean_dist_aps.values()) >= 0.99, metrics.mean_dist_aps
     assert metrics.mean_ap >= 0.99 and metrics.nd_score >= 0.99, (metrics.mean_ap, metrics.nd_score)
     trk = tmp_path / "trk.json"
-    trk.write_text(json.dumps(_submission(nusc, "synth_val", tracking=True)))
+    trk.write_text(json.dumps(gt_submission(nusc, "synth_val", tracking=True)))
     te = TrackingEval(config_factory("tracking_nips_2019"), str(trk), "synth_val", str(tmp_path / "t"),
                       SMALL["version"], str(small), verbose=False)
     tmetrics, _ = te.evaluate()

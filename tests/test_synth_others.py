@@ -11,9 +11,10 @@ import cv2
 import numpy as np
 import pytest
 
-from rctad.config import CAMERAS, TRACKING_CLASSES
+from rctad.config import CAMERAS
 from rctad.geometry import box_corners, invert_transform, make_transform, project_to_image, quat_to_yaw
 from rctad.synth import write_dataset
+from test_synth import gt_submission
 
 KW = dict(scenes=2, samples_per_scene=6, image_hw=(180, 320), seed=3, version="v1.0-mini", workers=2)
 OTHER = {"animal", "human.pedestrian.personal_mobility", "human.pedestrian.stroller", "human.pedestrian.wheelchair",
@@ -135,32 +136,6 @@ def _lands_on_changed_pixels(nusc, ann, pair) -> bool:
     return False
 
 
-def _gt_submission(nusc, tracking: bool) -> dict:
-    """Every GT box of a detection (tracking) class with points, as a prediction of score 1."""
-    from nuscenes.eval.detection.utils import category_to_detection_name
-    results = {}
-    for sample in nusc.sample:
-        boxes = []
-        for tok in sample["anns"]:
-            ann = nusc.get("sample_annotation", tok)
-            name = category_to_detection_name(_category_of(nusc, ann))
-            if name is None or ann["num_lidar_pts"] + ann["num_radar_pts"] == 0:
-                continue
-            box = {"sample_token": sample["token"], "translation": ann["translation"], "size": ann["size"],
-                   "rotation": ann["rotation"], "velocity": list(nusc.box_velocity(tok)[:2])}
-            if tracking:
-                if name not in TRACKING_CLASSES:
-                    continue
-                box.update(tracking_id=ann["instance_token"], tracking_name=name, tracking_score=1.0)
-            else:
-                attr = nusc.get("attribute", ann["attribute_tokens"][0])["name"] if ann["attribute_tokens"] else ""
-                box.update(detection_name=name, detection_score=1.0, attribute_name=attr)
-            boxes.append(box)
-        results[sample["token"]] = boxes
-    meta = {"use_camera": True, "use_lidar": False, "use_radar": False, "use_map": False, "use_external": False}
-    return {"meta": meta, "results": results}
-
-
 def test_devkit_scores_gt_as_prediction_the_same_with_and_without(pair, nuscs, tmp_path):
     from nuscenes.eval.common.config import config_factory
     from nuscenes.eval.detection.evaluate import DetectionEval
@@ -168,11 +143,11 @@ def test_devkit_scores_gt_as_prediction_the_same_with_and_without(pair, nuscs, t
     scores = []
     for i, (root, nusc) in enumerate(zip(pair, nuscs)):
         det = tmp_path / f"det{i}.json"
-        det.write_text(json.dumps(_gt_submission(nusc, tracking=False)))
+        det.write_text(json.dumps(gt_submission(nusc, "synth_val", tracking=False)))
         metrics, _ = DetectionEval(nusc, config_factory("detection_cvpr_2019"), str(det), "synth_val",
                                    str(tmp_path / f"d{i}"), verbose=False).evaluate()
         trk = tmp_path / f"trk{i}.json"
-        trk.write_text(json.dumps(_gt_submission(nusc, tracking=True)))
+        trk.write_text(json.dumps(gt_submission(nusc, "synth_val", tracking=True)))
         tmetrics, _ = TrackingEval(config_factory("tracking_nips_2019"), str(trk), "synth_val",
                                    str(tmp_path / f"t{i}"), KW["version"], str(root), verbose=False).evaluate()
         d, t = metrics.serialize(), tmetrics.serialize()
@@ -193,7 +168,7 @@ def test_bike_rack_rule_removes_the_racked_bicycles_from_gt_and_predictions(nusc
     _, nusc = nuscs
     cfg = config_factory("detection_cvpr_2019")
     pred_file = tmp_path / "pred.json"
-    pred_file.write_text(json.dumps(_gt_submission(nusc, tracking=False)))
+    pred_file.write_text(json.dumps(gt_submission(nusc, "synth_val", tracking=False)))
     tokens = get_samples_of_custom_split("synth_val", nusc)   # what DetectionEval does for a custom split
     gt = add_center_dist(nusc, load_gt_of_sample_tokens(nusc, tokens, DetectionBox, verbose=False))
     pred, _ = load_prediction(str(pred_file), 500, DetectionBox, verbose=False)
