@@ -79,6 +79,7 @@ class ModelConfig:
     track_new_threshold: float = 0.3
     motion_modes: int = 6
     plan_modes: int = 6
+    det_nms_radii: tuple[float, ...] = ()  # class-wise circle NMS radii (m), 1 or 10 values; empty: none (rctad/evaluation/nms.py)
     det_seg_head: bool = True       # Table VI: Detection and Segmentation Head on/off (off: no det/seg/track/motion outputs)
     heads: int = 8
     activation_checkpointing: bool = False  # training: recompute backbone and BEV-encoder activations in backward (docs/memory.md)
@@ -329,6 +330,10 @@ def validate(cfg: Config) -> None:
                               f"{','.join(str(v) for v in hw)}")
     if not (math.isfinite(cfg.train.frozen_encoder_cache_gib) and cfg.train.frozen_encoder_cache_gib >= 0):
         raise ConfigError(f"train.frozen_encoder_cache_gib must be a finite number >= 0, got {cfg.train.frozen_encoder_cache_gib}")
+    radii = cfg.model.det_nms_radii
+    if len(radii) not in (0, 1, len(DETECTION_CLASSES)) or any(r < 0 for r in radii):
+        raise ConfigError(f"model.det_nms_radii takes 1 or {len(DETECTION_CLASSES)} radii >= 0 (metres, "
+                          f"{','.join(DETECTION_CLASSES)}), got {','.join(map(str, radii))}")
     for key in ("bn_frames", "calibration_frames"):
         if getattr(cfg.train, key) < 1:
             raise ConfigError(f"train.{key} must be >= 1 (the training key frames the pass after a stage plays), "

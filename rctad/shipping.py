@@ -146,7 +146,7 @@ def card_markdown(card: dict) -> str:
              f"| training | {t['steps']} steps in {t['wall_s'] / 60:.0f} min ({t['machine']}) |",
              f"| training data | {d['description']}; splits {d['train_split']} / {d['val_split']} |",
              f"| training data fingerprint | `{d['fingerprint']['sha256']}` ({d['fingerprint']['files']} files) |",
-             *_eval_data_rows(d), "",
+             *_eval_data_rows(d), *_inference_rows(card), "",
              "## Clean val metrics (`rctad eval --checkpoint " + card["name"] + "`)", "",
              "| mAP | NDS | AMOTA | mIoU | map mAP | L2 avg (m) | collision avg (%) | const. velocity L2 / collision |",
              "|---|---|---|---|---|---|---|---|",
@@ -178,6 +178,17 @@ def _eval_data_rows(data: dict) -> list[str]:
     if data.get("eval_note"):
         rows += ["", data["eval_note"]]
     return rows
+
+
+def _inference_rows(card: dict) -> list[str]:
+    """The card's row of the config keys `rctad eval` applies to these weights (rctad/zoo.py: inference_settings)."""
+    keys = card.get("inference") or {}
+    if not keys:
+        return []
+    how = card.get("inference_calibration", {})
+    where = f"; calibrated on {how['split']} (`{how['command']}`)" if how.get("split") else ""
+    return [f"| inference settings | " + ", ".join(f"`{k}={','.join(f'{x:g}' for x in v) if isinstance(v, list) else v}`"
+                                               for k, v in keys.items()) + f"{where} |"]
 
 
 def _fmt(v) -> str:

@@ -188,6 +188,14 @@ def card_for_weights(path: Path, weights_dir: Path | None = None) -> ModelCard |
     return None
 
 
+def inference_settings(checkpoint: Path, weights_dir: Path | None = None) -> dict[str, Any]:
+    """The config keys a shipped model's card sets at inference (`inference`, e.g. the circle-NMS radii
+    calibrated on its training split by benchmarks/calibrate_nms.py); {} for any other checkpoint. An
+    evaluation's own overrides win over them."""
+    card = card_for_weights(checkpoint, weights_dir)
+    return dict(card.fields.get("inference", {})) if card else {}
+
+
 _FINGERPRINTS: dict[tuple[str, str], str] = {}
 
 

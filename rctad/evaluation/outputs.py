@@ -3,7 +3,8 @@
 One `SamplePrediction` per evaluated key frame; the writers in `predictions.py` turn a list of them
 into the files `rctad score` reads. Decoding rules:
 - detection: sigmoid class scores, the best class per query, the top `max_boxes` queries by score
-  (devkit protocol: up to 300 per sample for detection, no score threshold);
+  (devkit protocol: up to 300 per sample for detection, no score threshold), after a class-wise
+  circle NMS where `model.det_nms_radii` asks for one (not in the paper; rctad/evaluation/nms.py);
 - tracking: the same boxes with the instance id the model's instance memory carries (-1: none);
 - motion: each detected agent's 6 modes, offsets added to the box centre (absolute ego positions);
 - planning: the plan of the sample's command, plus the three per-command plans;
@@ -16,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from rctad.evaluation.nms import circle_nms
 
 
 @dataclass
@@ -44,9 +46,11 @@ def _np(x: torch.Tensor) -> np.ndarray:
     return x.detach().float().cpu().numpy()
 
 
-def decode_sample(out: dict, batch: dict, b: int, frame_index: int, max_boxes: int = 300) -> SamplePrediction:
-    """Predictions of batch slot b."""
-    boxes, scores, labels, track_ids, motion, motion_scores = _detections(out, b, max_boxes)
+def decode_sample(out: dict, batch: dict, b: int, frame_index: int, max_boxes: int = 300,
+                  nms_radii: tuple[float, ...] = ()) -> SamplePrediction:
+    """Predictions of batch slot b; `nms_radii` (`model.det_nms_radii`): class-wise circle NMS before
+    the `max_boxes` cap (rctad/evaluation/nms.py), none when empty."""
+    boxes, scores, labels, track_ids, motion, motion_scores = _detections(out, b, max_boxes, nms_radii)
     plan, plans = _plans(out, batch, b)
     return SamplePrediction(
         sample_token=batch["sample_token"][b], scene_name=batch["scene_name"][b], frame_index=frame_index,
@@ -60,13 +64,18 @@ def decode_sample(out: dict, batch: dict, b: int, frame_index: int, max_boxes: i
     )
 
 
-def _detections(out: dict, b: int, max_boxes: int):
+def _detections(out: dict, b: int, max_boxes: int, nms_radii: tuple[float, ...] = ()):
     if out.get("det_logits") is None:
         empty = np.zeros((0,))
         return np.zeros((0, 9)), empty, empty.astype(np.int64), empty.astype(np.int64), None, None
     prob = out["det_logits"][b].sigmoid()               # (Q, 10)
     score, label = prob.max(dim=-1)                      # (Q,)
-    order = torch.argsort(score, descending=True)[:max_boxes]
+    if nms_radii:
+        xy = _np(out["det_boxes"][b][:, :2]).astype(np.float64)
+        kept = circle_nms(xy, _np(score).astype(np.float64), label.cpu().numpy(), nms_radii)[:max_boxes]
+        order = torch.from_numpy(kept).to(score.device)
+    else:
+        order = torch.argsort(score, descending=True)[:max_boxes]
     boxes = _np(out["det_boxes"][b][order])
     track = out.get("track_ids")
     track_ids = track[b][order].cpu().numpy().astype(np.int64) if track is not None else np.full(len(order), -1)

@@ -60,13 +60,15 @@ class EvalRequest:
 
 
 def load_model_for_eval(checkpoint: Path, overrides: dict[str, Any], device: torch.device):
-    """Checkpoint -> (model in eval mode, its config with the inference-time overrides applied)."""
+    """Checkpoint -> (model in eval mode, its config with the inference-time overrides applied: a shipped
+    model card's `inference` keys first, then `overrides`)."""
     from rctad.model import build_model
     from rctad.runtime.checkpoint import load_checkpoint
+    from rctad.zoo import inference_settings
 
     ckpt = load_checkpoint(checkpoint)
     trained = config_from_dict(ckpt["config"])
-    cfg = trained.with_overrides(overrides)
+    cfg = trained.with_overrides({**inference_settings(checkpoint), **overrides})
     model = build_model(cfg)
     load_weights_for_variant(model, ckpt["model"], checkpoint)
     return model.to(device).eval(), cfg
@@ -168,7 +170,7 @@ def _infer(req: EvalRequest, info) -> PendingEvaluation | None:
     stream = build_eval_stream(cfg, dataroot, records, batch_size=req.batch_size, corruption=req.corruption,
                                seed=req.seed, rank=info.rank, world=info.world, hook=hook)
     t0 = time.monotonic()
-    predictions = _run_model(model, stream, info.device)
+    predictions = _run_model(model, stream, info.device, cfg.model.det_nms_radii)
     predictions = _gather(predictions, info)
     if not info.is_main:
         return None
@@ -230,14 +232,14 @@ def _data_overrides(req: EvalRequest) -> dict[str, Any]:
     return extra
 
 
-def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
+def _run_model(model, stream, device: torch.device, nms_radii: tuple[float, ...] = ()) -> list[SamplePrediction]:
     """Inference over the stream; encoder outputs come from the active shared cache, if any."""
     from rctad.runtime.encoder_cache import active_cache
 
     cache = active_cache()
     model.encoder_cache = cache
     try:
-        return _predict(model, stream, device)
+        return _predict(model, stream, device, nms_radii)
     finally:
         model.encoder_cache = None
         if cache is not None:
@@ -245,7 +247,7 @@ def _run_model(model, stream, device: torch.device) -> list[SamplePrediction]:
 
 
 @torch.no_grad()
-def _predict(model, stream, device: torch.device) -> list[SamplePrediction]:
+def _predict(model, stream, device: torch.device, nms_radii: tuple[float, ...] = ()) -> list[SamplePrediction]:
     state = model.init_state(stream.batch_size)
     preds: list[SamplePrediction] = []
     frame_of: dict[int, int] = {}
@@ -256,7 +258,7 @@ def _predict(model, stream, device: torch.device) -> list[SamplePrediction]:
             if not bool(batch["valid"][b]):
                 continue
             frame_of[b] = 0 if bool(batch["is_first"][b]) else frame_of.get(b, 0) + 1
-            preds.append(decode_sample(out, batch, b, frame_of[b]))
+            preds.append(decode_sample(out, batch, b, frame_of[b], nms_radii=nms_radii))
     return preds
 
 
