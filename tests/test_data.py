@@ -255,3 +255,27 @@ def test_show_command(tmp_path, handmade_dataroot):
                           "--split", "hand_all", "--sample", "nosuchtoken", "--out", str(out)],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "nosuchtoken" in bad.stderr
+
+
+def test_shared_tables_hand_back_one_object_until_a_table_changes(tmp_path):
+    """rctad.data.nusc.shared_tables: inside the block the same dataroot opens once; a changed table, the
+    block's end or another dataroot loads again; nested blocks share the outer one."""
+    import os
+    from rctad.data.nusc import shared_tables
+    root = tmp_path / "hand"
+    write_handmade(root)
+    other = tmp_path / "other"
+    write_handmade(other)
+    assert open_nuscenes(root, HANDMADE_VERSION) is not open_nuscenes(root, HANDMADE_VERSION)
+    with shared_tables():
+        first = open_nuscenes(root, HANDMADE_VERSION)
+        with shared_tables():
+            assert open_nuscenes(str(root) + "/", HANDMADE_VERSION) is first
+        table = root / HANDMADE_VERSION / "sample_annotation.json"
+        st = table.stat()
+        os.utime(table, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+        changed = open_nuscenes(root, HANDMADE_VERSION)
+        assert changed is not first and open_nuscenes(root, HANDMADE_VERSION) is changed
+        assert open_nuscenes(other, HANDMADE_VERSION) is not changed
+        assert open_nuscenes(root, HANDMADE_VERSION) is not changed          # one object is kept, not two
+    assert open_nuscenes(root, HANDMADE_VERSION) is not open_nuscenes(root, HANDMADE_VERSION)

@@ -28,10 +28,11 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
     already evaluated with exactly that variant's settings (same checkpoint, switches, corruption and
     seed): it is copied instead of evaluated again, and the summary says so. Under torchrun rank 0 alone
     copies and writes; every rank returns the same summary."""
+    from rctad.data.nusc import shared_tables
     from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.runtime.distributed import session
 
-    with session(base.device) as info, shared_encoder_outputs():   # one condition, many variants
+    with session(base.device) as info, shared_encoder_outputs(), shared_tables():   # one condition, many variants
         return _run_ablation(base, variants, retrain, train_fn, on_variant, reuse, info.is_main)
 
 

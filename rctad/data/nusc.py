@@ -7,10 +7,11 @@ devkit's `create_splits_scenes()`.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from rctad.errors import UserError
 
@@ -39,9 +40,51 @@ def check_dataroot(dataroot: str | Path, version: str) -> Path:
     return root
 
 
+_SHARED: list[dict] = []   # the open shared_tables() block's loaded object: {key: NuScenes}, at most one
+
+
+@contextlib.contextmanager
+def shared_tables() -> Iterator[None]:
+    """Inside the block, `open_nuscenes` hands back the object it last loaded for the same dataroot and
+    version while no table file changed (name, size and modification time of each), instead of loading
+    the tables again: one scoring reads them three times (protocols, detection, tracking), a grid once
+    per condition. One object is kept (real trainval's tables take GBs); nested blocks join the outer
+    one; on leaving, it is released. The devkit reads the object only, so every metric is the same."""
+    if _SHARED:
+        yield
+        return
+    _SHARED.append({})
+    try:
+        yield
+    finally:
+        _SHARED.pop()
+
+
+def keep_tables_open() -> None:
+    """`shared_tables()` for the rest of this process (a worker that only scores)."""
+    if not _SHARED:
+        _SHARED.append({})
+
+
+def _table_stamp(table_dir: Path) -> tuple:
+    return tuple((t, st.st_size, st.st_mtime_ns) for t in TABLES for st in [os.stat(table_dir / f"{t}.json")])
+
+
 def open_nuscenes(dataroot: str | Path, version: str):
-    """The devkit's `NuScenes` object (imported lazily: ~1.5 s)."""
+    """The devkit's `NuScenes` object (imported lazily: ~1.5 s); inside `shared_tables()`, the one
+    already loaded for these tables."""
     root = check_dataroot(dataroot, version)
+    if not _SHARED:
+        return _load_nuscenes(root, version)
+    cache = _SHARED[-1]
+    key = (str(root.resolve()), version, _table_stamp(root / version))
+    if key not in cache:
+        cache.clear()
+        cache[key] = _load_nuscenes(root, version)
+    return cache[key]
+
+
+def _load_nuscenes(root: Path, version: str):
     from nuscenes.nuscenes import NuScenes
     from rctad.data.schema import check_tables, locate_problem
     table_dir = root / version

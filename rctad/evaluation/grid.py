@@ -101,10 +101,12 @@ def grid_spec(corrupt: str, severity: str | None, frames: str = "all", cameras: 
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
     """Run every condition of the grid into `base.out` and write grid.json and robustness.json (rank 0
     writes them; under torchrun every rank returns the same summary)."""
+    from rctad.data.nusc import shared_tables
     from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.runtime.distributed import session
 
-    with session(base.device) as info, shared_encoder_outputs():   # clean frames recur in every condition
+    # clean frames recur in every condition; the nuScenes tables are read once for all of them
+    with session(base.device) as info, shared_encoder_outputs(), shared_tables():
         return _evaluate_grid(base, spec, include_clean, on_condition, info.is_main)
 
 

@@ -52,7 +52,9 @@ def overlapped_scoring(enabled: bool = True) -> Iterator[Executor | None]:
     if not enabled or _POOL:
         yield scoring_pool()
         return
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    from rctad.data.nusc import keep_tables_open
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=keep_tables_open)   # the worker scores only: tables read once
     with _main_not_rerun():
         pool.submit(int).result()   # the worker starts now (a spawn pool starts it at the first submit)
     _POOL.append(pool)

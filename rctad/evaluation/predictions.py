@@ -206,9 +206,11 @@ def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dat
     records = list(records)
     has = lambda name: (d / name).is_file()  # noqa: E731
     root = str(dataroot)
+    from rctad.data.nusc import shared_tables
     from rctad.evaluation.protocols.scoring import score_protocols
-    named, checked = score_protocols(d, records, root, version, protocols, allow_missing)
-    blocks = _task_blocks(d, has, records, root, version, split, planning_protocol, ego_status_input)
+    with shared_tables():   # the protocols, detection and tracking read the same tables
+        named, checked = score_protocols(d, records, root, version, protocols, allow_missing)
+        blocks = _task_blocks(d, has, records, root, version, split, planning_protocol, ego_status_input)
     return {**blocks, "protocols": named, "inputs": checked}
 
 
