@@ -146,7 +146,7 @@ def card_markdown(card: dict) -> str:
              f"| training | {t['steps']} steps in {t['wall_s'] / 60:.0f} min ({t['machine']}) |",
              f"| training data | {d['description']}; splits {d['train_split']} / {d['val_split']} |",
              f"| training data fingerprint | `{d['fingerprint']['sha256']}` ({d['fingerprint']['files']} files) |",
-             *_eval_data_rows(d), *_inference_rows(card), "",
+             *_inference_rows(card), *_eval_data_rows(d), "",
              "## Clean val metrics (`rctad eval --checkpoint " + card["name"] + "`)", "",
              "| mAP | NDS | AMOTA | mIoU | map mAP | L2 avg (m) | collision avg (%) | const. velocity L2 / collision |",
              "|---|---|---|---|---|---|---|---|",

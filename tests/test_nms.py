@@ -83,6 +83,7 @@ def test_decoding_applies_the_radii_before_the_cap_and_carries_ids_along():
     nms = decode_sample(out, batch, 0, 0, nms_radii=(1.0,))
     assert nms.track_ids.tolist() == [1, 2] and np.allclose(nms.scores, [0.9, 0.5])
     assert decode_sample(out, batch, 0, 0, max_boxes=1, nms_radii=(1.0,)).track_ids.tolist() == [1]
+    assert decode_sample(out, batch, 0, 0, nms_radii=(0.0,)).track_ids.tolist() == [1, 0, 2]   # =0: off
 
 
 def test_a_card_inference_key_reaches_the_evaluated_config_and_a_set_wins(small_checkpoint, tmp_path, monkeypatch):

@@ -70,7 +70,7 @@ def _detections(out: dict, b: int, max_boxes: int, nms_radii: tuple[float, ...] 
         return np.zeros((0, 9)), empty, empty.astype(np.int64), empty.astype(np.int64), None, None
     prob = out["det_logits"][b].sigmoid()               # (Q, 10)
     score, label = prob.max(dim=-1)                      # (Q,)
-    if nms_radii:
+    if any(r > 0 for r in nms_radii):   # all radii 0: the plain order, as without NMS
         xy = _np(out["det_boxes"][b][:, :2]).astype(np.float64)
         kept = circle_nms(xy, _np(score).astype(np.float64), label.cpu().numpy(), nms_radii)[:max_boxes]
         order = torch.from_numpy(kept).to(score.device)
