@@ -49,12 +49,18 @@ def test_four_commands_exactly_as_typed(workdir):
 
 
 def test_a_second_eval_does_not_overwrite_the_first(workdir):
-    first = workdir / "runs" / "eval-blur"
-    if not first.is_dir():
-        pytest.skip("needs the workflow test's runs")
-    again = _rctad(["eval", "--corrupt", "blur", "--severity", "1", "--frames", "0.5"], workdir)
+    """The run folder a user already has (here one left by an earlier `rctad eval --corrupt motion_blur`)
+    stays as it is; the new grid takes the next free name and says so."""
+    if not (workdir / "runs" / "train" / "final.pt").is_file():
+        pytest.skip("needs the workflow test's checkpoint")
+    first = workdir / "runs" / "eval-motion_blur"
+    first.mkdir(parents=True)
+    (first / "grid.json").write_text("{}")
+    again = _rctad(["eval", "--corrupt", "motion_blur", "--severity", "1", "--frames", "0.5"], workdir)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert "grid directory: runs/eval-blur-2" in again.stdout and (workdir / "runs" / "eval-blur-2" / "grid.json").is_file()
+    assert "grid directory: runs/eval-motion_blur-2" in again.stdout
+    assert (workdir / "runs" / "eval-motion_blur-2" / "grid.json").is_file()
+    assert (first / "grid.json").read_text() == "{}" and sorted(p.name for p in first.iterdir()) == ["grid.json"]
 
 
 def test_report_with_nothing_under_runs_says_so(tmp_path):
