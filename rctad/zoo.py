@@ -120,7 +120,7 @@ def resolve_checkpoint(spec: str | None, weights_dir: Path | None = None) -> Res
     if spec:
         if is_model_name(spec) and not Path(spec).exists():
             path, card = verified_weights(spec, weights_dir)
-            return ResolvedCheckpoint(path, card, f"checkpoint: shipped model '{spec}' (sha256 verified)")
+            return ResolvedCheckpoint(path, card, f"checkpoint: shipped model '{spec}' (sha256 verified)" + _applies(card))
         return ResolvedCheckpoint(Path(spec), None, f"checkpoint: {spec}")
     if DEFAULT_TRAIN_CHECKPOINT.is_file():
         return ResolvedCheckpoint(DEFAULT_TRAIN_CHECKPOINT, None,
@@ -128,9 +128,16 @@ def resolve_checkpoint(spec: str | None, weights_dir: Path | None = None) -> Res
     if DEFAULT_SHIPPED in shipped_names(weights_dir):
         path, card = verified_weights(DEFAULT_SHIPPED, weights_dir)
         return ResolvedCheckpoint(path, card, f"checkpoint: shipped model '{DEFAULT_SHIPPED}' (no --checkpoint given "
-                                              f"and no {DEFAULT_TRAIN_CHECKPOINT}; sha256 verified)")
+                                              f"and no {DEFAULT_TRAIN_CHECKPOINT}; sha256 verified)" + _applies(card))
     raise UserError(f"--checkpoint is required: pass a final.pt written by `rctad train` or a shipped model's name "
                     f"(none found at {DEFAULT_TRAIN_CHECKPOINT})")
+
+
+def _applies(card: ModelCard) -> str:
+    """What the card sets at inference, as the log line's tail ('' when nothing)."""
+    keys = card.fields.get("inference") or {}
+    shown = ", ".join(f"{k}={','.join(f'{x:g}' for x in v) if isinstance(v, list) else v}" for k, v in keys.items())
+    return f"; its card sets {shown} (a --set wins)" if shown else ""
 
 
 def describe_shipped(weights_dir: Path | None = None) -> str:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from rctad import __version__
 from rctad.config import DETECTION_CLASSES, ConfigError, build_config
 from rctad.evaluation.nms import choose_radii, circle_nms, nms_submission
 from rctad.evaluation.outputs import decode_sample
@@ -94,10 +95,11 @@ def test_a_card_inference_key_reaches_the_evaluated_config_and_a_set_wins(small_
     folder.mkdir()
     shutil.copy(small_checkpoint, folder / "nms-test.pt")
     card = {"name": "nms-test", "weights": "nms-test.pt", "sha256": zoo.sha256_file(folder / "nms-test.pt"),
-            "code_version": "x", "data": {}, "inference": {"model.det_nms_radii": [2.0] * 10}}
+            "code_version": __version__, "data": {}, "inference": {"model.det_nms_radii": [2.0] * 10}}
     (folder / "nms-test.json").write_text(json.dumps(card))
     monkeypatch.setenv(zoo.WEIGHTS_DIR_ENV, str(folder))
     assert card_for_weights(folder / "nms-test.pt") is not None
+    assert "its card sets model.det_nms_radii=2,2,2,2,2,2,2,2,2,2 (a --set wins)" in zoo.resolve_checkpoint("nms-test").why
     _, cfg = load_model_for_eval(folder / "nms-test.pt", {}, torch.device("cpu"))
     assert cfg.model.det_nms_radii == (2.0,) * 10
     _, cfg = load_model_for_eval(folder / "nms-test.pt", {"model.det_nms_radii": ()}, torch.device("cpu"))
