@@ -13,6 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rctad.model.rca import filo, fusion
+from rctad.geometry import BevGrid
+from rctad.model.rca.bank import MemoryBank, ReliabilityGate
+from rctad.model.rca.warp import warp_bev
 from rctad.model.rca.score import blend_weight, reliability_score
 
 ALPHAS = (0.1, 0.2, 0.3, 0.15, 0.25)
@@ -193,3 +196,43 @@ def test_eq2_in_unit_interval_and_the_buffer_never_exceeds_k(cues, raw, entries,
     assert sorted(b.retention(e) for e in b.entries) == pytest.approx(before[len(dropped):])  # the highest kept
     b.promote_and_decay()
     assert all(e.weight == (1.0 if e.age == 0 else pytest.approx(math.exp(-0.3 * e.age))) for e in b.entries)
+
+
+# ---- the memory bank (bank.py: Eq. 3 frames, Eq. 6 instances) ------------------------------------
+def test_bank_frames_start_at_age_zero_and_age_by_one_per_tick():
+    bank = MemoryBank(2)
+    frame = bank.store(torch.zeros(1, 2, 2), 0.9, torch.eye(4, dtype=torch.float64))
+    assert frame.age == 0                        # Eq. 7's decay of a member reads this age
+    bank.tick()
+    bank.tick()
+    assert frame.age == 2
+    assert MemoryBank(1).capacity == 1
+    with pytest.raises(ValueError, match="capacity must be >= 1"):
+        MemoryBank(0)
+
+
+def test_instance_id_zero_is_observed_and_negative_ids_are_not():
+    bank = MemoryBank(2)
+    bank.observe([0, -1, 3], torch.arange(9.0).reshape(3, 3), torch.tensor([0.5, 0.5, 0.5]))
+    assert sorted(bank.pending) == [0, 3]
+
+
+def test_gate_keeps_the_shape_of_any_reliability_tensor():
+    gate = ReliabilityGate()
+    with torch.no_grad():
+        gate.linear.weight.fill_(2.0)
+        gate.linear.bias.fill_(-1.0)
+    r = torch.tensor([[0.0, 0.5, 1.0], [0.25, 0.75, 0.1]])            # (2, 3) -> (2, 3)
+    gamma = gate(r)
+    assert gamma.shape == (2, 3) and torch.allclose(gamma, torch.sigmoid(2 * r - 1))
+
+
+def test_warp_mask_is_one_channel_and_marks_the_cells_the_previous_grid_covered():
+    grid = BevGrid(2.0, (4, 4))                                   # 1 m cells, centres at -1.5 .. 1.5
+    f = torch.arange(32.0).reshape(1, 2, 4, 4)
+    shift = torch.eye(4)[None].clone()
+    shift[0, 0, 3] = 2.0                                           # the ego moved 2 m back: p_cur = p_prev + 2 along x
+    out, mask = warp_bev(f, shift, grid, return_mask=True)
+    assert mask.shape == (1, 1, 4, 4) and out.shape == f.shape
+    assert mask[0, 0, :2].eq(0).all() and mask[0, 0, 2:].eq(1).all()       # rows x = -1.5, -0.5 came from outside
+    assert torch.equal(out[0, :, 2:], f[0, :, :2])                         # row x = 0.5 was the previous row x = -1.5
