@@ -32,6 +32,9 @@ def test_line_kernel_is_a_centred_segment_with_a_one_pixel_floor():
     want[3, 2:5] = 1 / 3
     assert k.shape == (7, 7) and np.allclose(k, want, atol=1e-7)
     assert np.allclose(line_kernel(3.0, 90.0), want.T, atol=1e-7)
+    # length 25/8: the samples at x = +-25/16 lie on the ends and count (<=): 8 of 64 in columns +-2
+    edge = line_kernel(25 / 8, 0.0)[3]
+    assert np.allclose(edge, np.array([0, 8, 64, 64, 64, 8, 0]) / 208, atol=1e-7)
     assert line_kernel(4.0, 10.0).shape == (7, 7) and line_kernel(4.1, 10.0).shape == (9, 9)
     # below 1 px the segment is drawn 1 px long: equal to the 1 px one, not to a 2 px or a shorter one
     assert np.array_equal(line_kernel(0.5, 45.0), line_kernel(1.0, 45.0))

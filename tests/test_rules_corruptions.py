@@ -256,3 +256,13 @@ def test_random_flag_says_which_types_depend_on_the_seed():
         assert np.array_equal(corrupt(image, name, 3, seed=1, previous=previous),
                               corrupt(image, name, 3, seed=2, previous=previous)), name
     assert len({corrupt(image, "frame_lost", 3, seed=k).tobytes() for k in range(10)}) == 2  # lost or not
+
+
+def test_corrupt_refuses_a_type_function_that_returns_another_shape_or_dtype(monkeypatch):
+    import dataclasses
+    image = np.full((2, 2, 3), 200, np.uint8)
+    spec = REGISTRY["gamma"]
+    for wrong in (lambda im, *a: im.astype(np.float32), lambda im, *a: im[:1].copy()):  # dtype; shape
+        monkeypatch.setitem(REGISTRY, "gamma", dataclasses.replace(spec, fn=wrong))
+        with pytest.raises(AssertionError):
+            corrupt(image, "gamma", 1)
