@@ -291,3 +291,92 @@ def test_rotated_rect_corners_in_fixed_point():
     assert occlusion._rotated_rect((10, 20), 2, 1, 0).tolist() == [[128, 304], [192, 304], [192, 336], [128, 336]]
     # 90 deg: (x, y) -> (x cos - y sin, x sin + y cos) about the centre; (-2, -1) -> (1, -2)
     assert occlusion._rotated_rect((10, 20), 2, 1, 90).tolist() == [[176, 288], [176, 352], [144, 352], [144, 288]]
+
+
+def _layout_replica(h, w, rng):
+    return {"n": int(rng.integers(1, 4)), "centre": rng.uniform([0.1 * w, 0.1 * h], [0.9 * w, 0.9 * h], size=(3, 2)),
+            "aspect": np.exp(rng.uniform(np.log(0.5), np.log(2.0), size=3)), "angle": rng.uniform(-30.0, 30.0, size=3),
+            "colour": rng.integers(0, 256, size=(3, 3))}
+
+
+def test_patches_cover_the_area_fraction_in_one_to_three_rectangles():
+    image = np.full((60, 90, 3), 128, np.uint8)
+    assert {occlusion._patch_layout(image, np.random.default_rng(k))["n"] for k in range(40)} == {1, 2, 3}
+    for seed in range(6):
+        lay = _layout_replica(60, 90, np.random.default_rng(seed))
+        got = occlusion._patch_layout(image, np.random.default_rng(seed))
+        assert all(np.array_equal(got[key], lay[key]) for key in lay)
+        area = 0.14 * 60 * 90 / lay["n"]  # severity 3: split evenly
+        want = image.copy()
+        for i in range(lay["n"]):
+            half_w, half_h = math.sqrt(area * lay["aspect"][i]) / 2, math.sqrt(area / lay["aspect"][i]) / 2
+            pts = occlusion._rotated_rect(lay["centre"][i], half_w, half_h, lay["angle"][i])
+            cv2.fillPoly(want, [pts], [int(v) for v in lay["colour"][i]], cv2.LINE_8, 4)
+        assert np.array_equal(corrupt(image, "patch", 3, seed=seed), want), seed
+
+
+def test_ellipse_alpha_ramps_over_the_feather():
+    # axes (2, 1), feather .35: alpha = clip((1.35 - rho) / .7, 0, 1); rho = 0, .5, 1, 1.5 along x
+    alpha = occlusion._ellipse_alpha((0, 0), (2, 1), 0.0, 0.35, (0, 2, 0, 4))
+    assert np.allclose(alpha, [[1, 1, 0.5, 0], [0.5, 0.5 * (1.35 - math.sqrt(1.25)) / 0.35, 0, 0]])
+    turned = occlusion._ellipse_alpha((0, 0), (2, 1), 90.0, 0.35, (0, 3, 0, 3))  # long axis along y now
+    assert np.allclose(turned[:, 0], [1, 1, 0.5]) and np.allclose(turned[0], [1, 0.5, 0], atol=1e-6)
+
+
+def test_feathered_patch_is_ellipses_of_the_area_with_soft_edges():
+    image = np.full((60, 90, 3), 128, np.uint8)
+    for seed in range(4):
+        lay = _layout_replica(60, 90, np.random.default_rng(seed))
+        area = 0.22 * 60 * 90 / lay["n"]  # severity 4
+        want = image.copy()
+        for i in range(lay["n"]):
+            a, b = math.sqrt(area * lay["aspect"][i] / math.pi), math.sqrt(area / lay["aspect"][i] / math.pi)
+            reach = 1.35 * max(a, b)
+            cx, cy = lay["centre"][i]
+            box = (max(0, int(cy - reach)), min(60, int(cy + reach) + 1), max(0, int(cx - reach)), min(90, int(cx + reach) + 1))
+            alpha = occlusion._ellipse_alpha((cx, cy), (a, b), lay["angle"][i], 0.35, box)
+            region = want[box[0]:box[1], box[2]:box[3]]
+            want[box[0]:box[1], box[2]:box[3]] = blend(region, tuple(int(v) for v in lay["colour"][i]), alpha)
+        assert np.array_equal(corrupt(image, "feathered_patch", 4, seed=seed), want), seed
+
+
+@pytest.mark.parametrize("size", [(40, 60), (512, 1408)])
+def test_lens_dirt_is_the_stated_splashes(size):
+    h, w = size
+    image = np.full((h, w, 3), 200, np.uint8)
+    f = max(1.0, math.hypot(w, h) / math.hypot(704, 256))
+    gh, gw = max(1, round(h / f)), max(1, round(w / f))
+    rng = np.random.default_rng(8)
+    n = int(rng.integers(2, 6))
+    centres = rng.uniform([0, 0], [gw, gh], size=(5, 2))
+    d_angle, d_dist = rng.uniform(0, 2 * np.pi, size=(5, 8)), rng.uniform(1.1, 2.2, size=(5, 8))
+    d_size, axes_k = rng.uniform(0.12, 0.35, size=(5, 8)), rng.uniform(0.7, 1.3, size=(5, 2))
+    b_angle = rng.uniform(0, 180, size=5)
+    mud = np.array([35.0, 60.0, 95.0]) * rng.uniform(0.7, 1.2)
+    radius = math.sqrt(0.10 * gh * gw / (n * math.pi * 1.5))  # severity 3
+    mask = np.zeros((gh, gw), np.float32)
+    for i in range(n):
+        cx, cy = centres[i]
+        axes = (max(1, round(radius * axes_k[i, 0])), max(1, round(radius * axes_k[i, 1])))
+        cv2.ellipse(mask, (round(cx), round(cy)), axes, b_angle[i], 0, 360, 1.0, -1, cv2.LINE_AA)
+        for j in range(8):
+            dist, a = d_dist[i, j] * radius, d_angle[i, j]
+            cv2.circle(mask, (round(cx + dist * math.cos(a)), round(cy + dist * math.sin(a))),
+                       max(1, round(d_size[i, j] * radius)), 1.0, -1, cv2.LINE_AA)
+    alpha = cv2.resize(cv2.GaussianBlur(mask, (0, 0), 1.5), (w, h), interpolation=cv2.INTER_LINEAR) * 0.95
+    want = blend(image, tuple(int(v) for v in np.clip(mud, 0, 255)), np.clip(alpha, 0, 1))
+    assert np.array_equal(corrupt(image, "lens_dirt", 3, seed=8), want)
+
+
+def test_band_is_a_dark_strip_of_the_width_times_the_diagonal():
+    image = np.full((50, 80, 3), 200, np.uint8)
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        centre = rng.uniform([16, 10], [64, 40])  # [.2, .8] of the width and height
+        angle = float(rng.uniform(0.0, 180.0))
+        colour = [int(v) for v in rng.integers(0, 60, size=3)]
+        diag = math.hypot(80, 50)
+        want = image.copy()
+        cv2.fillPoly(want, [occlusion._rotated_rect(centre, diag, 0.10 * diag / 2, angle)], colour, cv2.LINE_8, 4)
+        assert np.array_equal(corrupt(image, "band", 3, seed=seed), want), seed
+        assert max(colour) < 60
