@@ -36,7 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RULES = ["tests/test_rules_planning.py", "tests/test_rules_robustness.py", "tests/test_rules_corruptions.py",
          "tests/test_rules_rca.py", "tests/test_rules_checkpoint.py", "tests/test_rules_eval.py",
          "tests/test_rules_mapping.py", "tests/test_rules_motion.py", "tests/test_rules_detection.py",
-         "tests/test_rules_protocols.py", "tests/test_rules_cues.py", "tests/test_rules_corruption_families.py"]
+         "tests/test_rules_protocols.py", "tests/test_rules_cues.py", "tests/test_rules_corruption_families.py",
+         "tests/test_rules_alignment.py"]
 
 # module -> the fast test files that cover it (the rule tests need no conftest: runs use --noconftest)
 MODULES = {
@@ -53,6 +54,9 @@ MODULES = {
     "corruptions/registry.py": ["tests/test_rules_corruptions.py", "tests/test_fuzz.py"],
     **{f"corruptions/{family}.py": ["tests/test_rules_corruption_families.py", "tests/test_rules_corruptions.py"]
        for family in ("blur", "noise", "exposure", "weather", "occlusion")},
+    "corruptions/alignment.py": ["tests/test_rules_alignment.py", "tests/test_rules_corruptions.py"],
+    "corruptions/robobev.py": ["tests/test_nuscenes_c.py"],
+    "corruptions/nuscenes_c.py": ["tests/test_nuscenes_c.py"],
     "rctad/model/rca/score.py": ["tests/test_rules_rca.py"],
     "rctad/model/rca/cues.py": ["tests/test_rules_cues.py"],
     "rctad/model/rca/filo.py": ["tests/test_rules_rca.py"],
