@@ -221,8 +221,8 @@ def test_fractal_field_octaves_and_normalisation():
     assert flat.shape == (1, 1) and np.isfinite(flat).all()  # a zero std is not divided by
 
 
-@pytest.mark.parametrize("size", [(40, 60), (384, 1056)])
-def test_fog_opacity_formula_and_airlight(size):
+@pytest.mark.parametrize("size", [(40, 60), (184, 600), (185, 600), (384, 1056)])  # 184 / 185: 3 rows of cells
+def test_fog_opacity_formula_and_airlight(size):  # at a cell of 219 / 221 ref px, 2 at 220
     h, w = size
     black = np.zeros((h, w, 3), np.uint8)
     scale = math.hypot(w, h) / math.hypot(704, 256)
@@ -254,6 +254,8 @@ def test_snow_haze_table_and_flakes():
     rng = np.random.default_rng(0)
     assert np.array_equal(weather.snow(image, (0, 1.0, 0.1), rng), cv2.LUT(image, weather._haze_table(0.1)))
     assert weather.SNOW_MAX_FLAKES == 3000 and weather.SNOW_WHITE == (250, 248, 245)
+    for thin in ((2000, 1, 3), (1, 2000, 3)):  # the flake grid keeps at least one row and column
+        assert corrupt(np.zeros(thin, np.uint8), "snow", 1, seed=0).shape == thin
 
 
 def test_flake_dots_draw_every_flake_once_and_near_ones_twice_as_large():
