@@ -37,7 +37,7 @@ RULES = ["tests/test_rules_planning.py", "tests/test_rules_robustness.py", "test
          "tests/test_rules_rca.py", "tests/test_rules_checkpoint.py", "tests/test_rules_eval.py",
          "tests/test_rules_mapping.py", "tests/test_rules_motion.py", "tests/test_rules_detection.py",
          "tests/test_rules_protocols.py", "tests/test_rules_cues.py", "tests/test_rules_corruption_families.py",
-         "tests/test_rules_alignment.py", "tests/test_rules_delivery.py"]
+         "tests/test_rules_alignment.py", "tests/test_rules_delivery.py", "tests/test_rules_robobev.py"]
 
 # module -> the fast test files that cover it (the rule tests need no conftest: runs use --noconftest)
 MODULES = {
@@ -55,8 +55,8 @@ MODULES = {
     **{f"corruptions/{family}.py": ["tests/test_rules_corruption_families.py", "tests/test_rules_corruptions.py"]
        for family in ("blur", "noise", "exposure", "weather", "occlusion")},
     "corruptions/alignment.py": ["tests/test_rules_alignment.py", "tests/test_rules_corruptions.py"],
-    "corruptions/robobev.py": ["tests/test_nuscenes_c.py"],
-    "corruptions/nuscenes_c.py": ["tests/test_nuscenes_c.py"],
+    "corruptions/robobev.py": ["tests/test_rules_robobev.py", "tests/test_nuscenes_c.py"],
+    "corruptions/nuscenes_c.py": ["tests/test_rules_robobev.py", "tests/test_nuscenes_c.py"],
     "corruptions/delivery.py": ["tests/test_rules_delivery.py"],
     "rctad/model/rca/score.py": ["tests/test_rules_rca.py"],
     "rctad/model/rca/cues.py": ["tests/test_rules_cues.py"],
