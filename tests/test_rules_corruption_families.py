@@ -321,6 +321,8 @@ def test_ellipse_alpha_ramps_over_the_feather():
     # axes (2, 1), feather .35: alpha = clip((1.35 - rho) / .7, 0, 1); rho = 0, .5, 1, 1.5 along x
     alpha = occlusion._ellipse_alpha((0, 0), (2, 1), 0.0, 0.35, (0, 2, 0, 4))
     assert np.allclose(alpha, [[1, 1, 0.5, 0], [0.5, 0.5 * (1.35 - math.sqrt(1.25)) / 0.35, 0, 0]])
+    moved = occlusion._ellipse_alpha((1, 0), (2, 1), 0.0, 0.35, (0, 1, 0, 4))  # centre x = 1: rho = |x - 1| / 2
+    assert np.allclose(moved, [[1, 1, 1, 0.5]])
     turned = occlusion._ellipse_alpha((0, 0), (2, 1), 90.0, 0.35, (0, 3, 0, 3))  # long axis along y now
     assert np.allclose(turned[:, 0], [1, 1, 0.5]) and np.allclose(turned[0], [1, 0.5, 0], atol=1e-6)
 
@@ -342,8 +344,8 @@ def test_feathered_patch_is_ellipses_of_the_area_with_soft_edges():
         assert np.array_equal(corrupt(image, "feathered_patch", 4, seed=seed), want), seed
 
 
-@pytest.mark.parametrize("size", [(40, 60), (512, 1408)])
-def test_lens_dirt_is_the_stated_splashes(size):
+@pytest.mark.parametrize("size, severity, coverage", [((40, 60), 3, .10), ((512, 1408), 3, .10), ((20, 30), 1, .03)])
+def test_lens_dirt_is_the_stated_splashes(size, severity, coverage):  # 20 x 30: blob axes of 1 px
     h, w = size
     image = np.full((h, w, 3), 200, np.uint8)
     f = max(1.0, math.hypot(w, h) / math.hypot(704, 256))
@@ -355,7 +357,7 @@ def test_lens_dirt_is_the_stated_splashes(size):
     d_size, axes_k = rng.uniform(0.12, 0.35, size=(5, 8)), rng.uniform(0.7, 1.3, size=(5, 2))
     b_angle = rng.uniform(0, 180, size=5)
     mud = np.array([35.0, 60.0, 95.0]) * rng.uniform(0.7, 1.2)
-    radius = math.sqrt(0.10 * gh * gw / (n * math.pi * 1.5))  # severity 3
+    radius = math.sqrt(coverage * gh * gw / (n * math.pi * 1.5))
     mask = np.zeros((gh, gw), np.float32)
     for i in range(n):
         cx, cy = centres[i]
@@ -367,7 +369,7 @@ def test_lens_dirt_is_the_stated_splashes(size):
                        max(1, round(d_size[i, j] * radius)), 1.0, -1, cv2.LINE_AA)
     alpha = cv2.resize(cv2.GaussianBlur(mask, (0, 0), 1.5), (w, h), interpolation=cv2.INTER_LINEAR) * 0.95
     want = blend(image, tuple(int(v) for v in np.clip(mud, 0, 255)), np.clip(alpha, 0, 1))
-    assert np.array_equal(corrupt(image, "lens_dirt", 3, seed=8), want)
+    assert np.array_equal(corrupt(image, "lens_dirt", severity, seed=8), want)
 
 
 def test_band_is_a_dark_strip_of_the_width_times_the_diagonal():
