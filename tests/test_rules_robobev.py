@@ -28,6 +28,8 @@ def test_brightness_black_becomes_grey_and_white_stays():
     img[0, 1], img[0, 2] = 255, (0, 51, 102)  # white; V = .4 with the hue kept
     out = robobev.brightness(img, 0.2)
     assert out[0, 0].tolist() == [51] * 3 and out[0, 1].tolist() == [255] * 3
+    near = robobev.brightness(np.array([[[199, 200, 0]]], np.uint8), 0.2)  # 199 x 251 / 200 = 249.745
+    assert near[0, 0].tolist() == [249, 251, 0]
     x = img[0, 2] / 255.0  # V .4 -> .6: every channel x 1.5, truncated
     assert out[0, 2].tolist() == np.floor(x * (0.6 / 0.4) * 255.0 + 1e-9).astype(int).tolist() == [0, 76, 153]
 
@@ -96,12 +98,13 @@ def test_fog_adds_the_map_and_rescales_by_the_peak():
     x = x + c * robobev.plasma_fractal(16, decay, np.random.default_rng(7))[:5, :9, None]
     want = (np.clip(x * peak / (peak + c), 0, 1) * 255).astype(np.uint8)
     assert np.array_equal(robobev.fog(img, (c, decay), np.random.default_rng(7)), want)
-    one = _img(1, 1)  # a 4 x 4 map at least
-    x = one / 255.0
-    peak = x.max()
-    x = x + c * robobev.plasma_fractal(4, decay, np.random.default_rng(7))[:1, :1, None]
-    want = (np.clip(x * peak / (peak + c), 0, 1) * 255).astype(np.uint8)
-    assert np.array_equal(robobev.fog(one, (c, decay), np.random.default_rng(7)), want)
+    for (h, w), size in (((3, 8), 8), ((1, 1), 4)):  # 8 is its own power of two; 3 at least
+        one = _img(h, w, seed=12)
+        x = one / 255.0
+        peak = x.max()
+        x = x + c * robobev.plasma_fractal(size, decay, np.random.default_rng(7))[:h, :w, None]
+        want = (np.clip(x * peak / (peak + c), 0, 1) * 255).astype(np.uint8)
+        assert np.array_equal(robobev.fog(one, (c, decay), np.random.default_rng(7)), want), (h, w)
 
 
 def test_clipped_zoom_takes_the_central_part():
