@@ -50,6 +50,7 @@ def test_schedule_target_delivers_flags_and_labels():
 
 
 def test_nuscenes_c_target_draws_per_image_and_crashes_the_exports_cameras():
+    assert NuScenesCTarget("Fog", "mid").seed == 0 and NuScenesCTarget("Fog", "mid").describe()["seed"] == 0
     fog = NuScenesCTarget("Fog", "mid", seed=3)
     assert fog.param == nuscenes_c.get("Fog").param("mid") and fog.crashed is None and fog.any_corrupted("s", 0, 1)
     assert fog.describe() == {"kind": "nuscenes-c", "type": "Fog", "severity": "mid", "robobev_severity": 4,

@@ -180,3 +180,18 @@ def test_corrupt_lists_naming_nuscenes_c_types():
         nuscenes_c.types_named("Fog,fog")
     with pytest.raises(UserError, match="unknown corruption 'fgo'"):
         nuscenes_c.types_named("Fog,fgo")
+
+
+def test_imagecorruptions_tables_as_printed_at_every_severity():
+    # bethgelab/imagecorruptions imagecorruptions/corruptions.py, `c = [...][severity - 1]` of each function;
+    # the levels read only some rows (e.g. Snow 1-3), the rest are pinned so the tables stay the published ones
+    assert [nuscenes_c._ic_motion(s) for s in range(1, 6)] == [(10, 3), (15, 5), (15, 8), (15, 12), (20, 15)]
+    assert [nuscenes_c._ic_fog(s) for s in range(1, 6)] == [(1.5, 2), (2.0, 2), (2.5, 1.7), (2.5, 1.5), (3.0, 1.4)]
+    assert [nuscenes_c._ic_brightness(s) for s in range(1, 6)] == [.1, .2, .3, .4, .5]
+    assert [nuscenes_c._ic_snow(s) for s in range(1, 6)] == [
+        (0.1, 0.3, 3, 0.5, 10, 4, 0.8), (0.2, 0.3, 2, 0.5, 12, 4, 0.7), (0.55, 0.3, 4, 0.9, 12, 8, 0.7),
+        (0.55, 0.3, 4.5, 0.85, 12, 8, 0.65), (0.55, 0.3, 2.5, 0.85, 12, 12, 0.55)]
+    # RoboBEV LowLight indexes its lists by s itself (module docstring): c, 10 x photons, .1 x sigma
+    got = [nuscenes_c._robobev_low_light(s) for s in range(5)]
+    assert [g[0] for g in got] == [.6, .5, .4, .3, .2] and [g[1] for g in got] == [600, 250, 120, 50, 30]
+    assert [g[2] for g in got] == pytest.approx([.008, .012, .018, .026, .038])
