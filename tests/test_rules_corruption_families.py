@@ -60,6 +60,7 @@ def test_disk_kernel_counts_samples_on_the_circle_and_falls_back_to_the_identity
     assert k.shape == (5, 5) and np.allclose(k, _disk_oracle(82, 5), atol=1e-7)  # n = 2 ceil(.57 + .5) + 1
     assert not np.allclose(k, _disk_oracle(81, 5), atol=1e-4)  # the strict twin differs
     assert disk_kernel(1.0).shape == (5, 5) and disk_kernel(2.0).shape == (7, 7)  # 2 ceil(r + .5 + 2 a) + 1
+    assert disk_kernel(0.2, 0.5).shape == (5, 5)  # 2 ceil(.2 + .5 + 2 x .5) + 1, not 3 x .5
     assert disk_kernel(1.0, 0.5).shape == (7, 7) and np.allclose(disk_kernel(1.5), _disk_oracle(576, 5), atol=1e-7)
     ident = np.zeros((3, 3), np.float32)
     ident[1, 1] = 1.0
@@ -221,8 +222,8 @@ def test_fractal_field_octaves_and_normalisation():
     assert flat.shape == (1, 1) and np.isfinite(flat).all()  # a zero std is not divided by
 
 
-@pytest.mark.parametrize("size", [(40, 60), (184, 600), (185, 600), (384, 1056)])  # 184 / 185: 3 rows of cells
-def test_fog_opacity_formula_and_airlight(size):  # at a cell of 219 / 221 ref px, 2 at 220
+@pytest.mark.parametrize("size", [(40, 60), (1, 60), (40, 1), (184, 600), (185, 600), (384, 1056)])  # 1: 2 rows kept
+def test_fog_opacity_formula_and_airlight(size):  # 184 / 185: 3 rows of cells at a cell of 219 / 221 ref px, 2 at 220
     h, w = size
     black = np.zeros((h, w, 3), np.uint8)
     scale = math.hypot(w, h) / math.hypot(704, 256)
@@ -234,7 +235,7 @@ def test_fog_opacity_formula_and_airlight(size):  # at a cell of 219 / 221 ref p
         density *= np.linspace(1.3, 0.65, gh, dtype=np.float32)[:, None]  # far (top) denser
         opacity = cv2.resize((1 - np.exp(-beta * density)).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
         want = blend(black, (214, 208, 200), opacity)
-        assert np.abs(corrupt(black, "fog", s, seed=3).astype(int) - want).max() <= 1, s
+        assert np.array_equal(corrupt(black, "fog", s, seed=3), want), s
     air = np.broadcast_to(np.array([214, 208, 200], np.uint8), (h, w, 3)).copy()
     assert np.array_equal(corrupt(air, "fog", 5, seed=0), air)  # haze of the airlight's own colour
 
@@ -270,6 +271,12 @@ def test_flake_dots_draw_every_flake_once_and_near_ones_twice_as_large():
         cv2.circle(want, (int(xy[i, 0] * 16), int(xy[i, 1] * 16)), int((2.0 if near[i] else 1.0) * r * 16),
                    float(value[i]), -1, cv2.LINE_AA, 4)
     assert np.array_equal(layer, want) and 5 < near[:40].sum() < 20
+    small = weather._flake_dots(grid, 40, 0.05, np.random.default_rng(4))  # 0.05 x 16 < 1: radius 1/16 px
+    want = np.zeros(grid, np.float32)
+    for i in range(40):
+        cv2.circle(want, (int(xy[i, 0] * 16), int(xy[i, 1] * 16)), max(1, int((2.0 if near[i] else 1.0) * 0.8)),
+                   float(value[i]), -1, cv2.LINE_AA, 4)
+    assert np.array_equal(small, want)
     assert np.array_equal(weather._flake_dots(grid, 5000, r, np.random.default_rng(4)),
                           weather._flake_dots(grid, 3000, r, np.random.default_rng(4)))  # capped at 3000
 
