@@ -79,9 +79,11 @@ def test_gaussian_blur_working_scale_and_its_variance_correction(severity, facto
     assert np.array_equal(corrupt(image, "gaussian_blur", severity), want)
 
 
-@pytest.mark.parametrize("size, severity, factor, length", [(REF, 2, 1, 12.0), ((512, 1408), 3, 2, 16.0)])
+@pytest.mark.parametrize("size, severity, factor, length", [(REF, 2, 1, 12.0), ((512, 1408), 3, 2, 16.0),
+                                                            ((512, 1408), 5, 2, 30.0)])
 def test_motion_blur_draws_its_angle_and_halves_long_lines(size, severity, factor, length):
-    # length 12 ref px (f = 1); 16 ref px on a 2x image = 32 px: f = min(2, int(32 / 16)) = 2, kernel 16 px
+    # length 12 ref px (f = 1); 16 ref px on a 2x image = 32 px: f = min(2, int(32 / 16)) = 2, kernel 16 px;
+    # 30 ref px there = 60 px: int(60 / 16) = 3, capped at f = 2
     image = rand_image(*size, seed=1)
     angle = float(np.random.default_rng(9).uniform(-45.0, 45.0))
     want = at_working_scale(image, factor, lambda im: cv2.filter2D(im, -1, line_kernel(length, angle)))
