@@ -332,6 +332,11 @@ def test_ellipse_alpha_ramps_over_the_feather():
     assert np.allclose(alpha, [[1, 1, 0.5, 0], [0.5, 0.5 * (1.35 - math.sqrt(1.25)) / 0.35, 0, 0]])
     moved = occlusion._ellipse_alpha((1, 0), (2, 1), 0.0, 0.35, (0, 1, 0, 4))  # centre x = 1: rho = |x - 1| / 2
     assert np.allclose(moved, [[1, 1, 1, 0.5]])
+    tilted = occlusion._ellipse_alpha((2.0, 1.5), (2, 1), 30.0, 0.35, (0, 4, 0, 5))  # u, v: the axes turned by 30 deg
+    c30, s30 = math.cos(math.radians(30)), math.sin(math.radians(30))
+    for (y, x), got in np.ndenumerate(tilted):
+        u, v = (x - 2.0) * c30 + (y - 1.5) * s30, -(x - 2.0) * s30 + (y - 1.5) * c30
+        assert got == pytest.approx(min(1, max(0, (1.35 - math.hypot(u / 2, v)) / 0.7)), abs=1e-6), (y, x)
     turned = occlusion._ellipse_alpha((0, 0), (2, 1), 90.0, 0.35, (0, 3, 0, 3))  # long axis along y now
     assert np.allclose(turned[:, 0], [1, 1, 0.5]) and np.allclose(turned[0], [1, 0.5, 0], atol=1e-6)
 
