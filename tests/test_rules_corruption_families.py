@@ -225,7 +225,7 @@ def test_fractal_field_octaves_and_normalisation():
 
 
 @pytest.mark.parametrize("size", [(40, 60), (1, 60), (40, 1), (184, 600), (185, 600), (384, 1056)])  # 1: 2 rows kept
-def test_fog_opacity_formula_and_airlight(size):  # 184 / 185: 3 rows of cells at a cell of 219 / 221 ref px, 2 at 220
+def test_fog_opacity_formula_and_airlight(size):  # grid rows at a cell of 219 / 220 / 221: 184: 3 / 2 / 2, 185: 3 / 3 / 2
     h, w = size
     black = np.zeros((h, w, 3), np.uint8)
     scale = math.hypot(w, h) / math.hypot(704, 256)
