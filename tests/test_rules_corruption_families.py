@@ -225,7 +225,7 @@ def test_fractal_field_octaves_and_normalisation():
 
 
 @pytest.mark.parametrize("size", [(40, 60), (1, 60), (40, 1), (184, 600), (185, 600), (384, 1056)])  # 1: 2 rows kept
-def test_fog_opacity_formula_and_airlight(size):  # grid rows at a cell of 219 / 220 / 221: 184: 3 / 2 / 2, 185: 3 / 3 / 2
+def test_fog_opacity_formula_and_airlight(size):  # grid rows at cells 219/220/221: 184: 3/2/2, 185: 3/3/2
     h, w = size
     black = np.zeros((h, w, 3), np.uint8)
     scale = math.hypot(w, h) / math.hypot(704, 256)
@@ -351,7 +351,8 @@ def test_feathered_patch_is_ellipses_of_the_area_with_soft_edges():
             a, b = math.sqrt(area * lay["aspect"][i] / math.pi), math.sqrt(area / lay["aspect"][i] / math.pi)
             reach = 1.35 * max(a, b)
             cx, cy = lay["centre"][i]
-            box = (max(0, int(cy - reach)), min(60, int(cy + reach) + 1), max(0, int(cx - reach)), min(90, int(cx + reach) + 1))
+            box = (max(0, int(cy - reach)), min(60, int(cy + reach) + 1),
+                   max(0, int(cx - reach)), min(90, int(cx + reach) + 1))
             alpha = occlusion._ellipse_alpha((cx, cy), (a, b), lay["angle"][i], 0.35, box)
             region = want[box[0]:box[1], box[2]:box[3]]
             want[box[0]:box[1], box[2]:box[3]] = blend(region, tuple(int(v) for v in lay["colour"][i]), alpha)
