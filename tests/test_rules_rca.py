@@ -236,3 +236,66 @@ def test_warp_mask_is_one_channel_and_marks_the_cells_the_previous_grid_covered(
     assert mask.shape == (1, 1, 4, 4) and out.shape == f.shape
     assert mask[0, 0, :2].eq(0).all() and mask[0, 0, 2:].eq(1).all()       # rows x = -1.5, -0.5 came from outside
     assert torch.equal(out[0, :, 2:], f[0, :, :2])                         # row x = 0.5 was the previous row x = -1.5
+
+
+# ---- Algorithm 1's helpers (module.py) --------------------------------------------------------------
+def _rca(bev_hw, bev_range=8.0):
+    from rctad.config import build_config
+    from rctad.model.params import grid_of, rca_params
+    from rctad.model.rca import RCA
+    cfg = build_config("tiny", overrides={"model.embed": 4, "data.bev_hw": bev_hw, "data.bev_range": bev_range})
+    torch.manual_seed(0)
+    return RCA(rca_params(cfg), grid_of(cfg), cfg.model.embed), cfg
+
+
+def test_stability_match_radius_is_two_metres_or_one_and_a_half_cells():
+    assert _rca((16, 16))[0].match_radius == 2.0                  # 1 m cells: the 2 m floor
+    assert _rca((4, 4))[0].match_radius == 6.0                    # 4 m cells: 1.5 cells
+
+
+def test_blend_of_cached_cue_inputs_is_eq4_for_tensors_and_dicts():
+    from rctad.model.rca import RCA
+    a, b = torch.tensor([4.0]), torch.tensor([8.0])
+    assert RCA.blend_pre(0.25, a, b).tolist() == [7.0]
+    assert RCA.blend_pre(0.25, {"x": a, "y": b}, {"x": b, "y": a})["x"].tolist() == [7.0]
+    assert RCA.blend_pre(0.25, {"x": a, "y": b}, {"x": b, "y": a})["y"].tolist() == [5.0]
+
+
+def test_warp_to_the_same_pose_returns_the_feature_and_a_full_one_channel_mask():
+    rca, _ = _rca((4, 4))
+    f = torch.arange(64.0).reshape(4, 4, 4)
+    pose = torch.eye(4, dtype=torch.float64)
+    warped, mask = rca.warp_to(f, pose, pose, with_mask=True)
+    assert torch.equal(warped, f) and mask.shape == (1, 4, 4) and mask.eq(1).all()
+    assert torch.equal(rca.warp_to(f, pose, pose), f)
+
+
+def test_cues_without_a_heatmap_take_conf_from_the_queries_and_leave_stability_out():
+    from rctad.model.rca import RcaSlot
+    from rctad.model.rca.module import FrameContext
+    from rctad.model.params import rca_params
+    rca, cfg = _rca((4, 4))
+    logits = torch.full((1, 5, 10), -30.0)
+    logits[0, 0, 2] = 30.0                                        # one query certain, four certain of nothing
+    heads = lambda bev: {"seg_logits": bev[:, :1], "heatmap": None, "det_logits": logits}   # noqa: E731
+    ctx = FrameContext(images=torch.zeros(1, 3, 8, 8), pose=torch.eye(4, dtype=torch.float64), cue_fn=heads,
+                       track_xy=torch.zeros(1, 2), clarity=0.5)
+    cues = rca.cues(torch.zeros(4, 4, 4), RcaSlot.create(rca_params(cfg)), ctx)
+    assert cues["stability"] is None and cues["conf"] == pytest.approx(1.0)   # |2p - 1| = 1 at every top query
+
+
+def test_bank_frames_enter_the_eq7_aggregate():
+    from rctad.model.rca import RcaSlot
+    from rctad.model.rca.module import FrameContext
+    from rctad.model.params import rca_params
+    rca, cfg = _rca((4, 4))
+    pose = torch.eye(4, dtype=torch.float64)
+    ctx = FrameContext(images=torch.zeros(1, 3, 8, 8), pose=pose, cue_fn=lambda bev: {})
+    f = torch.ones(4, 4, 4)
+    empty = RcaSlot.create(rca_params(cfg))
+    with_bank = RcaSlot.create(rca_params(cfg))
+    with_bank.bank.store(torch.full((4, 4, 4), 3.0), 0.5, pose)
+    with torch.no_grad():
+        alone, fused = rca.aggregate(f, 0.5, empty, ctx), rca.aggregate(f, 0.5, with_bank, ctx)
+        expect = rca.channel_attention(torch.full((1, 4, 4, 4), 2.0), f[None])[0]   # equal weights: (1 + 3) / 2
+    assert not torch.allclose(alone, fused) and torch.allclose(fused, expect, atol=1e-6)
