@@ -62,6 +62,9 @@ MODULES = {
     "rctad/model/rca/cues.py": ["tests/test_rules_cues.py"],
     "rctad/model/rca/filo.py": ["tests/test_rules_rca.py"],
     "rctad/model/rca/fusion.py": ["tests/test_rules_rca.py"],
+    "rctad/model/rca/bank.py": ["tests/test_rules_rca.py", "tests/test_rca.py"],
+    "rctad/model/rca/warp.py": ["tests/test_rules_rca.py", "tests/test_rca.py"],
+    "rctad/model/rca/module.py": ["tests/test_rules_rca.py", "tests/test_rca.py", "tests/test_rca_switches.py"],
     "rctad/runtime/checkpoint.py": ["tests/test_rules_checkpoint.py"],
 }
 
