@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from rctad.config import ConfigError, build_config
+from rctad.config import build_config as _build_config
 from rctad.errors import UserError
 
 
@@ -146,10 +147,15 @@ def test_eval_into_an_existing_or_locked_run_is_refused_before_any_work(small_ch
     assert "Traceback" not in cli.stderr and not (tmp_path / "new").exists()
 
 
-def test_a_rejected_train_changes_no_file(tmp_path):
-    """An old run is refused, kept by a rejected --overwrite, and a live writer's lock is honoured."""
+def test_a_rejected_train_changes_no_file(small_dataroot, tmp_path):
+    """An old run is refused, kept by a rejected --overwrite, and a live writer's lock is honoured (on
+    the small test set: the embedded default is never written by the suite)."""
     import os
+    from conftest import small_overrides
+    from rctad.config import parse_sets
     from rctad.train.loop import train
+    small = parse_sets(small_overrides(small_dataroot))
+    build_config = lambda preset: _build_config(preset, overrides=small)   # noqa: E731
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.toml").write_text("the earlier run's config")

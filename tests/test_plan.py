@@ -73,12 +73,17 @@ def test_memory_estimate_grows_with_streams_and_checkpointing_lowers_it():
     assert parts["image"] == pytest.approx(stream_parts(cfg)["image"] * 4 * 2566.7 / 1741.4)
 
 
-def test_a_run_that_cannot_fit_is_refused_before_anything_is_written(monkeypatch, tmp_path):
+def test_a_run_that_cannot_fit_is_refused_before_anything_is_written(small_dataroot, monkeypatch, tmp_path):
     import rctad.train.memory as memory
+    from conftest import small_overrides
+    from rctad.config import parse_sets
     from rctad.train.loop import train
     monkeypatch.setattr(memory, "free_bytes", lambda device: (4 * GIB, "available RAM"))
-    with pytest.raises(UserError) as err:
-        train(build_config("t"), tmp_path / "run", show_progress=False, device="cpu")
+    where = ("data.dataroot", "data.train_split", "data.val_split")      # where only: the t preset's sizes stay
+    data = {k: v for k, v in parse_sets(small_overrides(small_dataroot)).items() if k in where}
+    data["data.version"] = "v1.0-mini"
+    with pytest.raises(UserError) as err:          # the t preset's sizes on the small set's tables
+        train(build_config("t", overrides=data), tmp_path / "run", show_progress=False, device="cpu")
     line = str(err.value)
     assert "\n" not in line and "needs about" in line and "8 stream(s)" in line and "4.0 GiB is free" in line
     assert "train.global_batch" in line and "model.activation_checkpointing" in line
