@@ -22,7 +22,7 @@ from pathlib import Path
 
 from rctad.config import DETECTION_CLASSES
 from rctad.evaluation.nms import calibrate_radii
-from rctad.evaluation.runner import EvalRequest, evaluate, load_model_for_eval
+from rctad.evaluation.runner import EvalRequest, evaluate
 from rctad.utils.io import atomic_write_json
 from rctad.zoo import resolve_checkpoint, shipped_dir
 
@@ -31,11 +31,10 @@ NO_NMS = {"model.det_nms_radii": ()}
 
 def train_split_run(checkpoint: Path, out: Path) -> tuple[Path, str, str, str]:
     """Evaluate `checkpoint` on its training split without NMS -> (run dir, dataroot, version, split)."""
-    import torch
-
+    from rctad.config import config_from_dict
     from rctad.pipeline import ensure_dataroot
-    _, cfg = load_model_for_eval(checkpoint, NO_NMS, torch.device("cpu"))
-    cfg, root = ensure_dataroot(cfg)
+    from rctad.runtime.checkpoint import load_checkpoint
+    cfg, root = ensure_dataroot(config_from_dict(load_checkpoint(checkpoint)["config"]))
     run = out / "train_split_eval"
     evaluate(EvalRequest(checkpoint=checkpoint, out=run, split=cfg.data.train_split, overrides=NO_NMS,
                          device="cpu", overwrite=True, name="NMS calibration (training split, no NMS)"))

@@ -182,13 +182,13 @@ def _eval_data_rows(data: dict) -> list[str]:
 
 def _inference_rows(card: dict) -> list[str]:
     """The card's row of the config keys `rctad eval` applies to these weights (rctad/zoo.py: inference_settings)."""
+    from rctad.zoo import format_inference
     keys = card.get("inference") or {}
     if not keys:
         return []
     how = card.get("inference_calibration", {})
     where = f"; calibrated on {how['split']} (`{how['command']}`)" if how.get("split") else ""
-    return [f"| inference settings | " + ", ".join(f"`{k}={','.join(f'{x:g}' for x in v) if isinstance(v, list) else v}`"
-                                               for k, v in keys.items()) + f"{where} |"]
+    return [f"| inference settings | `{format_inference(keys)}`{where} |"]
 
 
 def _fmt(v) -> str:

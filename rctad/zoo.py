@@ -133,10 +133,14 @@ def resolve_checkpoint(spec: str | None, weights_dir: Path | None = None) -> Res
                     f"(none found at {DEFAULT_TRAIN_CHECKPOINT})")
 
 
+def format_inference(keys: dict[str, Any]) -> str:
+    """A card's `inference` keys as `--set` would spell them: "model.det_nms_radii=4,8,..."."""
+    return ", ".join(f"{k}={','.join(f'{x:g}' for x in v) if isinstance(v, list) else v}" for k, v in keys.items())
+
+
 def _applies(card: ModelCard) -> str:
     """What the card sets at inference, as the log line's tail ('' when nothing)."""
-    keys = card.fields.get("inference") or {}
-    shown = ", ".join(f"{k}={','.join(f'{x:g}' for x in v) if isinstance(v, list) else v}" for k, v in keys.items())
+    shown = format_inference(card.fields.get("inference") or {})
     return f"; its card sets {shown} (a --set wins)" if shown else ""
 
 

@@ -33,11 +33,12 @@ def circle_nms(xy: np.ndarray, scores: np.ndarray, labels: np.ndarray, radii: Se
         if radius <= 0.0:
             kept.extend(members.tolist())
             continue
-        chosen: list[int] = []
-        for i in members:
-            if all(np.hypot(*(xy[i] - xy[j])) >= radius for j in chosen):
-                chosen.append(int(i))
-        kept.extend(chosen)
+        near = np.hypot(*(xy[members][:, None] - xy[members][None]).transpose(2, 0, 1)) < radius   # (M, M)
+        alive = np.ones(len(members), dtype=bool)
+        for a in range(len(members)):           # by falling score: a kept box drops its near followers
+            if alive[a]:
+                alive[a + 1:] &= ~near[a, a + 1:]
+        kept.extend(members[alive].tolist())
     kept_arr = np.asarray(kept, dtype=np.int64)
     return kept_arr[np.argsort(-scores[kept_arr], kind="stable")] if len(kept_arr) else kept_arr
 
