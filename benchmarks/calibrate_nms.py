@@ -22,7 +22,8 @@ from pathlib import Path
 
 from rctad.config import DETECTION_CLASSES
 from rctad.evaluation.nms import calibrate_radii
-from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.runner import evaluate
 from rctad.utils.io import atomic_write_json
 from rctad.zoo import resolve_checkpoint, shipped_dir
 

@@ -39,8 +39,9 @@ def make_view(view: Path) -> None:
 def chain(view: Path, out: Path) -> None:
     from rctad.ablation import no_filo, no_rca, tau_sweep
     from rctad.ablation.run import run_ablation
-    from rctad.evaluation.grid import GridSpec, evaluate_grid
-    from rctad.evaluation.runner import EvalRequest
+    from rctad.evaluation.grid import evaluate_grid
+    from rctad.evaluation.grid_spec import GridSpec
+    from rctad.evaluation.request import EvalRequest
     from rctad.zoo import resolve_checkpoint
     sets = {"data.dataroot": str(view)}
     base = EvalRequest(checkpoint=resolve_checkpoint("tiny-synth").path, out=out, split="val1", overrides=sets,

@@ -34,7 +34,7 @@ def phase(name: str, rows: list):
 
 
 def main() -> None:
-    from rctad.evaluation.grid import GridSpec
+    from rctad.evaluation.grid_spec import GridSpec
     from rctad.evaluation.predictions import write_predictions
     from rctad.evaluation.runner import _run_model, load_model_for_eval
     from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records

@@ -16,7 +16,8 @@ from pathlib import Path
 import torch
 
 from rctad.config import build_config
-from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.runner import evaluate
 from rctad.model import build_model
 from rctad.runtime import checkpoint as ckpt_io
 

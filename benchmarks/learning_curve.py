@@ -22,7 +22,8 @@ from pathlib import Path
 import torch
 
 from rctad.config import build_config, parse_sets
-from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.runner import evaluate
 from rctad.model import build_model
 from rctad.pipeline import ensure_dataroot
 from rctad.runtime.checkpoint import atomic_save, load_checkpoint

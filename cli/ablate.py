@@ -38,7 +38,7 @@ def ablate(
     """Each variant becomes a run directory under --out; ablation.json summarises them."""
     from rctad.ablation.request import build_variants, corruption_for, train_variant
     from rctad.ablation.run import format_summary, run_ablation
-    from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg
+    from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
     from rctad.rundirs import default_out
 
     out = out or str(default_out("ablate", corrupt))

@@ -26,7 +26,7 @@ def bench(
 ) -> None:
     """Parameters, GFLOPs, latency, FPS and peak memory at batch 1 (Table X), into <out>/metrics.json."""
     from rctad.evaluation.bench import run_bench
-    from rctad.evaluation.runner import check_checkpoint_arg
+    from rctad.evaluation.request import check_checkpoint_arg
 
     sets = {**parse_sets(overrides), **({"data.dataroot": dataroot} if dataroot else {})}
     m = run_bench(check_checkpoint_arg(checkpoint), out, iters=iters, warmup=warmup, device=device, overrides=sets,

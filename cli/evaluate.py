@@ -38,25 +38,32 @@ def eval_command(
                                               "level folder (e.g. nuScenes-C/Fog/mid), or a root of them for a grid."),
 ) -> None:
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
-    from rctad.evaluation.grid import evaluate_grid, grid_spec
-    from rctad.evaluation.nuscenes_c import format_published
+    from rctad.evaluation.grid_spec import grid_spec
     from rctad.evaluation.protocols import parse_protocols
-    from rctad.evaluation.runner import EvalRequest, check_checkpoint_arg, evaluate
-    from rctad.evaluation.summary import format_metrics, format_robustness
+    from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
     from rctad.rundirs import default_out
+    from rctad.utils.io import check_checkpoint_file
 
     out = out or str(default_out("eval", corrupt))
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                       planning_protocol=planning_protocol, protocols=parse_protocols(protocol))
+    # the arguments are checked above and here, before torch and the model load (a refusal is instant)
+    spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
+                                                                               cameras=cameras, baseline=baseline)
+    check_checkpoint_file(req.checkpoint)
+    from rctad.evaluation.grid import evaluate_grid
+    from rctad.evaluation.nuscenes_c import format_published
+    from rctad.evaluation.runner import evaluate
+    from rctad.evaluation.summary import format_metrics, format_robustness
+
     if images_from is not None:
         _eval_images_from(req, images_from, corrupt, baseline, out)
         return
-    if corrupt is None:
+    if spec is None:
         typer.echo(format_metrics(evaluate(req)))
         typer.echo(f"run directory: {out}")
         return
-    spec = grid_spec(corrupt, severity, frames=frames, cameras=cameras, baseline=baseline)
     robustness = evaluate_grid(req, spec, on_condition=lambda tag: typer.echo(f"evaluating {tag} ..."))
     typer.echo(format_robustness(robustness))
     if "published_baseline" in robustness:

@@ -58,7 +58,8 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     or a checkpoint path to evaluate (default: the shipped `tiny-synth`)."""
     from rctad.evaluation.bench import run_bench
     from rctad.evaluation.overlap import overlapped_scoring
-    from rctad.evaluation.runner import EvalRequest, evaluate_later
+    from rctad.evaluation.request import EvalRequest
+    from rctad.evaluation.runner import evaluate_later
     from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.reports.markdown import write_report
     from rctad.train.loop import train
@@ -105,7 +106,8 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
 
 
 def _grids(base, plan: DemoPlan, label: str, out: Path, log) -> list[Path]:
-    from rctad.evaluation.grid import GridSpec, evaluate_grid
+    from rctad.evaluation.grid import evaluate_grid
+    from rctad.evaluation.grid_spec import GridSpec
     spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
     log(f"[2/5] {label}: corruption grid with RCA ({plan.corruptions} x severities {plan.severities}, frames {plan.frames})")
     evaluate_grid(dataclasses.replace(base, out=out / "grid_rca", name=label), spec, on_condition=lambda t: log(f"      {t}"))
@@ -121,7 +123,7 @@ def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
     (RCA acts on unreliable frames only); the no-RCA and default rows are grid runs of that condition."""
     from rctad.ablation import alpha_sweep, no_filo, no_rca, tau_sweep
     from rctad.ablation.run import run_ablation
-    from rctad.evaluation.grid import GridSpec
+    from rctad.evaluation.grid_spec import GridSpec
     spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
     name, severity = plan.ablate_on, max(plan.severities)
     tag = f"{name}-s{severity}"

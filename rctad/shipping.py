@@ -218,7 +218,8 @@ def _measure(weights: Path, out_dir: Path, name: str) -> dict:
 
     from rctad.data.fingerprint import dataroot_fingerprint
     from rctad.data.frames import FrameDataset
-    from rctad.evaluation.runner import EvalRequest, evaluate, load_model_for_eval
+    from rctad.evaluation.request import EvalRequest
+    from rctad.evaluation.runner import evaluate, load_model_for_eval
     from rctad.pipeline import ensure_dataroot, split_records
     from rctad.zoo import sha256_file
 

@@ -292,7 +292,7 @@ EVAL_TASKS = ("detection", "tracking", "segmentation", "mapping", "motion", "pla
 @pytest.fixture(scope="session")
 def small_eval_base(small_checkpoint, small_dataroot, tmp_path_factory):
     """An EvalRequest of `small_checkpoint` on synth_val (replace `out` and the corruption per run)."""
-    from rctad.evaluation.runner import EvalRequest
+    from rctad.evaluation.request import EvalRequest
     sets = {k: v for k, v in parse_sets(small_overrides(small_dataroot)).items() if k.startswith("data.")}
     return EvalRequest(checkpoint=small_checkpoint, out=tmp_path_factory.mktemp("ev") / "x", overrides=sets,
                        split="synth_val", seed=0)

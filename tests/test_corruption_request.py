@@ -19,7 +19,7 @@ def test_bad_severity_is_one_clear_error(bad):
 
 
 def test_the_parsed_level_travels_as_it_is_to_the_schedule_and_its_record():
-    from rctad.evaluation.grid import GridSpec
+    from rctad.evaluation.grid_spec import GridSpec
     spec = GridSpec(corrupt="fog:2,motion_blur", severities=parse_severities("1,5"), cameras="k:3")
     assert spec.conditions() == [("fog", 2), ("motion_blur", 1), ("motion_blur", 5)]
     for name, level in spec.conditions():
@@ -36,7 +36,7 @@ def test_a_ramp_given_to_eval_says_where_ramps_belong():
 def test_nuscenes_c_levels_are_parsed_once_and_travel_as_one_level():
     from rctad.corruptions.nuscenes_c import NuScenesCLevel
     from rctad.corruptions.request import parse_levels
-    from rctad.evaluation.grid import condition_tag, grid_spec
+    from rctad.evaluation.grid_spec import condition_tag, grid_spec
     assert parse_levels("all") == ("easy", "mid", "hard") and parse_levels(" hard, easy ") == ("hard", "easy")
     spec = grid_spec("Fog:hard,Snow", "easy,mid")
     assert spec.conditions() == [("Fog", "hard"), ("Snow", "easy"), ("Snow", "mid")]
@@ -56,7 +56,7 @@ def test_nuscenes_c_levels_are_parsed_once_and_travel_as_one_level():
     ("Fog,Fogg", None, "unknown corruption 'Fogg'"),
 ])
 def test_bad_nuscenes_c_requests_are_one_clear_error(corrupt, severity, needle):
-    from rctad.evaluation.grid import grid_spec
+    from rctad.evaluation.grid_spec import grid_spec
     with pytest.raises(UserError, match=needle):
         grid_spec(corrupt, severity)
 

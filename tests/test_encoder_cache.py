@@ -7,8 +7,10 @@ import pytest
 import torch
 
 from rctad.runtime.encoder_cache import EncoderCache, shared_encoder_outputs, weights_digest
-from rctad.evaluation.grid import GridSpec, evaluate_grid
-from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.evaluation.grid import evaluate_grid
+from rctad.evaluation.grid_spec import GridSpec
+from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.runner import evaluate
 
 
 def _scores(metrics: dict) -> dict:

@@ -105,6 +105,18 @@ def test_bad_eval_input_is_one_line(args, needle, tmp_path):
     assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, res.stderr
 
 
+@pytest.mark.parametrize("args", [["eval", "-c", "/nonexistent/final.pt"], ["eval", "-c", "x.pt", "--corrupt", "blurr"],
+                                  ["eval", "-c", "x.pt", "--corrupt", "blur", "--severity", "7"]])
+def test_bad_eval_arguments_are_refused_before_torch_loads(args, tmp_path):
+    """A typo costs no model import: the request, the grid's conditions and the checkpoint's path are
+    checked by torch-free modules (rctad/evaluation/request.py, grid_spec.py) before anything loads."""
+    code = ("import sys\nfrom rctad.cli.app import main\nsys.argv = ['rctad', *sys.argv[1:]]\ntry:\n    main()\n"
+            "except SystemExit as e:\n    print('exit', e.code, 'torch' in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code, *args], env=ENV, cwd=tmp_path, capture_output=True, text=True,
+                         timeout=120)
+    assert res.stdout.strip().splitlines()[-1] == "exit 2 False", (res.stdout, res.stderr)
+
+
 def test_training_calibrates_rca_cues_on_clean_frames(small_checkpoint):
     import math
     from rctad.runtime.checkpoint import load_checkpoint

@@ -168,8 +168,9 @@ SLOW_SCORER_S = 9.0            # rank 0's first scoring takes longer than that
 def _grid_rank(rank, world, port, checkpoint, dataroot, out, result_dir):
     from rctad.config import parse_sets
     from rctad.evaluation import predictions
-    from rctad.evaluation.grid import GridSpec, evaluate_grid
-    from rctad.evaluation.runner import EvalRequest
+    from rctad.evaluation.grid import evaluate_grid
+    from rctad.evaluation.grid_spec import GridSpec
+    from rctad.evaluation.request import EvalRequest
     from rctad.utils import io
 
     _join(rank, world, port, timeout_s=SHORT_TIMEOUT_S)

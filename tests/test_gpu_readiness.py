@@ -172,7 +172,8 @@ def test_sync_batchnorm_is_rank_local_during_the_precise_bn_pass(monkeypatch):
 def test_ranks_other_than_0_leave_the_output_checks_to_rank_0(tmp_path, monkeypatch):
     import os
     from rctad.errors import UserError
-    from rctad.evaluation.runner import EvalRequest, check_request
+    from rctad.evaluation.request import EvalRequest
+    from rctad.evaluation.runner import check_request
     from rctad.train.loop import train
     from rctad.utils.rundir import check_train_target
 

@@ -104,8 +104,10 @@ def test_finite_check_keeps_ordinary_values():
 
 
 def test_eval_refuses_a_file_as_out_and_bad_grids_before_any_work(small_checkpoint, tmp_path):
-    from rctad.evaluation.grid import GridSpec, evaluate_grid
-    from rctad.evaluation.runner import EvalRequest, evaluate
+    from rctad.evaluation.grid import evaluate_grid
+    from rctad.evaluation.grid_spec import GridSpec
+    from rctad.evaluation.request import EvalRequest
+    from rctad.evaluation.runner import evaluate
     target = tmp_path / "results.txt"
     target.write_text("mine")
     with pytest.raises(UserError, match="is a file; pass a folder path"):
@@ -129,8 +131,10 @@ def test_eval_into_an_existing_or_locked_run_is_refused_before_any_work(small_ch
     import sys
     from rctad.ablation import no_filo
     from rctad.ablation.run import run_ablation
-    from rctad.evaluation.grid import GridSpec, evaluate_grid
-    from rctad.evaluation.runner import EvalRequest, evaluate
+    from rctad.evaluation.grid import evaluate_grid
+    from rctad.evaluation.grid_spec import GridSpec
+    from rctad.evaluation.request import EvalRequest
+    from rctad.evaluation.runner import evaluate
     old = tmp_path / "old"
     old.mkdir()
     (old / "metrics.json").write_text('{"detection": {}}')
@@ -250,7 +254,8 @@ def test_eval_refuses_a_disk_too_small_for_the_predictions_before_inference(smal
     import shutil
     from collections import namedtuple
     from rctad.evaluation import runner
-    from rctad.evaluation.runner import EvalRequest, evaluate
+    from rctad.evaluation.request import EvalRequest
+    from rctad.evaluation.runner import evaluate
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 4096, 4096))
     monkeypatch.setattr(runner, "_run_model", lambda *a: pytest.fail("inference ran"))

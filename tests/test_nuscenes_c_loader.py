@@ -74,9 +74,10 @@ def test_loader_images_and_flags_equal_the_export(exported, stream, small_dataro
 
 
 def test_metrics_and_robustness_equal_the_images_from_grid(small_checkpoint, small_dataroot, tmp_path):
-    from rctad.evaluation.grid import evaluate_grid, grid_spec
+    from rctad.evaluation.grid import evaluate_grid
+    from rctad.evaluation.grid_spec import grid_spec
     from rctad.evaluation.nuscenes_c import evaluate_images_from
-    from rctad.evaluation.runner import EvalRequest
+    from rctad.evaluation.request import EvalRequest
     sets = {k: v for k, v in parse_sets(small_overrides(small_dataroot)).items() if k.startswith("data.")}
     base = EvalRequest(checkpoint=small_checkpoint, out=tmp_path / "x", overrides=sets, split="synth_val", seed=SEED)
     picks = (("CameraCrash", "hard"), ("Snow", "easy"))     # black + clean cameras; a pixel type with its draws

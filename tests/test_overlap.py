@@ -5,9 +5,11 @@ import json
 
 from rctad.ablation import no_filo, tau_sweep
 from rctad.ablation.run import run_ablation
-from rctad.evaluation.grid import GridSpec, evaluate_grid
+from rctad.evaluation.grid import evaluate_grid
+from rctad.evaluation.grid_spec import GridSpec
 from rctad.evaluation.overlap import overlapped_scoring, scoring_pool
-from rctad.evaluation.runner import EvalRequest, evaluate_later
+from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.runner import evaluate_later
 from rctad.runtime.encoder_cache import shared_encoder_outputs
 
 

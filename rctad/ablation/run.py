@@ -7,7 +7,8 @@ from pathlib import Path
 
 from rctad.ablation.variants import Variant
 from rctad.evaluation.results import RunMetrics
-from rctad.evaluation.runner import EvalRequest, evaluate_later
+from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.runner import evaluate_later
 from rctad.utils.io import atomic_write_json
 
 

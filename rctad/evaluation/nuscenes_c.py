@@ -22,7 +22,8 @@ from pathlib import Path
 
 from rctad.errors import UserError
 from rctad.evaluation.results import RunMetrics
-from rctad.evaluation.runner import EvalRequest, evaluate
+from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.runner import evaluate
 from rctad.utils.io import atomic_write_json
 
 BASELINE_FILE = "nuscenes_c_detr3d.json"

@@ -15,9 +15,9 @@ import csv
 import io
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
@@ -25,38 +25,16 @@ import torch
 from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
+from rctad.evaluation.request import EvalRequest
 from rctad.evaluation.results import RunMetrics
 from rctad.runtime.distributed import gather_to_main, launched_as_main, session, share_from_main, to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
-
-if TYPE_CHECKING:
-    from rctad.corruptions.nuscenes_c import NuScenesCLevel
-    from rctad.corruptions.schedule import Schedule
 
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
                   "in the current ego frame; no CAN-bus ego status and nothing from the future")
 CV_PRIOR_NOTE = "; the ego plans are residuals on the constant-velocity extrapolation of those past positions"
 RELIABILITY_COLUMNS = ("scene", "frame", "timestamp", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
                        "R", "route", "iters", "corruption", "corrupted")
-
-
-@dataclass
-class EvalRequest:
-    checkpoint: Path
-    out: Path
-    dataroot: str | None = None
-    version: str | None = None
-    split: str | None = None
-    overrides: dict[str, Any] = field(default_factory=dict)  # inference-time switches, e.g. {"rca.tau": 0.75}
-    corruption: Schedule | NuScenesCLevel | None = None   # images corrupted on the fly (its record goes to metrics.json)
-    seed: int = 0
-    device: str = "auto"
-    batch_size: int = 1
-    name: str | None = None
-    planning_protocol: str = "vad"                        # "vad" (averaged, default) or "uniad" (at t)
-    protocols: tuple = ("vad",)                           # rctad.evaluation.protocols names, side by side
-    images_from: Path | None = None                       # a nuScenes-C level folder read instead of the dataroot's images
-    overwrite: bool = False                               # replace an existing run at `out` as a whole (rctad/utils/rundir.py)
 
 
 def load_model_for_eval(checkpoint: Path, overrides: dict[str, Any], device: torch.device):
@@ -344,13 +322,3 @@ def reliability_csv(preds: list[SamplePrediction], records, corruption: dict | N
 
 def _fmt(v) -> str:
     return f"{float(v):.5f}" if _finite(v) else ""
-
-
-def check_checkpoint_arg(checkpoint: str | None, announce=print) -> Path:
-    """`--checkpoint` as typed (a path, a shipped model's name, or nothing: rctad/zoo.py
-    `resolve_checkpoint`) -> the checkpoint's path; `announce` gets one line saying which and why."""
-    from rctad.zoo import resolve_checkpoint
-    resolved = resolve_checkpoint(checkpoint)
-    if announce is not None:
-        announce(resolved.why)
-    return resolved.path

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from rctad.errors import UserError
-from rctad.utils.io import atomic_write_bytes
+from rctad.utils.io import atomic_write_bytes, check_checkpoint_file
 
 FORMAT_VERSION = 2  # bump when the layout of a checkpoint or the model's parameters change
 
@@ -73,11 +73,7 @@ def load_weights_only(path: Path, what: str) -> Any:
 
 def load_checkpoint(path: str | Path, *, preset: str | None = None) -> dict[str, Any]:
     """Load safely; refuse a file that is missing, not ours, of another format version or preset."""
-    path = Path(path)
-    if path.is_dir():
-        raise UserError(f"checkpoint '{path}' is a folder; pass a file in it such as {path / 'final.pt'}")
-    if not path.is_file():
-        raise UserError(f"checkpoint '{path}' does not exist; pass a file written by `rctad train`")
+    path = check_checkpoint_file(path)
     ckpt = load_weights_only(path, "checkpoint")
     if not isinstance(ckpt, dict) or not isinstance(ckpt.get("model"), dict) or not isinstance(ckpt.get("config"), dict):
         raise UserError(f"checkpoint '{path}' is not an rctad checkpoint (no model / config mappings)")

@@ -112,3 +112,16 @@ def nearest_existing(path: Path) -> Path:
     while not path.exists() and path != path.parent:
         path = path.parent
     return path
+
+
+def check_checkpoint_file(path: str | Path) -> Path:
+    """A checkpoint argument that names no file (missing, or a folder) refused in one line, before
+    torch loads (rctad/runtime/checkpoint.py reads the file)."""
+    from rctad.errors import UserError
+
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"checkpoint '{path}' is a folder; pass a file in it such as {path / 'final.pt'}")
+    if not path.is_file():
+        raise UserError(f"checkpoint '{path}' does not exist; pass a file written by `rctad train`")
+    return path
