@@ -1,5 +1,6 @@
 """The README's four-command workflow, typed as a user types it, in an empty folder: `rctad train`
-(capped at 2 steps per stage), `rctad eval --corrupt blur`, `rctad ablate --no-filo`, `rctad report`.
+(capped at 2 steps per stage, and at 2 frames in the statistics passes after each stage, as `rctad demo
+--quick` caps them), `rctad eval --corrupt blur`, `rctad ablate --no-filo`, `rctad report`.
 The embedded default there is a small 10-scene mini-format set written first (so the mini splits
 apply), 2 samples per scene at a small image size; the commands do not know it is small."""
 import os
@@ -26,7 +27,9 @@ def workdir(tmp_path_factory):
 
 
 def test_four_commands_exactly_as_typed(workdir):
-    train = _rctad(["train", "--max-steps", "2"], workdir)
+    # the passes after a stage (precise BatchNorm, RCA's cue calibration: 16 frames each at the tiny preset's
+    # 128x352, about 60 s here) are tested elsewhere; 2 frames each keep this test about what is typed
+    train = _rctad(["train", "--max-steps", "2", "--set", "train.bn_frames=2", "--set", "train.calibration_frames=2"], workdir)
     assert train.returncode == 0, train.stderr[-2000:]
     assert (workdir / "runs" / "train" / "final.pt").is_file()
 
