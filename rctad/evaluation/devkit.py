@@ -131,7 +131,7 @@ def count_boxes(submission: dict) -> int:
 def write_submission(submission: dict, folder: str) -> str:
     path = os.path.join(folder, "submission.json")
     with open(path, "w") as f:
-        json.dump(submission, f)
+        f.write(json.dumps(submission))   # the bytes json.dump writes, from the C encoder
     return path
 
 

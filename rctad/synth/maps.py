@@ -155,7 +155,21 @@ def write_maps(root: Path, worlds: list[World], seed: int) -> None:
     """maps/expansion/<location>.json and the semantic-prior PNG of every world."""
     (root / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
     for world in worlds:
-        with open(root / "maps" / "expansion" / f"{world.location}.json", "w") as fh:
-            json.dump(expansion(world, seed), fh, separators=(",", ":"))
-        cv2.imwrite(str(root / prior_filename(world.location, seed)), drivable_mask(world),
-                    [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        expansion_json, prior_png = _map_files(world, seed)
+        (root / "maps" / "expansion" / f"{world.location}.json").write_text(expansion_json)
+        (root / prior_filename(world.location, seed)).write_bytes(prior_png)
+
+
+_MAP_FILES: dict = {}
+
+
+def _map_files(world: World, seed: int) -> tuple[str, bytes]:
+    """(expansion JSON, semantic-prior PNG) of a world, deterministic in (location, seed) as the world
+    is: a process that writes several sets (the tests) encodes each location's maps once. json.dumps,
+    not json.dump: the same bytes from CPython's C encoder (dump to a file runs the pure-Python one)."""
+    key = (world.location, seed)
+    if key not in _MAP_FILES:
+        ok, png = cv2.imencode(".png", drivable_mask(world), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        assert ok, "OpenCV could not encode a PNG"
+        _MAP_FILES[key] = (json.dumps(expansion(world, seed), separators=(",", ":")), png.tobytes())
+    return _MAP_FILES[key]
