@@ -80,6 +80,7 @@ class ModelConfig:
     motion_modes: int = 6
     plan_modes: int = 6
     det_nms_radii: tuple[float, ...] = ()  # class-wise circle NMS radii (m), 1 or 10 values; empty: none (rctad/evaluation/nms.py)
+    seg_thresholds: tuple[float, ...] = ()  # BEV mask: prob > t, 1 or 6 values in (0, 1); empty: 0.5 (evaluation/seg_threshold.py)
     det_seg_head: bool = True       # Table VI: Detection and Segmentation Head on/off (off: no det/seg/track/motion outputs)
     heads: int = 8
     activation_checkpointing: bool = False  # training: recompute backbone and BEV-encoder activations in backward (docs/memory.md)
@@ -334,6 +335,10 @@ def validate(cfg: Config) -> None:
     if len(radii) not in (0, 1, len(DETECTION_CLASSES)) or any(r < 0 for r in radii):
         raise ConfigError(f"model.det_nms_radii takes 1 or {len(DETECTION_CLASSES)} radii >= 0 (metres, "
                           f"{','.join(DETECTION_CLASSES)}), got {','.join(map(str, radii))}")
+    cuts = cfg.model.seg_thresholds
+    if len(cuts) not in (0, 1, len(SEG_CLASSES)) or not all(0.0 < t < 1.0 for t in cuts):
+        raise ConfigError(f"model.seg_thresholds takes 1 or {len(SEG_CLASSES)} values in (0, 1) ({','.join(SEG_CLASSES)}), "
+                          f"got {','.join(map(str, cuts))}")
     for key in ("bn_frames", "calibration_frames"):
         if getattr(cfg.train, key) < 1:
             raise ConfigError(f"train.{key} must be >= 1 (the training key frames the pass after a stage plays), "

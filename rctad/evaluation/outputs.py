@@ -8,7 +8,7 @@ into the files `rctad score` reads. Decoding rules:
 - tracking: the same boxes with the instance id the model's instance memory carries (-1: none);
 - motion: each detected agent's 6 modes, offsets added to the box centre (absolute ego positions);
 - planning: the plan of the sample's command, plus the three per-command plans;
-- segmentation: sigmoid > 0.5 per class; mapping: softmax-free sigmoid scores, best class.
+- segmentation: sigmoid > 0.5 per class (or `model.seg_thresholds`); mapping: softmax-free sigmoid scores, best class.
 """
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from rctad.evaluation.nms import circle_nms
+from rctad.evaluation.seg_threshold import threshold_masks
 
 
 @dataclass
@@ -47,9 +48,10 @@ def _np(x: torch.Tensor) -> np.ndarray:
 
 
 def decode_sample(out: dict, batch: dict, b: int, frame_index: int, max_boxes: int = 300,
-                  nms_radii: tuple[float, ...] = ()) -> SamplePrediction:
+                  nms_radii: tuple[float, ...] = (), seg_thresholds: tuple[float, ...] = ()) -> SamplePrediction:
     """Predictions of batch slot b; `nms_radii` (`model.det_nms_radii`): class-wise circle NMS before
-    the `max_boxes` cap (rctad/evaluation/nms.py), none when empty."""
+    the `max_boxes` cap (rctad/evaluation/nms.py), none when empty; `seg_thresholds`
+    (`model.seg_thresholds`): the BEV masks' cuts (rctad/evaluation/seg_threshold.py), 0.5 when empty."""
     boxes, scores, labels, track_ids, motion, motion_scores = _detections(out, b, max_boxes, nms_radii)
     plan, plans = _plans(out, batch, b)
     return SamplePrediction(
@@ -57,7 +59,8 @@ def decode_sample(out: dict, batch: dict, b: int, frame_index: int, max_boxes: i
         boxes=boxes, scores=scores, labels=labels, track_ids=track_ids,
         motion=motion, motion_scores=motion_scores,
         command=int(batch["command"][b]), plan=plan, plans_per_command=plans,
-        seg=(_np(out["seg_logits"][b].sigmoid()) > 0.5).astype(np.uint8) if out.get("seg_logits") is not None else None,
+        seg=threshold_masks(_np(out["seg_logits"][b].sigmoid()), seg_thresholds)
+        if out.get("seg_logits") is not None else None,
         **_map(out, b),
         reliability=dict(out["reliability"][b]) if out.get("reliability") else {},
         corrupted=[bool(c) for c in batch["corrupted"][b].tolist()] if "corrupted" in batch else [],

@@ -148,7 +148,7 @@ def _infer(req: EvalRequest, info) -> PendingEvaluation | None:
     stream = build_eval_stream(cfg, dataroot, records, batch_size=req.batch_size, corruption=req.corruption,
                                seed=req.seed, rank=info.rank, world=info.world, hook=hook)
     t0 = time.monotonic()
-    predictions = _run_model(model, stream, info.device, cfg.model.det_nms_radii)
+    predictions = _run_model(model, stream, info.device, cfg.model.det_nms_radii, cfg.model.seg_thresholds)
     predictions = _gather(predictions, info)
     if not info.is_main:
         return None
@@ -210,14 +210,15 @@ def _data_overrides(req: EvalRequest) -> dict[str, Any]:
     return extra
 
 
-def _run_model(model, stream, device: torch.device, nms_radii: tuple[float, ...] = ()) -> list[SamplePrediction]:
+def _run_model(model, stream, device: torch.device, nms_radii: tuple[float, ...] = (),
+               seg_thresholds: tuple[float, ...] = ()) -> list[SamplePrediction]:
     """Inference over the stream; encoder outputs come from the active shared cache, if any."""
     from rctad.runtime.encoder_cache import active_cache
 
     cache = active_cache()
     model.encoder_cache = cache
     try:
-        return _predict(model, stream, device, nms_radii)
+        return _predict(model, stream, device, nms_radii, seg_thresholds)
     finally:
         model.encoder_cache = None
         if cache is not None:
@@ -225,7 +226,8 @@ def _run_model(model, stream, device: torch.device, nms_radii: tuple[float, ...]
 
 
 @torch.no_grad()
-def _predict(model, stream, device: torch.device, nms_radii: tuple[float, ...] = ()) -> list[SamplePrediction]:
+def _predict(model, stream, device: torch.device, nms_radii: tuple[float, ...] = (),
+             seg_thresholds: tuple[float, ...] = ()) -> list[SamplePrediction]:
     state = model.init_state(stream.batch_size)
     preds: list[SamplePrediction] = []
     frame_of: dict[int, int] = {}
@@ -236,7 +238,7 @@ def _predict(model, stream, device: torch.device, nms_radii: tuple[float, ...] =
             if not bool(batch["valid"][b]):
                 continue
             frame_of[b] = 0 if bool(batch["is_first"][b]) else frame_of.get(b, 0) + 1
-            preds.append(decode_sample(out, batch, b, frame_of[b], nms_radii=nms_radii))
+            preds.append(decode_sample(out, batch, b, frame_of[b], nms_radii=nms_radii, seg_thresholds=seg_thresholds))
     return preds
 
 
