@@ -1,7 +1,7 @@
 """Calibrate the per-class BEV-segmentation thresholds of a model on its TRAINING split (never on val).
 
     python benchmarks/calibrate_seg.py --checkpoint tiny-synth --out runs/seg-calibration [--card tiny-synth] \
-        [--candidates 0.2,0.25,...,0.9]
+        [--candidates 0.05,0.1,...,0.95]
 
 (1) the model over its config's training split as `rctad eval` plays a split (scenes in order, temporal
 state carried, batch 1, the card's other inference keys applied); (2) for every candidate threshold and
@@ -29,7 +29,7 @@ from rctad.evaluation.seg_threshold import DEFAULT_THRESHOLD, ThresholdSweep, ch
 from rctad.utils.io import atomic_write_json
 from rctad.zoo import resolve_checkpoint, shipped_dir
 
-CANDIDATES = tuple(round(0.05 * i, 2) for i in range(4, 19))   # 0.20, 0.25, ..., 0.90
+CANDIDATES = tuple(round(0.05 * i, 2) for i in range(1, 20))   # 0.05, 0.10, ..., 0.95
 
 
 @torch.no_grad()

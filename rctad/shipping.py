@@ -186,8 +186,9 @@ def _inference_rows(card: dict) -> list[str]:
     keys = card.get("inference") or {}
     if not keys:
         return []
-    how = card.get("inference_calibration", {})
-    where = f"; calibrated on {how['split']} (`{how['command']}`)" if how.get("split") else ""
+    how = [c for c in (card.get("inference_calibration"), card.get("seg_threshold_calibration")) if c and c.get("split")]
+    splits = sorted({c["split"] for c in how})
+    where = (f"; calibrated on {', '.join(splits)} (" + "; ".join(f"`{c['command']}`" for c in how) + ")") if how else ""
     return [f"| inference settings | `{format_inference(keys)}`{where} |"]
 
 
