@@ -24,6 +24,7 @@ from rctad.config import DETECTION_CLASSES
 from rctad.evaluation.nms import calibrate_radii
 from rctad.evaluation.request import EvalRequest
 from rctad.evaluation.runner import evaluate
+from rctad.shipping import set_inference_keys
 from rctad.utils.io import atomic_write_json
 from rctad.zoo import resolve_checkpoint, shipped_dir
 
@@ -73,12 +74,10 @@ def main(argv=None) -> int:
     print("chosen  " + " ".join(f"{c}={r:g}" for c, r in zip(DETECTION_CLASSES, radii)))
     if args.card:
         path = shipped_dir() / f"{args.card}.json"
-        card = json.loads(path.read_text())
-        card["inference"] = {"model.det_nms_radii": list(radii)}
-        card["inference_calibration"] = {k: record[k] for k in ("split", "candidates", "radii")} | {
+        set_inference_keys(path, {"model.det_nms_radii": list(radii)}, "inference_calibration", {
+            **{k: record[k] for k in ("split", "candidates", "radii")},
             "mAP_at_radius": {r: d["mAP"] for r, d in record["by_radius"].items()},
-            "command": "python benchmarks/calibrate_nms.py " + " ".join(argv if argv is not None else sys.argv[1:])}
-        atomic_write_json(path, card)
+            "command": "python benchmarks/calibrate_nms.py " + " ".join(argv if argv is not None else sys.argv[1:])})
         print(f"{path}: inference keys written; now run benchmarks/ship_model.py --remeasure")
     return 0
 

@@ -16,7 +16,6 @@ about 5 minutes on 2 cores.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import torch
 from rctad.config import SEG_CLASSES
 from rctad.evaluation.runner import load_model_for_eval
 from rctad.evaluation.seg_threshold import DEFAULT_THRESHOLD, ThresholdSweep, choose_thresholds
+from rctad.shipping import set_inference_keys
 from rctad.utils.io import atomic_write_json
 from rctad.zoo import resolve_checkpoint, shipped_dir
 
@@ -78,12 +78,9 @@ def main(argv=None) -> int:
           f"{record['mIoU_chosen']:.4f} (all at {DEFAULT_THRESHOLD:g}: {miou.get(f'{DEFAULT_THRESHOLD:g}', float('nan')):.4f})")
     if args.card:
         path = shipped_dir() / f"{args.card}.json"
-        card = json.loads(path.read_text())
-        card["inference"] = {**card.get("inference", {}), "model.seg_thresholds": list(chosen)}
-        card["seg_threshold_calibration"] = {k: record[k] for k in ("split", "samples", "candidates", "thresholds",
-                                                                     "mIoU_at_threshold", "mIoU_chosen")} | {
-            "command": "python benchmarks/calibrate_seg.py " + " ".join(argv if argv is not None else sys.argv[1:])}
-        atomic_write_json(path, card)
+        set_inference_keys(path, {"model.seg_thresholds": list(chosen)}, "seg_threshold_calibration", {
+            **{k: record[k] for k in ("split", "samples", "candidates", "thresholds", "mIoU_at_threshold", "mIoU_chosen")},
+            "command": "python benchmarks/calibrate_seg.py " + " ".join(argv if argv is not None else sys.argv[1:])})
         print(f"{path}: inference keys written; now run benchmarks/ship_model.py --remeasure")
     return 0
 

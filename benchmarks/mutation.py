@@ -44,6 +44,7 @@ MODULES = {
     "rctad/evaluation/planning.py": ["tests/test_rules_planning.py"],
     "rctad/evaluation/robustness.py": ["tests/test_rules_robustness.py"],
     "rctad/evaluation/segmentation.py": ["tests/test_rules_eval.py"],
+    "rctad/evaluation/seg_threshold.py": ["tests/test_seg_threshold.py"],
     "rctad/evaluation/mapping.py": ["tests/test_rules_mapping.py"],
     "rctad/evaluation/motion.py": ["tests/test_rules_motion.py"],
     "rctad/evaluation/detection.py": ["tests/test_rules_detection.py"],

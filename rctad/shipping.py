@@ -311,3 +311,16 @@ def add_grid_rows(out_dir: Path, name: str, grid_dir: Path) -> dict:
     atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
     return card
 
+
+def set_inference_keys(card_path: Path, keys: dict[str, Any], calibration_field: str, calibration: dict) -> None:
+    """Put config keys that `rctad eval` applies to a shipped model (its card's `inference`, rctad/zoo.py)
+    into the card beside those already there, with the record of how they were calibrated under
+    `calibration_field` (benchmarks/calibrate_nms.py, calibrate_seg.py); measure the card again after."""
+    import json
+
+    from rctad.utils.io import atomic_write_json
+
+    card = json.loads(card_path.read_text())
+    card["inference"] = {**card.get("inference", {}), **keys}
+    card[calibration_field] = calibration
+    atomic_write_json(card_path, card)
