@@ -186,8 +186,9 @@ def _inference_rows(card: dict) -> list[str]:
     keys = card.get("inference") or {}
     if not keys:
         return []
-    how = card.get("inference_calibration", {})
-    where = f"; calibrated on {how['split']} (`{how['command']}`)" if how.get("split") else ""
+    how = [c for c in (card.get("inference_calibration"), card.get("seg_threshold_calibration")) if c and c.get("split")]
+    splits = sorted({c["split"] for c in how})
+    where = (f"; calibrated on {', '.join(splits)} (" + "; ".join(f"`{c['command']}`" for c in how) + ")") if how else ""
     return [f"| inference settings | `{format_inference(keys)}`{where} |"]
 
 
@@ -310,3 +311,16 @@ def add_grid_rows(out_dir: Path, name: str, grid_dir: Path) -> dict:
     atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
     return card
 
+
+def set_inference_keys(card_path: Path, keys: dict[str, Any], calibration_field: str, calibration: dict) -> None:
+    """Put config keys that `rctad eval` applies to a shipped model (its card's `inference`, rctad/zoo.py)
+    into the card beside those already there, with the record of how they were calibrated under
+    `calibration_field` (benchmarks/calibrate_nms.py, calibrate_seg.py); measure the card again after."""
+    import json
+
+    from rctad.utils.io import atomic_write_json
+
+    card = json.loads(card_path.read_text())
+    card["inference"] = {**card.get("inference", {}), **keys}
+    card[calibration_field] = calibration
+    atomic_write_json(card_path, card)
