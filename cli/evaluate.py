@@ -42,16 +42,14 @@ def eval_command(
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
     from rctad.rundirs import default_out
-    from rctad.utils.io import check_checkpoint_file
 
+    # every argument is checked before torch and the model load (a refusal is instant)
+    spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
+                                                                               cameras=cameras, baseline=baseline)
     out = out or str(default_out("eval", corrupt))
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                       planning_protocol=planning_protocol, protocols=parse_protocols(protocol))
-    # the arguments are checked above and here, before torch and the model load (a refusal is instant)
-    spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
-                                                                               cameras=cameras, baseline=baseline)
-    check_checkpoint_file(req.checkpoint)
     from rctad.evaluation.grid import evaluate_grid
     from rctad.evaluation.nuscenes_c import format_published
     from rctad.evaluation.runner import evaluate

@@ -33,9 +33,11 @@ class EvalRequest:
 
 def check_checkpoint_arg(checkpoint: str | None, announce=print) -> Path:
     """`--checkpoint` as typed (a path, a shipped model's name, or nothing: rctad/zoo.py
-    `resolve_checkpoint`) -> the checkpoint's path; `announce` gets one line saying which and why."""
+    `resolve_checkpoint`) -> the checkpoint's path, refused now (before torch loads) where no file is
+    there; `announce` gets one line saying which and why."""
+    from rctad.utils.io import check_checkpoint_file
     from rctad.zoo import resolve_checkpoint
     resolved = resolve_checkpoint(checkpoint)
     if announce is not None:
         announce(resolved.why)
-    return resolved.path
+    return check_checkpoint_file(resolved.path)

@@ -169,6 +169,8 @@ def _map_files(world: World, seed: int) -> tuple[str, bytes]:
     not json.dump: the same bytes from CPython's C encoder (dump to a file runs the pure-Python one)."""
     key = (world.location, seed)
     if key not in _MAP_FILES:
+        while len(_MAP_FILES) >= 8:                # about 1.4 MB each: two seeds' four locations
+            _MAP_FILES.pop(next(iter(_MAP_FILES)))
         ok, png = cv2.imencode(".png", drivable_mask(world), [cv2.IMWRITE_PNG_COMPRESSION, 1])
         assert ok, "OpenCV could not encode a PNG"
         _MAP_FILES[key] = (json.dumps(expansion(world, seed), separators=(",", ":")), png.tobytes())
