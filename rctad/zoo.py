@@ -208,12 +208,14 @@ def inference_settings(checkpoint: Path, weights_dir: Path | None = None) -> dic
 
 
 _FINGERPRINTS: dict[tuple[str, str], str] = {}
+_WARNED: set[tuple[str, str, str]] = set()   # (dataroot, version, card sha): warned once per process
 
 
 def data_warning(checkpoint: Path, dataroot: Path, version: str, weights_dir: Path | None = None) -> str | None:
     """A warning line when a shipped model is scored on a dataroot of its card's version whose
     fingerprint differs from the one its card's metrics were measured on (`data.eval_fingerprint`, else
-    the training data's `data.fingerprint`): its metrics are then not the card's; None otherwise."""
+    the training data's `data.fingerprint`): its metrics are then not the card's; None otherwise, and None
+    after the first warning for the same dataroot and card in this process (one warning per command)."""
     weights_dir = shipped_dir(weights_dir)
     from rctad.data.fingerprint import dataroot_fingerprint
 
@@ -224,8 +226,9 @@ def data_warning(checkpoint: Path, dataroot: Path, version: str, weights_dir: Pa
     key = (str(Path(dataroot).resolve()), version)
     if key not in _FINGERPRINTS:
         _FINGERPRINTS[key] = dataroot_fingerprint(dataroot, version, recorded.get("scope", "all"))["sha256"]
-    if _FINGERPRINTS[key] == recorded["sha256"]:
+    if _FINGERPRINTS[key] == recorded["sha256"] or (*key, recorded["sha256"]) in _WARNED:
         return None
+    _WARNED.add((*key, recorded["sha256"]))
     return (f"warning: dataroot '{dataroot}' differs from the data shipped model '{card.name}' was carded on "
             f"(fingerprint {_FINGERPRINTS[key][:12]}... vs {recorded['sha256'][:12]}...); its metrics will not be "
             f"the card's (another rctad synth seed or version, or another OpenCV JPEG encoder?)")

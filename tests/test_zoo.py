@@ -110,6 +110,7 @@ def test_data_warning_only_when_the_fingerprint_differs(carded, small_dataroot, 
     first = sorted((other / "samples" / "CAM_FRONT").iterdir())[0]
     first.write_bytes(first.read_bytes() + b"\0")
     assert "differs from the data shipped model 'small-test'" in zoo.data_warning(weights, other, card["data"]["version"], folder)
+    assert zoo.data_warning(weights, other, card["data"]["version"], folder) is None     # once per process
     assert zoo.data_warning(tmp_path / "not-shipped.pt", other, card["data"]["version"], folder) is None
 
 
