@@ -17,6 +17,27 @@ from dataclasses import dataclass
 import numpy as np
 
 
+@dataclass(frozen=True)
+class EgoBox:
+    """The ego car's footprint relative to its pose (the nuScenes ego pose is the rear axle): the
+    SparseDrive collision box (4.084 m x 1.85 m) centred 0.5 m ahead of LIDAR_TOP, which sits 0.943 m
+    ahead of the pose on the nuScenes rig (the planning metrics and the synthetic world both use it)."""
+    length: float = 4.084
+    width: float = 1.85
+    center_offset: float = 0.5 + 0.943
+
+    @property
+    def front(self) -> float:
+        return self.center_offset + self.length / 2
+
+    @property
+    def back(self) -> float:
+        return self.center_offset - self.length / 2
+
+
+EGO_BOX = EgoBox()
+
+
 def quat_to_matrix(q) -> np.ndarray:
     """[w, x, y, z] -> 3x3 rotation matrix."""
     w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)

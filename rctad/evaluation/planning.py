@@ -38,12 +38,12 @@ from shapely.geometry import Polygon
 
 from rctad.data.records import Boxes, SampleRecord
 from rctad.errors import UserError
-from rctad.geometry import box_footprint
+from rctad.geometry import EGO_BOX, box_footprint
 
-EGO_LENGTH = 4.084
-EGO_WIDTH = 1.85
+EGO_LENGTH = EGO_BOX.length
+EGO_WIDTH = EGO_BOX.width
 LIDAR_FORWARD_OFFSET = 0.943  # LIDAR_TOP x in the nuScenes ego frame (rear axle), metres
-EGO_CENTER_OFFSET = 0.5 + LIDAR_FORWARD_OFFSET  # SparseDrive's 0.5 m ahead of the lidar
+EGO_CENTER_OFFSET = EGO_BOX.center_offset  # SparseDrive's 0.5 m ahead of the lidar
 STATIC_MOVE_THRESHOLD = 0.5
 HORIZONS = {"1s": 2, "2s": 4, "3s": 6}  # name -> step count (2 Hz)
 PROTOCOL_AVERAGED = "rctad ego frame, averaged over steps 1..2t (VAD/ST-P3 reduction)"

@@ -11,16 +11,22 @@ or an accepted agent at any key frame are rejected.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from rctad.geometry import EGO_BOX
 from rctad.synth.classes import CLASSES, PEDESTRIAN_CATEGORIES, attribute_for, sample_colours, sample_size
 from rctad.synth.collide import Occupancy, footprints
-from rctad.synth.motion import KEYFRAME_DT, ego_route, lanes_near, poses_along, random_route, speed_profile
-from rctad.synth.world import HALF_ROAD, WALK_W, World
+from rctad.synth.drive import Obstacle, Vehicle, drive
+from rctad.synth.ego import ego_rects, ego_vehicle, frame_events
+from rctad.synth.episode import play
+from rctad.synth.frenet import footprint_bounds
+from rctad.synth.idm import allowed_speed
+from rctad.synth.motion import KEYFRAME_DT, ego_route, lanes_near, poses_along, random_route
+from rctad.synth.world import HALF_ROAD, PARK_W, WALK_W, World
 
-EGO_WLH = (1.85, 4.1, 1.6)
 NEAR = 160.0                    # agents are seeded within this radius of the ego's start
 
 
@@ -36,6 +42,7 @@ class Agent:
     colours: tuple = ()         # band colours, bottom to top
     top: tuple = ()
     body: tuple | None = None   # (lateral offset, w, l, h) of the drawn solid inside the box (None: the box)
+    role: str = ""              # the part it plays in an ego event (events.py), "" for background
 
     def attributes(self) -> list[str]:
         return [attribute_for(self.cls, float(v), self.parked, self.rider) for v in self.speed]
@@ -50,6 +57,8 @@ class Scene:
     ego_speed: np.ndarray       # (T,)
     agents: list
     lighting: dict
+    events: list = field(default_factory=list)      # per key frame {"event", "cause", "distance"} (ego.py)
+    event_log: list = field(default_factory=list)   # [(slot, kind, outcome)] of the drawn events
 
 
 def _static(poses_xyyaw, n_steps: int) -> np.ndarray:
@@ -57,17 +66,21 @@ def _static(poses_xyyaw, n_steps: int) -> np.ndarray:
 
 
 class _Builder:
-    def __init__(self, world: World, n_steps: int, rng: np.random.Generator, ego: np.ndarray):
+    def __init__(self, world: World, n_steps: int, rng: np.random.Generator, origin: np.ndarray):
         self.world, self.n, self.rng, self.agents = world, n_steps, rng, []
         self.occ = Occupancy(n_steps)
-        self.occ.add(footprints(ego, EGO_WLH[:2], 0.3))
-        self.origin = ego[0, :2]
+        self.origin = origin
+        self.ego = None
+
+    def set_ego(self, poses: np.ndarray) -> None:
+        self.ego = poses
+        self.occ.add(ego_rects(poses, 0.3))
 
     def add(self, cls: str, poses: np.ndarray, speed=None, parked=False, rider=True, category=None,
-            scale: float = 1.0, force: bool = False, follower=None) -> bool:
+            scale: float = 1.0, force: bool = False, follower=None, wlh=None, role: str = "") -> bool:
         """Accept an agent unless it collides; `follower` (poses, cls) is a towed trailer."""
         category = category or CLASSES[cls].category
-        wlh = sample_size(cls, self.rng, scale if rider else 0.8 * scale)
+        wlh = wlh or sample_size(cls, self.rng, scale if rider else 0.8 * scale)
         rects = [footprints(poses, wlh[:2], 0.15)]
         trailer = None
         if follower is not None:
@@ -83,7 +96,7 @@ class _Builder:
         cols, top = sample_colours(cls, self.rng, category)
         if not rider:
             cols, top = tuple(cols[0] for _ in cols), cols[0]
-        self.agents.append(Agent(cls, category, wlh, poses, speed, parked, rider, cols, top))
+        self.agents.append(Agent(cls, category, wlh, poses, speed, parked, rider, cols, top, role=role))
         if trailer is not None:
             cols, top = sample_colours("trailer", self.rng)
             self.agents.append(Agent("trailer", CLASSES["trailer"].category, trailer[1], trailer[0], speed,
@@ -111,10 +124,11 @@ def _roadside_set(b: _Builder, lane_path, s0: float, lane_offset: float) -> None
     s = s0 + 12.0
     seq = [("barrier", 0.5, np.pi / 2), ("traffic_cone", 0.45, 0), ("traffic_cone", 0.45, 0),
            ("construction_vehicle", 6.4, 0), ("car", 4.6, 0), ("truck", 6.9, 0), ("trailer", 12.0, 0)]
-    for cls, length, yaw_off in seq:
-        w = CLASSES[cls].wlh[0] if yaw_off == 0 else CLASSES[cls].wlh[1]
+    for cls, length, yaw_off in seq:      # in the parking strip, 0.3 m clear of the lane (wide ones on the kerb)
+        wlh = sample_size(cls, rng)
+        across = wlh[0] if yaw_off == 0 else wlh[1]
         s += length / 2 + 0.8
-        place(cls, s, -(kerb - w / 2 * 1.15 - 0.15), yaw_off, parked=True)
+        place(cls, s, -(kerb - PARK_W + 0.3 + across / 2), yaw_off, parked=True, wlh=wlh)
         s += length / 2 + 0.8
     place("bus", s0 + 24.0, HALF_ROAD + lane_offset - 1.6, np.pi)        # stopped, other side
     walk = -(kerb + WALK_W / 2)
@@ -136,6 +150,8 @@ def _pick(rng, table):
 
 
 def _moving_vehicles(b: _Builder, count: int) -> None:
+    """Traffic on random routes, each following what is ahead of it (the ego and every agent already
+    placed) by the car-following rule (drive.py); one that still collides is rejected."""
     rng, world = b.rng, b.world
     lanes = lanes_near(world, b.origin, NEAR)
     for _ in range(count):
@@ -145,15 +161,39 @@ def _moving_vehicles(b: _Builder, count: int) -> None:
         route = random_route(world, lane, rng, cruise * b.n * KEYFRAME_DT + 60)
         lag = 12.0 if cls == "tow" else 0.0
         s_start = lag + float(rng.uniform(0, max(1.0, world.lanes[lane].path.length - 5)))
-        stops = [(route.lane_ends[0], float(rng.uniform(2, 6)))] if rng.random() < 0.35 else []
-        s, v = speed_profile(route.path, s_start, b.n, cruise, stops)
+        wlh = sample_size("truck" if cls == "tow" else cls, rng)
+        grid_s, grid_v = allowed_speed(route.path, cruise, 2.0)
+        car = Vehicle(route.path, s_start, float(np.interp(s_start, grid_s, grid_v)), cruise,
+                      front=wlh[1] / 2, back=-wlh[1] / 2, half_width=wlh[0] / 2)
+        driven = drive(car, _obstacles_on(b, route.path), b.n)
+        s, v = driven.s, driven.v
         poses = poses_along(route.path, s)
         if cls == "tow":
             def follower(l_truck, l_trailer, s=s, path=route.path):
                 return poses_along(path, np.maximum(s - (l_truck + l_trailer) / 2 - 0.8, 0.0))
-            b.add("truck", poses, v, follower=follower)
+            b.add("truck", poses, v, follower=follower, wlh=wlh)
         else:
-            b.add(cls, poses, v)
+            b.add(cls, poses, v, wlh=wlh)
+
+
+def _obstacles_on(b: _Builder, path) -> list[Obstacle]:
+    """The ego and every placed agent that comes within 15 m of `path`, as obstacles on it."""
+    tree = cKDTree(path.pts)
+    out = []
+    if b.ego is not None:
+        c = b.ego.copy()
+        c[:, :2] += EGO_BOX.center_offset * np.stack([np.cos(b.ego[:, 2]), np.sin(b.ego[:, 2])], 1)
+        out.append(_obstacle(path, -1, c, (EGO_BOX.width, EGO_BOX.length)))
+    for i, a in enumerate(b.agents):
+        if tree.query(a.poses[:, :2])[0].min() < 15.0:
+            out.append(_obstacle(path, i, a.poses, a.wlh[:2]))
+    return out
+
+
+def _obstacle(path, index: int, poses: np.ndarray, wl) -> Obstacle:
+    bounds = footprint_bounds(path, poses, wl)
+    mid = np.where(np.isfinite(bounds[:, 0] + bounds[:, 1]), (bounds[:, 0] + bounds[:, 1]) / 2, 0.0)
+    return Obstacle(index, bounds, np.gradient(mid, KEYFRAME_DT))
 
 
 def _parked(b: _Builder, count: int) -> None:
@@ -236,15 +276,27 @@ def lighting(rng: np.random.Generator) -> dict:
             "fog": float(rng.uniform(180, 450))}
 
 
-def build_scene(world: World, index: int, name: str, n_steps: int, rng: np.random.Generator) -> Scene:
-    """The ego drive and all agents of one scene (deterministic in rng)."""
-    route, lane, s, v = ego_route(world, index, n_steps, rng)
-    ego = poses_along(route.path, s)
-    b = _Builder(world, n_steps, rng, ego)
+def build_scene(world: World, index: int, name: str, n_steps: int, rng: np.random.Generator,
+                kinds: list[str] = ()) -> Scene:
+    """The ego's episode (its events, episode.py) and all agents of one scene (deterministic in rng)."""
+    route, lane, s0, cruise = ego_route(world, index, n_steps, rng)
     ln = world.lanes[lane]
-    _roadside_set(b, ln.path, float(s[0]), 1.75 + 3.5 * ln.k)
+    b = _Builder(world, n_steps, rng, route.path.xy([s0])[0])
+    _roadside_set(b, ln.path, s0, 1.75 + 3.5 * ln.k)
+    grid_s, grid_v = allowed_speed(route.path, cruise, 2.0)
+    car = ego_vehicle(route, ln.k, s0, float(np.interp(s0, grid_s, grid_v)), cruise)
+    first = len(b.agents)
+    ep = play(world, car, route, ln.k, list(kinds), b.occ.rects, first, n_steps, rng)
+    for a in ep.actors:
+        b.add(a.cls, a.poses, a.speed, parked=a.parked, rider=a.rider, category=a.category, force=True,
+              wlh=a.wlh, role=a.role)
+    b.set_ego(ep.poses)
     _static_groups(b, 2)
     _parked(b, 14)
     _moving_vehicles(b, 26)
     _pedestrians(b, 22)
-    return Scene(index, name, world.location, ego, v, b.agents, lighting(rng))
+    roles = {i: a.role for i, a in enumerate(b.agents) if a.role}
+    speeds = {i: b.agents[i].speed for i in roles}
+    events = frame_events(route, ep.driven, roles, speeds)
+    return Scene(index, name, world.location, ep.poses, ep.driven.v, b.agents, lighting(rng), events,
+                 ep.log.drawn)

@@ -2,7 +2,9 @@
 
 A route is a chain lane -> connector -> lane ... joined into one `Path2D`. A speed profile follows
 the route at a cruise speed, slows for curvature (lateral acceleration <= 2 m/s^2), brakes (2.5
-m/s^2) to optional stops at lane ends (waiting for `dwell` seconds), and accelerates at 1.5 m/s^2.
+m/s^2) to optional stops at lane ends (waiting for `dwell` seconds), and accelerates at 1.5 m/s^2:
+the unreacting motion of the other categories' vehicles (others.py). The ego and the traffic react
+to what is ahead (drive.py).
 """
 from __future__ import annotations
 
@@ -22,6 +24,18 @@ class Route:
     path: Path2D
     lane_ends: list          # arc lengths where a lane ends (stop candidates)
     turns: list              # (arc length at the connector start, "straight" | "left" | "right")
+    spans: list              # (arc length start, end, lane index) of each lane along the route
+
+    def span_at(self, s: float) -> tuple[float, float, int] | None:
+        """The lane span holding arc length s (None: on a connector)."""
+        return next((sp for sp in self.spans if sp[0] <= s <= sp[1]), None)
+
+    def turn_at(self, s: float) -> str | None:
+        """The movement of the connector holding arc length s (None: on a lane)."""
+        for (start, kind), nxt in zip(self.turns, self.spans[1:]):
+            if start <= s < nxt[0]:
+                return kind
+        return None
 
 
 def random_route(world: World, lane: int, rng: np.random.Generator, length: float,
@@ -29,7 +43,7 @@ def random_route(world: World, lane: int, rng: np.random.Generator, length: floa
     """Follow the lane graph from the start of `lane` for at least `length` metres."""
     parts = [world.lanes[lane].path]
     total = parts[0].length
-    ends, turns = [total], []
+    ends, turns, spans = [total], [], [(0.0, total, lane)]
     while total < length:
         options = world.successors[lane]
         if first_turn is not None and not turns:
@@ -38,9 +52,11 @@ def random_route(world: World, lane: int, rng: np.random.Generator, length: floa
         turns.append((total, conn.turn))
         lane = conn.lane_out
         parts += [conn.path, world.lanes[lane].path]
-        total += conn.path.length + world.lanes[lane].path.length
+        start = total + conn.path.length
+        total = start + world.lanes[lane].path.length
         ends.append(total)
-    return Route(concat(parts), ends, turns)
+        spans.append((start, total, lane))
+    return Route(concat(parts), ends, turns, spans)
 
 
 def speed_profile(path: Path2D, s_start: float, n_steps: int, cruise: float,
@@ -91,11 +107,11 @@ def lanes_near(world: World, xy, radius: float) -> list[int]:
 
 
 def ego_route(world: World, scene_index: int, n_steps: int, rng: np.random.Generator):
-    """The ego's route, start and speed profile.
+    """The ego's route, start and cruise speed (its speed comes from driving it: ego.py).
 
     The first intersection movement alternates left / right with the scene index, so that both turn
     commands occur in every set of two or more scenes; straight driving fills the rest.
-    Returns (route, lane index, s (T,), speed (T,)).
+    Returns (route, lane index, s0, cruise).
     """
     turn = "left" if scene_index % 2 == 0 else "right"
     k = 0 if turn == "left" else 1
@@ -106,9 +122,7 @@ def ego_route(world: World, scene_index: int, n_steps: int, rng: np.random.Gener
     cruise = float(rng.uniform(6.5, 10.0))
     route = random_route(world, lane, rng, cruise * n_steps * KEYFRAME_DT + 80, first_turn=turn)
     s0 = float(rng.uniform(0.0, 8.0))
-    stops = [(route.lane_ends[0] - 1.0, float(rng.uniform(2.5, 5.0)))] if scene_index % 4 == 3 else []
-    s, v = speed_profile(route.path, s0, n_steps, cruise, stops)
-    return route, lane, s, v
+    return route, lane, s0, cruise
 
 
 def command_of(ego: np.ndarray, k: int, horizon: int = 6, threshold: float = 2.0) -> int | None:

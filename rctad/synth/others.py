@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rctad.synth.agents import EGO_WLH, Agent, Scene
+from rctad.synth.agents import Agent, Scene
+from rctad.synth.ego import ego_rects
 from rctad.synth.classes import RACK_RAIL, object_class, sample_colours, sample_size
 from rctad.synth.collide import Occupancy, footprints, overlaps
 from rctad.synth.motion import KEYFRAME_DT, lanes_near, poses_along, random_route, speed_profile
@@ -103,7 +104,7 @@ class _Placer:
     def __init__(self, scene: Scene, world: World, rng: np.random.Generator, protected_indices: list[int]):
         self.scene, self.world, self.rng, self.n = scene, world, rng, len(scene.ego)
         self.occ = Occupancy(self.n)
-        self.occ.add(footprints(scene.ego, EGO_WLH[:2], 0.3))
+        self.occ.add(ego_rects(scene.ego, 0.3))
         for a in scene.agents:
             self.occ.add(footprints(a.poses, a.wlh[:2], 0.15))
         self.protected = Protected(scene, protected_indices)

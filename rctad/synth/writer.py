@@ -28,6 +28,7 @@ import numpy as np
 from rctad.config import CAMERAS
 from rctad.errors import UserError
 from rctad.synth.agents import build_scene
+from rctad.synth.events import deal_kinds
 from rctad.synth.lidar import cast
 from rctad.synth.maps import write_maps
 from rctad.synth.motion import command_of
@@ -111,9 +112,10 @@ def rebuild(scenes: int, samples_per_scene: int, seed: int, version: str, textur
     `write_dataset` builds them: (worlds {location: World}, textures {location: GroundTexture}, [Scene]).
     other_categories: add the objects of the categories outside the detection classes (others.py),
     from their own random stream, after every other agent."""
-    plan, _ = scene_plan(scenes, version)
+    plan, splits = scene_plan(scenes, version)
     worlds = {loc: build_world(loc, seed) for loc in LOCATIONS}
-    scene_objs = [build_scene(worlds[loc], i, name, samples_per_scene, np.random.default_rng([seed, i]))
+    kinds = deal_kinds([name for name, _ in plan], splits, seed)
+    scene_objs = [build_scene(worlds[loc], i, name, samples_per_scene, np.random.default_rng([seed, i]), kinds[name])
                   for i, (name, loc) in enumerate(plan)]
     if other_categories:
         for i, sc in enumerate(scene_objs):
