@@ -12,6 +12,9 @@ from rctad.config import parse_sets
 PROTOCOL_OPTION = typer.Option("vad", "--protocol", help="Reference protocol(s) to score side by side: vad (Table I, default), uniad, sparsedrive, rctad, comma-separated, or all (docs/protocols.md).")
 
 
+SUBSET_OPTION = typer.Option(None, "--subset", help="Also score planning on a frame subset: hard (constant velocity's 3 s error > 4.5 m, any dataroot) or event:NAME (the synthetic set's event table: yield, stop-for-lead, obstacle, pass, cut-in, pull-out, follow, turn, free); docs/protocols.md.")
+
+
 def register(app: typer.Typer) -> None:
     app.command("eval")(eval_command)
     app.command("score")(score_command)
@@ -29,6 +32,7 @@ def eval_command(
     baseline: Optional[str] = typer.Option(None, "--baseline", help="Grid directory of a baseline model, for CE / mCE."),
     overrides: Optional[list[str]] = options.SET,
     seed: int = typer.Option(0, "--seed", help="Seed of the corruption schedule."),
+    subset: Optional[str] = SUBSET_OPTION,
     planning_protocol: str = typer.Option("vad", "--planning-protocol", help="Reduction of the ego-frame 'planning' block: vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
     protocol: str = PROTOCOL_OPTION,
     out: Optional[str] = typer.Option(None, "--out", help="Run directory to write (default: the first free runs/eval[-CORRUPT][-N])."),
@@ -46,8 +50,10 @@ def eval_command(
     # every argument is checked before torch and the model load (a refusal is instant)
     spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
                                                                                cameras=cameras, baseline=baseline)
+    from rctad.evaluation.subsets import check_subset_name
+    subset = check_subset_name(subset)
     out = out or str(default_out("eval", corrupt))
-    req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
+    req = EvalRequest(subset=subset, checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                       planning_protocol=planning_protocol, protocols=parse_protocols(protocol))
     from rctad.evaluation.grid import evaluate_grid
@@ -93,10 +99,14 @@ def score_command(
     out: Optional[str] = typer.Option(None, "--out", help="Write metrics.json here (default: print only)."),
     protocol: str = PROTOCOL_OPTION,
     allow_missing: bool = typer.Option(False, "--allow-missing", help="Score files that lack some samples of the split (the count is reported) instead of refusing them."),
+    subset: Optional[str] = SUBSET_OPTION,
 ) -> None:
     """Recompute every metric from saved predictions (a folder may hold only some tasks), without the model."""
     from rctad.evaluation.protocols import parse_protocols
+    from rctad.evaluation.subsets import check_subset_name
     from rctad.evaluation.summary import format_metrics, score_saved
 
+    subset = check_subset_name(subset)
     typer.echo(format_metrics(score_saved(predictions, dataroot, version, split, out,
-                                          protocols=parse_protocols(protocol), allow_missing=allow_missing)))
+                                          protocols=parse_protocols(protocol), allow_missing=allow_missing,
+                                          subset=subset)))

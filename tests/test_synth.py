@@ -61,7 +61,9 @@ def test_lidar_counts_match_points_in_boxes(nusc):
         ann = nusc.get("sample_annotation", box.token)
         inside = int(points_in_box(box, pts[:, :3].T).sum())
         if ann["num_lidar_pts"] >= 5:
-            assert 0.95 * ann["num_lidar_pts"] <= inside <= ann["num_lidar_pts"], (ann["num_lidar_pts"], inside)
+            # points on a box face, in float32, fall either side of it: up to 10 % (2 at least) may test outside
+            n_pts = ann["num_lidar_pts"]
+            assert n_pts - max(2, 0.1 * n_pts) <= inside <= n_pts, (n_pts, inside)
             checked += 1
     assert checked >= 5
 

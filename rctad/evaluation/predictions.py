@@ -194,10 +194,11 @@ def score_segmentation(path: Path, records: Sequence[SampleRecord]) -> dict | No
 def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dataroot: str | Path, version: str,
                       split: str, *, planning_protocol: str = planning.PROTOCOL_AVERAGED,
                       ego_status_input: bool = False, protocols: Sequence[str] = ("vad",),
-                      allow_missing: bool = True) -> dict:
+                      allow_missing: bool = True, subset: str | None = None) -> dict:
     """Every metric of the run from its prediction files; a task whose file is absent gets None.
     `protocols` (rctad.evaluation.protocols) are scored side by side into the "protocols" block; the
-    files are checked first (rctad.evaluation.inputs), samples without a row refused unless `allow_missing`."""
+    files are checked first (rctad.evaluation.inputs), samples without a row refused unless `allow_missing`.
+    `subset` (rctad.evaluation.subsets: hard, event:NAME) adds a "subset" block: planning on those frames."""
     d = Path(pred_dir)
     if not d.is_dir():
         raise UserError(f"predictions folder '{d}' does not exist; pass a run's predictions/ directory")
@@ -211,7 +212,12 @@ def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dat
     with shared_tables():   # the protocols, detection and tracking read the same tables
         named, checked = score_protocols(d, records, root, version, protocols, allow_missing)
         blocks = _task_blocks(d, has, records, root, version, split, planning_protocol, ego_status_input)
-    return {**blocks, "protocols": named, "inputs": checked}
+    out = {**blocks, "protocols": named, "inputs": checked}
+    if subset not in (None, "", "all"):
+        from rctad.evaluation.subsets import subset_block
+        plans = read_plans(d / "planning.jsonl") if _ego_plans(d, has) else {}
+        out["subset"] = subset_block(subset, records, plans, root, version, planning_protocol)
+    return out
 
 
 def _task_blocks(d: Path, has, records, root: str, version: str, split: str, planning_protocol: str,

@@ -29,6 +29,7 @@ class EvalRequest:
     protocols: tuple = ("vad",)                           # rctad.evaluation.protocols names, side by side
     images_from: Path | None = None                       # a nuScenes-C level folder read instead of the dataroot's images
     overwrite: bool = False                               # replace an existing run at `out` as a whole (rctad/utils/rundir.py)
+    subset: str | None = None                             # planning also on a frame subset (rctad.evaluation.subsets)
 
 
 def check_checkpoint_arg(checkpoint: str | None, announce=print) -> Path:

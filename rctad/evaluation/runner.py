@@ -170,7 +170,7 @@ def finish_evaluation(p: PendingEvaluation) -> dict:
         write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
         metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, p.dataroot, cfg.data.version,
                                                          p.split, planning_protocol=resolve_protocol(req.planning_protocol),
-                                                         protocols=req.protocols))
+                                                         protocols=req.protocols, subset=req.subset))
         if metrics.planning:
             metrics.planning["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
         metrics.run = _run_info(req, cfg, p.dataroot, p.split, p.device, p.infer_s + time.monotonic() - t0)

@@ -62,7 +62,7 @@ def _grid_of(pred_dir: Path) -> dict:
 
 
 def score_saved(predictions: str, dataroot: str | None, version: str, split: str, out: str | None,
-                protocols: tuple = ("vad",), allow_missing: bool = False) -> dict:
+                protocols: tuple = ("vad",), allow_missing: bool = False, subset: str | None = None) -> dict:
     from rctad.config import build_config
     from rctad.evaluation.predictions import score_predictions
     from rctad.pipeline import ensure_dataroot, split_records
@@ -77,7 +77,7 @@ def score_saved(predictions: str, dataroot: str | None, version: str, split: str
     cfg, root = ensure_dataroot(cfg, announce=True)
     records = split_records(cfg, root, split)
     metrics = score_predictions(pred_dir, records, root, version, split, protocols=protocols,
-                                allow_missing=allow_missing)
+                                allow_missing=allow_missing, subset=subset)
     if out:
         atomic_write_json(Path(out), metrics)
     return metrics

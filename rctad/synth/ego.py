@@ -24,7 +24,6 @@ SENSE_RANGE = 50.0
 FOLLOW_PULL = 0.15            # IDM interaction term above which a frame is "reacting to" its leader
 EVENT_OF_ROLE = {"crosser": "yield", "obstacle": "obstacle", "cut-in": "cut-in", "pull-out": "pull-out",
                  "adjacent": "follow"}
-EVENTS = ("free", "turn", "follow", "stop-for-lead", "yield", "obstacle", "pass", "cut-in", "pull-out")
 _TREES: dict = {}
 
 

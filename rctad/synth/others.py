@@ -263,8 +263,8 @@ def add_other_categories(scene: Scene, world: World, rng: np.random.Generator,
     for cls, rate in RATES.items():
         wanted += [cls] * int(rng.poisson(rate))
     placed: dict[str, int] = {}
-    for cls in wanted:
-        if placer.place(cls):
+    for j, cls in enumerate(wanted):
+        if placer.place(cls, TRIES * (5 if j == 0 else 1)):       # the guaranteed kind tries harder
             placed[cls] = placed.get(cls, 0) + 1
     return placed
 

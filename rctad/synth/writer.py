@@ -28,6 +28,7 @@ import numpy as np
 from rctad.config import CAMERAS
 from rctad.errors import UserError
 from rctad.synth.agents import build_scene
+from rctad.synth.event_table import EVENTS_FILE, event_rows
 from rctad.synth.events import deal_kinds
 from rctad.synth.lidar import cast
 from rctad.synth.maps import write_maps
@@ -207,7 +208,10 @@ def summarize(scenes, tables: dict, splits: dict, seconds: float, params: dict) 
         for k in range(len(sc.ego)):
             c = command_of(sc.ego, k)
             cmds["none (scene end)" if c is None else COMMANDS[c]] += 1
+    events = Counter(ev["event"] for sc in scenes for ev in sc.events)
+    drawn = Counter(f"{kind}: {outcome}" for sc in scenes for _, kind, outcome in sc.event_log)
     return {"generator": "rctad.synth", "complete": True, **params, "splits": splits,
+            "frames_per_event": dict(sorted(events.items())), "events_drawn": dict(sorted(drawn.items())),
             "scenes": len(scenes), "samples": len(tables["sample"]),
             "boxes_per_class": dict(sorted(boxes.items())), "boxes_other_categories": dict(sorted(others.items())),
             "commands": dict(sorted(cmds.items())),
@@ -249,6 +253,7 @@ def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, ima
         for name, records in tables.items():
             _write_json(root / version / f"{name}.json", records)
         _write_json(root / version / "splits.json", splits)
+        _write_json(root / version / EVENTS_FILE, event_rows(scene_objs, results, seed))
         params = {"version": version, "seed": seed, "samples_per_scene": samples_per_scene,
                   "image_hw": list(image_hw), "other_categories": other_categories}
         _write_json(root / MARKER, summarize(scene_objs, tables, splits, time.time() - t0, params))
