@@ -269,3 +269,32 @@ def test_bad_input_and_a_failed_run_leave_nothing(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         write_dataset(tmp_path / "killed", scenes=1, samples_per_scene=2, image_hw=(32, 64), workers=1, seed=3)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]
+
+
+def test_nobody_drives_through_anybody_in_the_default_world(default_scenes):
+    """Over the whole default set: the ego box (the evaluation's) never overlaps any agent's box, and no
+    two moving agents overlap (a towed trailer and its truck are one vehicle, 0.8 m apart)."""
+    from rctad.synth.collide import footprints, overlaps
+    from rctad.synth.ego import ego_rects
+    for sc in default_scenes:
+        rects = np.stack([footprints(a.poses, a.wlh[:2]) for a in sc.agents])          # (A, T, 4, 2)
+        hit = overlaps(rects, ego_rects(sc.ego))
+        assert not hit.any(), (sc.name, [sc.agents[i].category for i in np.nonzero(hit.any(1))[0]])
+        moving = [i for i, a in enumerate(sc.agents) if np.ptp(a.poses[:, :2], axis=0).max() > 0.5]
+        for j, i in enumerate(moving[:-1]):
+            hit = overlaps(rects[moving[j + 1:]], rects[i]).any(1)
+            assert not hit.any(), (sc.name, sc.agents[i].category, sc.agents[i].role)
+
+
+def test_every_event_kind_is_placed_in_the_default_world(default_scenes):
+    """Each event kind is placed in the default set, and each split holds events; the ego reacts
+    (frames labelled with the event) and some frames stay free driving or turns."""
+    from rctad.synth.events import KINDS
+    placed = Counter(kind for sc in default_scenes for _, kind, outcome in sc.event_log if outcome == "placed")
+    assert set(placed) == set(KINDS), placed
+    labels = Counter(ev["event"] for sc in default_scenes for ev in sc.events)
+    assert labels["yield"] > 0 and labels["stop-for-lead"] > 0 and labels["obstacle"] + labels["pass"] > 0
+    assert labels["cut-in"] > 0 and labels["free"] + labels["turn"] > 0.2 * sum(labels.values()), labels
+    plan, splits = scene_plan(10, "v1.0-mini")
+    for names in splits.values():
+        assert any(ev["event"] not in ("free", "turn") for sc in default_scenes if sc.name in names for ev in sc.events)

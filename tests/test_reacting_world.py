@@ -1,0 +1,117 @@
+"""The reacting world's rules on hand-built roads: IDM car following, yielding, passing a standing
+obstacle or waiting behind it, line of sight, the event labels and the hard-frame rule."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rctad.errors import UserError
+from rctad.synth.drive import STANDOFF, Obstacle, Vehicle, drive
+from rctad.synth.frenet import footprint_bounds, project
+from rctad.synth.idm import IDMParams, idm_acceleration
+from rctad.synth.paths import straight
+
+ROAD = straight([0.0, 0.0], [400.0, 0.0])
+N = 40                                     # key frames, 20 s
+T = np.arange(N) * 0.5
+
+
+def box_track(x: np.ndarray, y: np.ndarray, wl=(1.9, 4.5)) -> np.ndarray:
+    poses = np.stack([x, y, np.zeros_like(x)], 1)
+    return footprint_bounds(ROAD, poses, wl)
+
+
+def car(**kw) -> Vehicle:
+    base = dict(path=ROAD, s0=0.0, v0=10.0, cruise=10.0, front=2.25, back=-2.25, half_width=0.95)
+    return Vehicle(**{**base, **kw})
+
+
+def test_idm_formula_by_hand():
+    p = IDMParams()
+    # free road at half the desired speed: a_max (1 - 0.5^4)
+    assert idm_acceleration(5.0, 10.0, None, 0.0, p) == pytest.approx(1.5 * (1 - 0.0625))
+    # standing 10 m behind a standing leader: s* = s_0 = 2.5 -> a = 1.5 (1 - 0 - 0.0625)
+    assert idm_acceleration(0.0, 10.0, 10.0, 0.0, p) == pytest.approx(1.5 * (1 - 0.0625))
+    # 8 m/s closing at 8 m/s with 20 m gap: s* = 2.5 + 12 + 64 / (2 sqrt(3)) = 32.98 m
+    s_star = 2.5 + 12.0 + 64.0 / (2 * np.sqrt(3.0))
+    assert idm_acceleration(8.0, 10.0, 20.0, 8.0, p) == pytest.approx(1.5 * ((1 - 0.8 ** 4) - (s_star / 20.0) ** 2))
+    assert idm_acceleration(8.0, 10.0, 5.0, 8.0, p) == -6.0                  # clamped
+    assert idm_acceleration(3.0, 10.0, -0.1, 0.0, p) == -6.0
+
+
+def test_projection_signs_and_far_points():
+    s, l = project(ROAD, np.array([[10.0, 2.0], [20.0, -1.0], [30.0, 50.0]]))
+    assert s[:2] == pytest.approx([10.0, 20.0]) and l[:2] == pytest.approx([2.0, -1.0])
+    assert np.isinf(l[2])
+
+
+def test_a_stopping_lead_makes_the_follower_stop_behind_it_at_the_minimum_gap():
+    x_lead = np.minimum(30.0 + 8.0 * T, 30.0 + 8.0 * 4.0)          # drives 4 s, then stands (abrupt)
+    lead = Obstacle(1, box_track(x_lead, np.zeros(N)), np.gradient(x_lead, 0.5))
+    out = drive(car(v0=8.0), [lead], N)
+    gap = x_lead[-1] - 2.25 - (out.s[-1] + 2.25)
+    assert out.v[-1] < 0.05 and gap == pytest.approx(IDMParams().min_gap, abs=0.4)
+    assert np.all(out.s + 2.25 < x_lead - 2.25)                      # never touches it
+    assert out.cause[-1] == 1 and out.pull[-1] > 0.5
+
+
+def test_a_crossing_pedestrian_makes_the_ego_yield_and_go_on():
+    y = np.clip(-6.0 + 1.4 * (T - 3.0), -6.0, 6.0)                   # walks across x = 60 from t = 3 s
+    ped = Obstacle(2, box_track(np.full(N, 60.0), y, (0.6, 0.6)), np.zeros(N), margin=1.5)
+    out = drive(car(v0=9.0, cruise=9.0), [ped], N)
+    in_lane = np.abs(y) < 0.95 + 0.3 + 1.0
+    front = out.s + 2.25
+    assert np.all(front[in_lane] < 60.0 - 0.3)                       # never reaches it while it is in the lane
+    assert out.v.min() < 2.0 and out.v[-1] > 5.0                      # slowed down, then went on
+    assert (out.cause[in_lane] == 2).any()
+
+
+def _standing(x0: float, y0: float = 0.0, index: int = 3) -> Obstacle:
+    return Obstacle(index, box_track(np.full(N, x0), np.full(N, y0)), np.zeros(N), standing=True)
+
+
+def test_a_standing_obstacle_is_passed_when_the_next_lane_is_clear():
+    ego = car(v0=8.0, cruise=8.0, lane_offset=3.5, lane_ends=(400.0,))
+    out = drive(ego, [_standing(80.0)], N)
+    assert out.d.max() == pytest.approx(3.5, abs=1e-6)              # moved out fully ...
+    assert abs(out.d[-1]) < 1e-6 and out.s[-1] > 120                 # ... came back and drove on
+    assert (out.passing == 3).any()
+
+
+def test_a_standing_obstacle_is_waited_behind_while_the_next_lane_is_taken():
+    ego = car(v0=8.0, cruise=8.0, lane_offset=3.5, lane_ends=(400.0,))
+    x_side = 40.0 + 0.0 * T                                          # a car standing in the next lane beside it
+    side = Obstacle(4, box_track(x_side + 40.0, np.full(N, 3.5)), np.zeros(N))
+    out = drive(ego, [_standing(80.0), side], N)
+    assert np.all(out.d == 0.0)
+    gap = 80.0 - 2.25 - (out.s[-1] + 2.25)
+    assert out.v[-1] < 0.05 and gap == pytest.approx(IDMParams().min_gap + STANDOFF, abs=0.5)
+
+
+def test_a_hidden_actor_is_not_seen():
+    from rctad.synth.ego import SENSE_RANGE, line_of_sight
+    from rctad.synth.world import Building, World
+    world = World("test-hidden", (100.0, 100.0), 0.0, [], [],
+                  buildings=[Building(np.array([20.0, 0.0]), (10.0, 4.0), 0.0, 10.0, 0)])
+    seen = line_of_sight(world, np.array([0.0, 0.0]), np.array([[40.0, 0.0], [0.0, 30.0], [SENSE_RANGE + 1, 40.0]]))
+    assert seen.tolist() == [False, True, False]
+
+
+def test_hard_frames_rule_by_hand():
+    from rctad.evaluation.subsets import HARD_CV_L2_3S, check_subset_name, hard_frames
+    from tests.test_eval_planning import make_record
+    history = np.array([[-6.0, 0.0], [-4.0, 0.0], [-2.0, 0.0]])       # 4 m/s, 2 m per step
+    cruise = np.stack([np.arange(1, 7) * 2.0, np.zeros(6)], 1)
+    braking = cruise.copy()
+    braking[:, 0] = np.minimum(braking[:, 0], 12.0 - HARD_CV_L2_3S - 0.1)   # 3 s error just above the threshold
+    edge = cruise.copy()
+    edge[:, 0] = np.minimum(edge[:, 0], 12.0 - HARD_CV_L2_3S + 0.1)         # just below
+    recs = [make_record("cruise", cruise, history=history, history_mask=np.ones(3, bool)),
+            make_record("brake", braking, history=history, history_mask=np.ones(3, bool)),
+            make_record("edge", edge, history=history, history_mask=np.ones(3, bool)),
+            make_record("nopast", braking)]
+    assert hard_frames(recs) == {"brake"}
+    assert check_subset_name("all") is None and check_subset_name("event:yield") == "event:yield"
+    for bad in ("hardest", "event:teleport", ""):
+        with pytest.raises(UserError):
+            check_subset_name(bad)
