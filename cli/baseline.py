@@ -7,7 +7,7 @@ from typing import Optional
 import typer
 
 from rctad.cli import options
-from rctad.cli.evaluate import PROTOCOL_OPTION
+from rctad.cli.evaluate import PROTOCOL_OPTION, SUBSET_OPTION
 
 
 def register(app: typer.Typer) -> None:
@@ -24,6 +24,7 @@ def baseline_command(
     steps: int = typer.Option(2000, "--steps", help="Full-batch Adam steps."),
     protocol: str = PROTOCOL_OPTION,
     out: str = typer.Option("runs/ego_mlp", "--out", help="Run directory to write."),
+    subset: Optional[str] = SUBSET_OPTION,
 ) -> None:
     """Fit a planner baseline that sees ego status only, write and score its plans (Table I row "ego status used")."""
     from rctad.baselines.run import BaselineRequest, run_ego_mlp
@@ -31,9 +32,12 @@ def baseline_command(
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.summary import format_metrics
 
+    from rctad.evaluation.subsets import check_subset_name
+
     if kind != "ego-mlp":
         raise UserError(f"unknown baseline '{kind}'; the one baseline is 'ego-mlp'")
     req = BaselineRequest(out=Path(out), dataroot=dataroot, version=version, train_split=train_split, split=split,
-                          seed=seed, steps=steps, protocols=parse_protocols(protocol))
+                          seed=seed, steps=steps, protocols=parse_protocols(protocol),
+                          subset=check_subset_name(subset))
     typer.echo(format_metrics(run_ego_mlp(req)))
     typer.echo(f"run directory: {out}")

@@ -19,6 +19,7 @@ class BaselineRequest:
     seed: int = 0
     steps: int = 2000
     protocols: tuple = ("vad",)
+    subset: str | None = None        # planning also on a frame subset (rctad.evaluation.subsets)
 
 
 def run_ego_mlp(req: BaselineRequest) -> dict:
@@ -41,7 +42,8 @@ def run_ego_mlp(req: BaselineRequest) -> dict:
     (out / "predictions").mkdir(parents=True, exist_ok=True)
     ego_mlp.write_plans(out / "predictions" / "planning.jsonl", ego_mlp.predict(net, records), records)
     metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, root, cfg.data.version, split,
-                                                     ego_status_input=True, protocols=req.protocols))
+                                                     ego_status_input=True, protocols=req.protocols,
+                                                     subset=req.subset))
     metrics.planning["planner_inputs"] = ego_mlp.INPUTS
     metrics.run = {"name": out.name, "preset": "ego-mlp", "backbone": "none (no images)",
                       "version": cfg.data.version, "split": split, "train_split": train_split, "seed": req.seed,

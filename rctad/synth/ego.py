@@ -2,7 +2,7 @@
 each key frame is what it is (the event label of the sidecar table).
 
 The ego reacts to an actor only while it can see it: the actor's centre within SENSE_RANGE of the
-ego and the straight line between them crossing no building footprint (so nothing around a corner
+ego (SMALL_RANGE for people, cones and barriers) and the straight line between them crossing no building footprint (so nothing around a corner
 or behind a block). Its box is the evaluation's ego box (rctad.geometry.EGO_BOX: 4.084 m x 1.85 m,
 centred 1.443 m ahead of the pose), so the world's gaps are the gaps the planning metrics measure.
 """
@@ -20,7 +20,8 @@ from rctad.synth.motion import Route
 from rctad.synth.scripted import offset_poses
 from rctad.synth.world import World
 
-SENSE_RANGE = 50.0
+SENSE_RANGE = 50.0            # m, for vehicles
+SMALL_RANGE = 30.0            # m, for people, cones and barriers (lidar returns thin out beyond)
 FOLLOW_PULL = 0.15            # IDM interaction term above which a frame is "reacting to" its leader
 EVENT_OF_ROLE = {"crosser": "yield", "obstacle": "obstacle", "cut-in": "cut-in", "pull-out": "pull-out",
                  "adjacent": "follow"}
@@ -53,9 +54,10 @@ def _buildings(world: World) -> STRtree:
     return _TREES[world.location][1]
 
 
-def line_of_sight(world: World, origin: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """(2,) and (K, 2) -> (K,) bool: within SENSE_RANGE and no building footprint on the line."""
-    near = np.linalg.norm(targets - origin, axis=1) <= SENSE_RANGE
+def line_of_sight(world: World, origin: np.ndarray, targets: np.ndarray, ranges: np.ndarray | float = SENSE_RANGE
+                  ) -> np.ndarray:
+    """(2,) and (K, 2) -> (K,) bool: within range (per target) and no building footprint on the line."""
+    near = np.linalg.norm(targets - origin, axis=1) <= ranges
     if not near.any():
         return near
     lines = linestrings(np.stack([np.broadcast_to(origin, targets.shape), targets], axis=1))
@@ -90,10 +92,11 @@ def drive_ego(world: World, car: Vehicle, route: Route, actors: list[Actor], fir
     obstacles = actor_obstacles(route, actors, first_index)
     index_of = {a_i: j for j, a_i in enumerate(range(first_index, first_index + len(actors)))}
     centres = np.stack([a.poses[:, :2] for a in actors]) if actors else np.zeros((0, n, 2))   # (A, T, 2)
+    ranges = np.array([SENSE_RANGE if max(a.wlh[:2]) > 2.5 else SMALL_RANGE for a in actors])
 
     def sees(s: float, d: float, k: int) -> np.ndarray:
         pose = offset_poses(route.path, np.array([s]), np.array([d]))[0]
-        visible = line_of_sight(world, pose[:2], centres[:, k])
+        visible = line_of_sight(world, pose[:2], centres[:, k], ranges)
         return np.array([visible[index_of[ob.index]] for ob in obstacles])
 
     return drive(car, obstacles, n, sees)

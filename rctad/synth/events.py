@@ -31,7 +31,7 @@ from rctad.synth.world import HALF_ROAD, LANE_W, PARK_W, WALK_W, World
 
 KINDS = ("lead", "crossing", "obstacle", "cut-in", "pull-out")
 PER_SCENE = 3
-SLOTS = ((3.0, 5.5), (9.0, 11.5), (14.5, 16.5))   # seconds: the window of each event slot
+SLOTS = ((2.5, 4.5), (7.0, 9.0), (11.5, 13.5))    # seconds: each event slot's window (the last 3 s of a scene are not scored)
 CROSSER_MARGIN = 1.5                                # m beyond the ego's half width: a crosser counts earlier
 
 
@@ -96,8 +96,10 @@ def deal_kinds(scene_names: list[str], splits: dict, rng_seed: int) -> dict[str,
         names = [n for n in scene_names if n in splits.get(split, []) and n not in out]
         for j, name in enumerate(names):
             kinds = [deck[(j * PER_SCENE + i) % len(deck)] for i in range(PER_SCENE)]
-            # a lead is there from the start; a pull-out waits until the ego has left its roadside set
-            out[name] = sorted(kinds, key=lambda kind: {"lead": 0, "pull-out": 2}.get(kind, 1))
+            kinds = sorted(kinds, key=lambda kind: kind != "lead")       # a lead is there from the start
+            if kinds[0] == "pull-out":                                   # not beside the roadside set
+                kinds[0], kinds[1] = kinds[1], kinds[0]
+            out[name] = kinds
     for name in scene_names:
         out.setdefault(name, list(KINDS[:PER_SCENE]))
     return out
