@@ -14,7 +14,8 @@ def models(
     verify: Optional[str] = typer.Option(None, "--verify", help="Check a shipped model: sha256, then its probe frames against the card."),
 ) -> None:
     """List the models shipped with the package (use a name as `--checkpoint NAME`)."""
-    from rctad.zoo import describe_shipped, verify_shipped
+    from rctad.shipping import verify_shipped
+    from rctad.zoo import describe_shipped
 
     if verify:
         typer.echo(verify_shipped(verify))

@@ -5,7 +5,7 @@
 - the probe: the network inputs of the first `PROBE_FRAMES` frames of the first val scene, saved beside
   the weights, and the model's outputs on them recorded in the card. `run_probe` replays them through
   the model in stream order; `compare_probe` says whether two probe outputs agree. It lets a test and
-  `rctad models --verify` check the installed weights in seconds, without the dataset;
+  `rctad models --verify` (`verify_shipped`) check the installed weights in seconds, without the dataset;
 - `card_markdown`: the card as a short page for people.
 """
 from __future__ import annotations
@@ -16,6 +16,7 @@ from typing import Any
 
 import torch
 
+from rctad.errors import UserError
 from rctad.runtime.checkpoint import FORMAT_VERSION, atomic_save, load_checkpoint
 
 PROBE_FRAMES = 3
@@ -120,6 +121,28 @@ CARD_METRICS = {   # card key -> path in metrics.json
     "collision_avg": ("planning", "collision", "avg"), "cv_L2_avg": ("planning", "baseline_cv", "L2", "avg"),
     "cv_collision_avg": ("planning", "baseline_cv", "collision", "avg"), "mean_R": ("reliability", "mean_R"),
 }
+
+
+def verify_shipped(name: str, weights_dir: Path | None = None) -> str:
+    """sha256 and code version (verified_weights), then the probe frames replayed against the card."""
+    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.zoo import sha256_file, shipped_dir, verified_weights
+
+    weights_dir = shipped_dir(weights_dir)
+    path, card = verified_weights(name, weights_dir)
+    probe_card = card.fields.get("probe") or {}
+    probe_path = weights_dir / probe_card.get("inputs", f"{name}.probe.pt")
+    if not probe_path.is_file() or sha256_file(probe_path) != probe_card.get("sha256"):
+        raise UserError(f"shipped model '{name}': probe file '{probe_path}' is missing or does not match its card; "
+                        f"reinstall the package")
+    model, _ = load_model_for_eval(path, {}, torch.device("cpu"))
+    probe = torch.load(probe_path, map_location="cpu", weights_only=True)
+    problems = compare_probe(probe_card.get("outputs") or [], run_probe(model, probe))
+    if problems:
+        raise UserError(f"shipped model '{name}' does not reproduce its card on the probe frames: {problems[0]}"
+                        f"{f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''}")
+    return (f"{name}: sha256 {card.sha256[:12]}... verified; {len(probe_card['outputs'])} probe frames match "
+            f"the card")
 
 
 def headline(metrics: dict) -> dict[str, float | None]:

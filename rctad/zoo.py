@@ -164,30 +164,6 @@ def describe_shipped(weights_dir: Path | None = None) -> str:
     return "\n".join(lines)
 
 
-def verify_shipped(name: str, weights_dir: Path | None = None) -> str:
-    """sha256 and code version (verified_weights), then the probe frames replayed against the card."""
-    weights_dir = shipped_dir(weights_dir)
-    import torch
-
-    from rctad.evaluation.runner import load_model_for_eval
-    from rctad.shipping import compare_probe, run_probe
-
-    path, card = verified_weights(name, weights_dir)
-    probe_card = card.fields.get("probe") or {}
-    probe_path = weights_dir / probe_card.get("inputs", f"{name}.probe.pt")
-    if not probe_path.is_file() or sha256_file(probe_path) != probe_card.get("sha256"):
-        raise UserError(f"shipped model '{name}': probe file '{probe_path}' is missing or does not match its card; "
-                        f"reinstall the package")
-    model, _ = load_model_for_eval(path, {}, torch.device("cpu"))
-    probe = torch.load(probe_path, map_location="cpu", weights_only=True)
-    problems = compare_probe(probe_card.get("outputs") or [], run_probe(model, probe))
-    if problems:
-        raise UserError(f"shipped model '{name}' does not reproduce its card on the probe frames: {problems[0]}"
-                        f"{f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''}")
-    return (f"{name}: sha256 {card.sha256[:12]}... verified; {len(probe_card['outputs'])} probe frames match "
-            f"the card")
-
-
 def card_for_weights(path: Path, weights_dir: Path | None = None) -> ModelCard | None:
     """The card of a shipped weights file (a path inside `weights_dir` named by a card), else None."""
     weights_dir = shipped_dir(weights_dir)

@@ -12,7 +12,7 @@ import torch
 
 from rctad import __version__
 from rctad.errors import UserError
-from rctad.shipping import compare_probe, ship_model, write_fp16_weights
+from rctad.shipping import compare_probe, ship_model, verify_shipped, write_fp16_weights
 from rctad import zoo
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -57,7 +57,7 @@ def test_resolve_by_name_and_verify(carded):
     resolved = zoo.resolve_checkpoint("small-test", folder)
     assert resolved.path == folder / "small-test.pt" and resolved.card.sha256 == card["sha256"]
     assert "sha256 verified" in resolved.why
-    assert "3 probe frames match" in zoo.verify_shipped("small-test", folder)
+    assert "3 probe frames match" in verify_shipped("small-test", folder)
 
 
 def test_unknown_name_lists_the_shipped_ones(carded):
@@ -90,7 +90,7 @@ def test_probe_mismatch_is_reported(carded, tmp_path):
     card["probe"]["outputs"][1]["plan"][2][0] += 0.01
     (folder / "small-test.json").write_text(json.dumps(card))
     with pytest.raises(UserError, match="frame 1: 'plan' differs by 1.00e-02"):
-        zoo.verify_shipped("small-test", folder)
+        verify_shipped("small-test", folder)
 
 
 def test_compare_probe_boundaries():
@@ -135,7 +135,7 @@ def test_remeasured_card_keeps_the_training_fingerprint_and_warns_against_the_ev
     assert zoo.data_warning(weights, small_dataroot, card["data"]["version"], folder) is None
     md = (folder / "small-test.md").read_text()
     assert "| evaluation data fingerprint |" in md and "measured again after a data change" in md
-    assert "3 probe frames match" in zoo.verify_shipped("small-test", folder)
+    assert "3 probe frames match" in verify_shipped("small-test", folder)
 
 
 def test_cli_refuses_unknown_and_damaged_models_with_one_line(carded, tmp_path):
@@ -158,7 +158,7 @@ def test_the_shipped_model_matches_its_card():
     """The package's own tiny-synth: in the listing, hash and code version verified, its three probe val
     frames replayed through the fp16 weights against the outputs its card recorded, within the size limit."""
     assert zoo.DEFAULT_SHIPPED in zoo.shipped_names()
-    assert "3 probe frames match the card" in zoo.verify_shipped(zoo.DEFAULT_SHIPPED)
+    assert "3 probe frames match the card" in verify_shipped(zoo.DEFAULT_SHIPPED)
     card = zoo.read_card(zoo.DEFAULT_SHIPPED)
     assert (zoo.shipped_dir() / card.weights).stat().st_size <= 30 * 2**20
     assert card.data["fingerprint"]["scope"] == "all" and card.data["version"] == "v1.0-mini"
