@@ -111,16 +111,6 @@ def perturb_cam_to_ego(cam_to_ego: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return np.asarray(cam_to_ego, dtype=np.float64) @ delta
 
 
-def resolve_record_types(schedule) -> list[str]:
-    """The alignment types a schedule can pick (its type, family or list resolved)."""
-    from .registry import resolve
-    return [name for name in resolve(schedule.type) if name in RECORD_TYPES]
-
-
-def has_record_faults(schedule) -> bool:
-    return bool(resolve_record_types(schedule))
-
-
 def record_faults(schedule, scene: str, frame: int, num_frames: int) -> list[Optional[CameraFault]]:
     """Per camera (CAMERAS order): the alignment fault the schedule puts there, or None.
 

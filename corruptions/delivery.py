@@ -39,13 +39,12 @@ class ScheduleTarget:
     @property
     def perturbs_calibration(self) -> bool:
         """True where the schedule can pick `extrinsic` (the export then writes tables)."""
-        from .alignment import resolve_record_types
-        return "extrinsic" in resolve_record_types(self.schedule)
+        return "extrinsic" in self.schedule.record_types()
 
     def record_faults(self, scene: str, frame: int, num_frames: int) -> list:
         """Per camera the alignment fault (lag / extrinsic) or None (`alignment.record_faults`)."""
-        from .alignment import has_record_faults, record_faults
-        if not has_record_faults(self.schedule):
+        from .alignment import record_faults
+        if not self.schedule.has_record_faults():
             return [None] * len(self.schedule.camera_names)
         return record_faults(self.schedule, scene, frame, num_frames)
 

@@ -241,6 +241,13 @@ class Schedule:
         rng = _rng(_TYPE, self.seed, scene_name, frame_index, camera_index)
         return members[int(rng.integers(len(members)))]
 
+    def record_types(self) -> list[str]:
+        """The alignment types (lag / extrinsic) this schedule can pick: they act on the records, not pixels."""
+        return [name for name in resolve(self.type) if name in RECORD_TYPES]
+
+    def has_record_faults(self) -> bool:
+        return bool(self.record_types())
+
     def pixel_seed(self, scene_name: str, frame_index: int, camera_index: int) -> np.random.SeedSequence:
         """The seed of the corruption's own random draws there."""
         return np.random.SeedSequence([_PIXELS, self.seed, scene_key(scene_name), frame_index, camera_index])

@@ -52,10 +52,10 @@ def test_extrinsic_delta_is_the_seeded_draw_in_degrees_and_metres():
 
 
 def test_which_schedules_carry_record_faults():
-    assert alignment.resolve_record_types(Schedule.parse("alignment")) == ["lag", "extrinsic"]
-    assert alignment.resolve_record_types(Schedule.parse("fog,extrinsic")) == ["extrinsic"]
-    assert alignment.resolve_record_types(Schedule.parse("all")) == ["lag", "extrinsic"]
-    assert not alignment.has_record_faults(Schedule.parse("fog")) and alignment.has_record_faults(Schedule.parse("lag"))
+    assert Schedule.parse("alignment").record_types() == ["lag", "extrinsic"]
+    assert Schedule.parse("fog,extrinsic").record_types() == ["extrinsic"]
+    assert Schedule.parse("all").record_types() == ["lag", "extrinsic"]
+    assert not Schedule.parse("fog").has_record_faults() and Schedule.parse("lag").has_record_faults()
 
 
 def test_record_faults_per_camera():

@@ -21,8 +21,8 @@ from rctad.errors import UserError
 
 def apply_record_faults(schedule, records: list[SampleRecord]) -> tuple[list[SampleRecord], dict[str, list[bool]]]:
     """(records with the faults applied, {sample token: per-camera changed flags} for changed frames)."""
-    from rctad.corruptions.alignment import has_record_faults, perturb_cam_to_ego, record_faults
-    if schedule is None or not has_record_faults(schedule):
+    from rctad.corruptions.alignment import perturb_cam_to_ego, record_faults
+    if schedule is None or not schedule.has_record_faults():
         return records, {}
     by_scene: dict[str, dict[int, SampleRecord]] = {}
     for r in records:
