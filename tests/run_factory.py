@@ -2,7 +2,7 @@
 
 The numbers are seeded random draws, not results. Layouts follow what `rctad.evaluation` writes:
 a run (`config.toml`, `metrics.json`, `predictions/`, `reliability.csv`), a corruption grid
-(`clean/`, `<type>-s<severity>/`, `grid.json`, `robustness.json` made by `rctad.evaluation.grid.summarise`),
+(`clean/`, `<type>-s<severity>/`, `grid.json`, `robustness.json` made by `rctad.evaluation.grid_summary.summarise`),
 an ablation (`<variant>/` + `ablation.json`) and a bench run (`metrics.json` with `runtime` only).
 `write_dataroot` writes the few nuScenes tables the report's figures read (not a full dataset)
 and one small JPEG per camera and sample; poses and boxes agree with the predictions written here.
@@ -219,7 +219,7 @@ def write_grid(path: Path, name: str, *, rca: bool = True, corruptions=("motion_
                severities=(1, 3, 5), seed: int = 10, dataroot: Path | str = "", robustness: bool = True,
                skip: tuple[str, ...] = ()) -> Path:
     """A corruption grid; `skip` lists condition tags listed in grid.json whose run directory is not written."""
-    from rctad.evaluation.grid import summarise
+    from rctad.evaluation.grid_summary import summarise
 
     runs = {}
     todo = [("clean", None)] + [(f"{c}-s{s}", {"type": c, "severity": s, "frames": "bursts:2:4", "cameras": "all"})
