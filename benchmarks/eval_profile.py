@@ -98,7 +98,8 @@ def main() -> None:
 
 def score(d: Path, records, cfg, root, rows: list) -> None:
     from rctad.evaluation import detection, mapping, motion, planning, tracking
-    from rctad.evaluation.predictions import read_json, read_mapping, read_motion, read_plans, score_segmentation
+    from rctad.evaluation.predictions import read_json, read_mapping, read_motion, read_plans
+    from rctad.evaluation.scoring import score_segmentation
     from rctad.evaluation.protocols.scoring import score_protocols
     r, v, s = str(root), cfg.data.version, cfg.data.val_split
     with phase("score: protocols (vad) + input checks", rows):

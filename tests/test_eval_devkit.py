@@ -13,7 +13,8 @@ from rctad.data.build import load_records
 from rctad.data.nusc import available_splits
 from rctad.evaluation import detection, devkit, tracking
 from rctad.evaluation.outputs import SamplePrediction
-from rctad.evaluation.predictions import score_predictions, write_predictions
+from rctad.evaluation.predictions import write_predictions
+from rctad.evaluation.scoring import score_predictions
 from rctad.geometry import quat_to_yaw
 
 DATA = DataConfig(bev_hw=(20, 20))

@@ -167,21 +167,21 @@ SLOW_SCORER_S = 9.0            # rank 0's first scoring takes longer than that
 
 def _grid_rank(rank, world, port, checkpoint, dataroot, out, result_dir):
     from rctad.config import parse_sets
-    from rctad.evaluation import predictions
+    from rctad.evaluation import scoring
     from rctad.evaluation.grid import evaluate_grid
     from rctad.evaluation.grid_spec import GridSpec
     from rctad.evaluation.request import EvalRequest
     from rctad.utils import io
 
     _join(rank, world, port, timeout_s=SHORT_TIMEOUT_S)
-    score, calls = predictions.score_predictions, []
+    score, calls = scoring.score_predictions, []
 
     def slow(*a, **k):                 # ranks 1 and 2 wait for it in the object group, not the default one
         calls.append(1)
         if len(calls) == 1:
             time.sleep(SLOW_SCORER_S)
         return score(*a, **k)
-    predictions.score_predictions = slow
+    scoring.score_predictions = slow
     written, atomic_path = [], io.atomic_path
 
     def recording(path, *a, **k):      # every atomic write (grid.json, metrics.json, ...) passes here

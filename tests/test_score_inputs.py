@@ -10,7 +10,7 @@ import pytest
 from conftest import HANDMADE_VERSION as V
 from rctad.data.build import load_records
 from rctad.errors import UserError
-from rctad.evaluation.predictions import score_predictions
+from rctad.evaluation.scoring import score_predictions
 from rctad.evaluation.protocols.scene import ego_future_in_lidar, load_scenes
 
 SPLIT = "hand_all"

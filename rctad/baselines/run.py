@@ -25,7 +25,7 @@ def run_ego_mlp(req: BaselineRequest) -> dict:
     import torch
     from rctad.baselines import ego_mlp
     from rctad.config import build_config
-    from rctad.evaluation.predictions import score_predictions
+    from rctad.evaluation.scoring import score_predictions
     from rctad.evaluation.results import RunMetrics
     from rctad.pipeline import ensure_dataroot, split_records
 

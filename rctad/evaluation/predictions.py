@@ -1,6 +1,6 @@
-"""Prediction files of a run (docs/interfaces.md §3): atomic writers, readers, and `score_predictions`,
-which recomputes every metric from the files alone (the engine of `rctad score`, and of `rctad eval`,
-which scores what it wrote). Other systems' outputs in the same format are scored the same way.
+"""Prediction files of a run (docs/interfaces.md §3): their format, atomic writers and readers. The
+files are scored by `scoring.score_predictions`; other systems' outputs in the same format are read
+the same way.
 
 Files under `predictions/`:
 - `detection.json`, `tracking.json`: devkit submissions in the global frame (`detection.py`,
@@ -30,7 +30,7 @@ import numpy as np
 from rctad.config import DETECTION_CLASSES, MAP_CLASSES
 from rctad.data.records import SampleRecord
 from rctad.errors import UserError
-from rctad.evaluation import detection, mapping, motion, planning, segmentation, tracking
+from rctad.evaluation import detection, mapping, motion, tracking
 from rctad.geometry import BevGrid
 from rctad.utils.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 
@@ -138,12 +138,6 @@ def read_plans(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def _ego_plans(d: Path, has) -> bool:
-    """The ego-frame "planning" block needs ego-frame plans: a file with lidar-frame rows is scored by the
-    lidar-frame protocols only."""
-    return has("planning.jsonl") and all(r.get("frame", "ego") == "ego" for r in read_jsonl(d / "planning.jsonl"))
-
-
 def read_motion(path: Path) -> dict[str, list[motion.AgentPrediction]]:
     return {row["sample_token"]: motion.agents_from_json(row.get("agents", [])) for row in read_jsonl(path)}
 
@@ -167,65 +161,3 @@ def read_segmentation(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
     if not np.isfinite(grid[1:]).all() or grid[1] != pred.shape[2] or grid[2] != pred.shape[3]:
         raise UserError(f"{path}: grid {grid.tolist()} does not match masks of {pred.shape[2:]}; {fix}")
     return [str(t) for t in tokens], pred, grid
-
-
-# ---- scoring ---------------------------------------------------------------------------------------
-
-def score_segmentation(path: Path, records: Sequence[SampleRecord]) -> dict | None:
-    tokens, pred, grid = read_segmentation(path)
-    index = {t: i for i, t in enumerate(tokens)}
-    bev = None if math.isnan(grid[0]) else BevGrid(float(grid[0]), (int(grid[1]), int(grid[2])))
-    acc = segmentation.SegmentationAccumulator(grid=bev)
-    for r in records:
-        if r.seg is None or r.token not in index:
-            continue
-        p = pred[index[r.token]]
-        if p.shape != np.shape(r.seg):
-            raise UserError(f"{path}: masks of sample {r.token} are {p.shape}, the GT grid is {np.shape(r.seg)}; "
-                            f"score with the preset whose data.bev_hw made the predictions")
-        acc.add(p, r.seg)
-    if acc.num_samples == 0:
-        return None
-    g = segmentation.grid_dict(bev) if bev is not None else {
-        "range_m": None, "hw": [int(grid[1]), int(grid[2])], "frame": "ego, row +x forward, column +y left"}
-    return acc.result(g).to_dict()
-
-
-def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dataroot: str | Path, version: str,
-                      split: str, *, planning_protocol: str = planning.PROTOCOL_AVERAGED,
-                      ego_status_input: bool = False, protocols: Sequence[str] = ("vad",),
-                      allow_missing: bool = True) -> dict:
-    """Every metric of the run from its prediction files; a task whose file is absent gets None.
-    `protocols` (rctad.evaluation.protocols) are scored side by side into the "protocols" block; the
-    files are checked first (rctad.evaluation.inputs), samples without a row refused unless `allow_missing`."""
-    d = Path(pred_dir)
-    if not d.is_dir():
-        raise UserError(f"predictions folder '{d}' does not exist; pass a run's predictions/ directory")
-    if not any((d / f).is_file() for f in FILES):
-        raise UserError(f"'{d}' holds none of {', '.join(FILES)}; pass a run's predictions/ directory")
-    records = list(records)
-    has = lambda name: (d / name).is_file()  # noqa: E731
-    root = str(dataroot)
-    from rctad.data.nusc import shared_tables
-    from rctad.evaluation.protocols.scoring import score_protocols
-    with shared_tables():   # the protocols, detection and tracking read the same tables
-        named, checked = score_protocols(d, records, root, version, protocols, allow_missing)
-        blocks = _task_blocks(d, has, records, root, version, split, planning_protocol, ego_status_input)
-    return {**blocks, "protocols": named, "inputs": checked}
-
-
-def _task_blocks(d: Path, has, records, root: str, version: str, split: str, planning_protocol: str,
-                 ego_status_input: bool) -> dict:
-    return {
-        "detection": detection.evaluate_detection(read_json(d / "detection.json"), root, version, split).to_dict()
-        if has("detection.json") else None,
-        "tracking": tracking.evaluate_tracking(read_json(d / "tracking.json"), root, version, split).to_dict()
-        if has("tracking.json") else None,
-        "planning": planning.evaluate_planning(records, read_plans(d / "planning.jsonl"), planning_protocol,
-                                               ego_status_input).to_dict() if _ego_plans(d, has) else None,
-        "motion": motion.evaluate_motion(records, read_motion(d / "motion.jsonl")).to_dict()
-        if has("motion.jsonl") else None,
-        "segmentation": score_segmentation(d / "segmentation.npz", records) if has("segmentation.npz") else None,
-        "mapping": mapping.evaluate_mapping(records, read_mapping(d / "mapping.jsonl")).to_dict()
-        if has("mapping.jsonl") else None,
-    }

@@ -159,7 +159,8 @@ def _infer(req: EvalRequest, info) -> PendingEvaluation | None:
 def finish_evaluation(p: PendingEvaluation) -> dict:
     """Write the run directory of an inferred evaluation and score it; returns its metrics dict."""
     from rctad.evaluation.planning import resolve_protocol
-    from rctad.evaluation.predictions import score_predictions, write_predictions
+    from rctad.evaluation.predictions import write_predictions
+    from rctad.evaluation.scoring import score_predictions
     from rctad.pipeline import bev_grid
     from rctad.utils.rundir import run_directory
 

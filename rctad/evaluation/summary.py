@@ -64,7 +64,7 @@ def _grid_of(pred_dir: Path) -> dict:
 def score_saved(predictions: str, dataroot: str | None, version: str, split: str, out: str | None,
                 protocols: tuple = ("vad",), allow_missing: bool = False) -> dict:
     from rctad.config import build_config
-    from rctad.evaluation.predictions import score_predictions
+    from rctad.evaluation.scoring import score_predictions
     from rctad.pipeline import ensure_dataroot, split_records
 
     pred_dir = Path(predictions)
