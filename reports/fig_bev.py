@@ -12,7 +12,7 @@ from matplotlib.patches import Patch, Polygon
 from rctad.config import SEG_CLASSES
 from rctad.geometry import apply_transform, bev_to_image, box_footprint, invert_transform
 from rctad.reports.dataroot import Box, Dataroot, SampleView, submission_boxes
-from rctad.reports.figures import Figure, save, slug
+from rctad.reports.figure_files import Figure, save, slug
 from rctad.reports.predictions import (command_name, jsonl_by_token, map_label, plans_by_command,
                                        segmentation_by_token, submission_results)
 from rctad.reports.runs import Run, RunSet

@@ -13,7 +13,7 @@ import numpy as np
 from rctad.geometry import apply_transform, box_corners, invert_transform, project_to_image
 from rctad.reports.dataroot import Box, Camera, submission_boxes
 from rctad.reports.fig_bev import CLASS_COLOURS, MIN_SCORE, bev_runs, pick_sample, sample_view
-from rctad.reports.figures import Figure, save, slug
+from rctad.reports.figure_files import Figure, save, slug
 from rctad.reports.predictions import submission_results
 from rctad.reports.runs import RunSet
 from rctad.utils.io import atomic_path

@@ -14,22 +14,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from rctad.reports.robustness import METRICS, condition_runs, grid_labels, metric_of  # noqa: E402
+from rctad.reports.figure_files import Figure, save, slug  # noqa: E402
 from rctad.reports.runs import Run, RunSet, read_reliability  # noqa: E402
-from rctad.utils.io import atomic_path  # noqa: E402
 
-Figure = tuple[str, Path, str]  # (title, png path, caption)
 GRID_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange")
 MAX_TRACES = 4
-
-
-def save(fig, path: Path) -> Path:
-    """Save a figure atomically (temp file in the same folder, then rename) and close it."""
-    try:
-        with atomic_path(path, ".png") as tmp:
-            fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    finally:
-        plt.close(fig)
-    return path
 
 
 def make_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[str]]:
@@ -253,8 +242,3 @@ def _cues(ax, df) -> None:
         if col in df:
             y = 1.0 - df[col] if col == "entropy" else df[col]
             ax.plot(df["frame"], y, linewidth=0.9, linestyle=":", color=colour, label=lab)
-
-
-def slug(text: str) -> str:
-    """A file-name-safe version of a label."""
-    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in text)[:60]

@@ -155,7 +155,7 @@ def _training_section(runset: RunSet, fig_dir: Path, link: Callable[[Path], str]
     """Training runs given to the report: steps per stage, how each stage ended, and the loss curve."""
     if not runset.trainings:
         return ""
-    from rctad.reports.figures import slug
+    from rctad.reports.figure_files import slug
     from rctad.reports.training import loss_curve, training_table
     lines = ["## Training runs", "", training_table(runset.trainings), ""]
     for run in runset.trainings:

@@ -51,7 +51,7 @@ def loss_curve(run: TrainingRun, path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rctad.reports.figures import save
+    from rctad.reports.figure_files import save
     rows = [r for r in run.steps if "total" in r and "step" in r]
     if not rows:
         return None
