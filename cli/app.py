@@ -5,6 +5,7 @@ one line on stderr and exit status 2 (no traceback).
 """
 from __future__ import annotations
 
+import functools
 import sys
 
 import typer
@@ -25,9 +26,11 @@ def _root() -> None:
     """RCT-AD toolkit: synthesize nuScenes-format data, train, evaluate under corruptions, ablate, report."""
 
 
+@functools.cache
 def _register() -> None:
-    # Each module adds its commands to `app`; heavy imports happen inside the commands.
-    from rctad.cli import commands  # noqa: F401
+    # Each module adds its commands to `app`, once; heavy imports happen inside the commands.
+    from rctad.cli import commands
+    commands.register(app)
 
 
 def main() -> None:
