@@ -39,7 +39,7 @@ def ablate(
     from rctad.ablation.request import build_variants, corruption_for, train_variant
     from rctad.ablation.run import format_summary, run_ablation
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
-    from rctad.rundirs import default_out
+    from rctad.utils.run_names import default_out
 
     out = out or str(default_out("ablate", corrupt))
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)

@@ -41,7 +41,7 @@ def eval_command(
     from rctad.evaluation.grid_spec import grid_spec
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
-    from rctad.rundirs import default_out
+    from rctad.utils.run_names import default_out
 
     # every argument is checked before torch and the model load (a refusal is instant)
     spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,

@@ -1,5 +1,6 @@
-"""Default run directories: `rctad eval` and `rctad ablate` without `--out` never write into an
-existing run; each takes the first free name of runs/KIND[-CORRUPTION], -2, -3, ... and says which."""
+"""The name of a run directory when none is given: `rctad eval` and `rctad ablate` without `--out`
+never write into an existing run; each takes the first free name of runs/KIND[-CORRUPTION], -2, -3,
+... and says which. (How a run directory is written, staged and locked: `rundir.py`.)"""
 from __future__ import annotations
 
 import re
