@@ -37,7 +37,8 @@ def main() -> None:
     from rctad.evaluation.grid_spec import GridSpec
     from rctad.evaluation.predictions import write_predictions
     from rctad.evaluation.runner import _run_model, load_model_for_eval
-    from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
+    from rctad.model.params import grid_of
+    from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
     from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.zoo import resolve_checkpoint
 
@@ -92,7 +93,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         with phase("write prediction files", rows):
-            write_predictions(d, preds, records, grid=bev_grid(cfg))
+            write_predictions(d, preds, records, grid=grid_of(cfg))
         score(d, records, cfg, root, rows)
 
 

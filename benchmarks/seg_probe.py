@@ -29,8 +29,9 @@ from rctad.config import SEG_CLASSES, parse_sets
 from rctad.evaluation.runner import load_model_for_eval
 from rctad.evaluation.segmentation import SegmentationAccumulator
 from rctad.model.det_head import segmentation_head
+from rctad.model.params import grid_of
 from rctad.model.perception_loss import segmentation_loss
-from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
+from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
 from rctad.runtime.checkpoint import atomic_save
 
 
@@ -136,7 +137,7 @@ def main() -> None:
     cfg, dataroot = ensure_dataroot(cfg)
     data = cached_inputs(args, model, cfg, dataroot)
     cfg = cfg.with_overrides(parse_sets(args.sets))
-    grid = bev_grid(cfg)
+    grid = grid_of(cfg)
     torch.manual_seed(cfg.train.seed)
     head = probe_head(cfg.model.embed, args.head_convs)
     if args.from_checkpoint:

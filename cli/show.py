@@ -25,11 +25,12 @@ def show(
     """Draw the GT of one sample: projected 3D boxes in the six cameras, map layers, boxes, ego future, command."""
     from rctad.data.build import load_records
     from rctad.data.visualize import find_record, render_sample
-    from rctad.pipeline import bev_grid, ensure_dataroot
+    from rctad.model.params import grid_of
+    from rctad.pipeline import ensure_dataroot
 
     cfg = options.make_config(preset, config, overrides, dataroot, version)
     cfg, root = ensure_dataroot(cfg, announce=True)
     records = load_records(root, cfg.data.version, split or cfg.data.val_split, cfg.data)
     rec = find_record(records, sample)
-    path = render_sample(rec, root, out, grid=bev_grid(cfg))
+    path = render_sample(rec, root, out, grid=grid_of(cfg))
     typer.echo(f"wrote {path} ({rec.scene_name} #{rec.index_in_scene}, sample {rec.token})")

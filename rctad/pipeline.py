@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rctad.config import Config
-from rctad.geometry import BevGrid
 
 if TYPE_CHECKING:
     from rctad.corruptions.nuscenes_c import NuScenesCLevel
@@ -35,10 +34,6 @@ def ensure_dataroot(cfg: Config, *, announce: bool = False) -> tuple[Config, Pat
             print(f"writing the embedded synthetic nuScenes-format set to {root} (once) ...", flush=True)
         write_dataset(root, version=cfg.data.version)
     return cfg, root
-
-
-def bev_grid(cfg: Config) -> BevGrid:
-    return BevGrid(range=cfg.data.bev_range, hw=tuple(cfg.data.bev_hw))
 
 
 def split_records(cfg: Config, dataroot: Path, split: str):

@@ -161,14 +161,14 @@ def finish_evaluation(p: PendingEvaluation) -> dict:
     from rctad.evaluation.planning import resolve_protocol
     from rctad.evaluation.predictions import write_predictions
     from rctad.evaluation.scoring import score_predictions
-    from rctad.pipeline import bev_grid
+    from rctad.model.params import grid_of
     from rctad.utils.rundir import run_directory
 
     req, cfg, records, predictions = p.req, p.cfg, p.records, p.predictions
     t0 = time.monotonic()
     with run_directory(Path(req.out), req.overwrite) as out:   # staged: `req.out` is never a mix of two runs
         atomic_write_text(out / "config.toml", to_toml(cfg))
-        write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
+        write_predictions(out / "predictions", predictions, records, grid=grid_of(cfg))
         metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, p.dataroot, cfg.data.version,
                                                          p.split, planning_protocol=resolve_protocol(req.planning_protocol),
                                                          protocols=req.protocols))
