@@ -309,6 +309,12 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
+def check_tau(tau: float, what: str = "rca.tau") -> None:
+    """RCA's reliability threshold lies in [0, 1]: the config's `rca.tau`, or a value of `rctad ablate --tau`."""
+    if not 0.0 <= tau <= 1.0:
+        raise ConfigError(f"{what} must lie in [0, 1], got {tau}")
+
+
 def validate(cfg: Config) -> None:
     """Values that would fail later, reported now with the fix."""
     weights = cfg.loss.seg_pos_weight
@@ -318,8 +324,7 @@ def validate(cfg: Config) -> None:
     total = sum(cfg.rca.alphas)
     if len(cfg.rca.alphas) != 5 or abs(total - 1.0) > 1e-6:
         raise ConfigError(f"rca.alphas must be five weights summing to 1 (got {cfg.rca.alphas}, sum {total:.4f})")
-    if not 0.0 <= cfg.rca.tau <= 1.0:
-        raise ConfigError(f"rca.tau must lie in [0, 1], got {cfg.rca.tau}")
+    check_tau(cfg.rca.tau)
     if cfg.model.backbone_depth not in (18, 34, 50, 101):
         raise ConfigError(f"model.backbone_depth must be 18, 34, 50 or 101, got {cfg.model.backbone_depth}")
     if cfg.model.feature_stride not in (4, 8):

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from rctad.config import RCAConfig, check_tau
 from rctad.errors import UserError
 
-DEFAULT_ALPHAS = (0.25, 0.30, 0.15, 0.20, 0.10)
+DEFAULT_ALPHAS = RCAConfig().alphas   # the paper's Eq. 6 weights, defined once in rctad.config
 ALPHA_NAMES = ("IoU", "Conf", "1-H", "S", "P")
 
 
@@ -47,8 +48,7 @@ def tau_sweep(taus: list[float]) -> list[Variant]:
     """Table VIII: the reliability threshold tau."""
     out = []
     for tau in taus:
-        if not 0.0 <= tau <= 1.0:
-            raise UserError(f"--tau values must lie in [0, 1], got {tau}")
+        check_tau(tau, "--tau values")
         out.append(Variant(f"tau_{tau:.2f}", "VIII", {"rca.tau": tau}, description=f"tau = {tau:.2f}"))
     return out
 
