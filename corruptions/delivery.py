@@ -18,9 +18,7 @@ from typing import Optional
 import numpy as np
 
 from . import nuscenes_c
-from .schedule import Schedule, apply_schedule, scene_key
-
-_PIXELS = 4  # the schedule's purpose number for pixel draws (schedule._PIXELS)
+from .schedule import Schedule, apply_schedule, pixel_seed_of
 
 
 class ScheduleTarget:
@@ -79,7 +77,7 @@ class NuScenesCTarget:
         return self.crashed is None or bool(self.crashed)
 
     def _rng(self, scene: str, frame: int, cam: int) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence([_PIXELS, self.seed, scene_key(scene), frame, cam]))
+        return np.random.default_rng(pixel_seed_of(self.seed, scene, frame, cam))
 
     def deliver(self, images: list, scene: str, frame: int, num_frames: int, previous: Optional[list]):
         out, flags, applied = [], [], []

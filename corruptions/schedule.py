@@ -43,6 +43,11 @@ def _rng(purpose: int, seed: int, scene: str, frame: int = 0, camera: int = 0) -
     return np.random.default_rng(np.random.SeedSequence([purpose, seed, scene_key(scene), frame, camera]))
 
 
+def pixel_seed_of(seed: int, scene_name: str, frame_index: int, camera_index: int) -> np.random.SeedSequence:
+    """The seed of a corruption's own random draws on one camera of one frame (also nuScenes-C targets')."""
+    return np.random.SeedSequence([_PIXELS, seed, scene_key(scene_name), frame_index, camera_index])
+
+
 def _int(text: str, what: str) -> int:
     try:
         return int(text)
@@ -250,7 +255,7 @@ class Schedule:
 
     def pixel_seed(self, scene_name: str, frame_index: int, camera_index: int) -> np.random.SeedSequence:
         """The seed of the corruption's own random draws there."""
-        return np.random.SeedSequence([_PIXELS, self.seed, scene_key(scene_name), frame_index, camera_index])
+        return pixel_seed_of(self.seed, scene_name, frame_index, camera_index)
 
 
 def apply_schedule(images: list, schedule: Schedule, scene_name: str, frame_index: int, num_frames: int,
