@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from rctad.config import build_config
+from rctad.config import RCAConfig, build_config
 
 
 @dataclass(frozen=True)
@@ -123,13 +123,14 @@ def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
     (RCA acts on unreliable frames only); the no-RCA and default rows are grid runs of that condition."""
     from rctad.ablation import alpha_sweep, no_filo, no_rca, tau_sweep
     from rctad.ablation.run import run_ablation
-    from rctad.evaluation.grid_spec import GridSpec
+    from rctad.evaluation.grid_spec import GridSpec, condition_tag
     spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
     name, severity = plan.ablate_on, max(plan.severities)
-    tag = f"{name}-s{severity}"
+    tag = condition_tag(name, severity)
     log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep" + (", alpha sweep" if plan.alpha_sweep else ""))
     ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=spec.schedule(name, severity, base.seed))
-    reuse = {"no_rca": out / "grid_no_rca" / tag, f"tau_{0.85:.2f}": out / "grid_rca" / tag,
+    default_tau = tau_sweep([RCAConfig().tau])[0].name   # the grid ran at the default tau: its run is that row
+    reuse = {"no_rca": out / "grid_no_rca" / tag, default_tau: out / "grid_rca" / tag,
              "alpha_default": out / "grid_rca" / tag}
     variants = [no_filo(), no_rca(), *tau_sweep(list(plan.taus)), *(alpha_sweep() if plan.alpha_sweep else [])]
     run_ablation(ablate_base, variants, reuse=reuse, on_variant=lambda v: log(f"      {v.name}"))
