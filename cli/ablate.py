@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
 
 
 def ablate(
-    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    checkpoint: Optional[str] = options.CHECKPOINT,
     no_filo: bool = typer.Option(False, "--no-filo", help="Table VII: FILO short-term buffer off."),
     no_rca: bool = typer.Option(False, "--no-rca", help="Table VII: RCA off."),
     tau: Optional[str] = typer.Option(None, "--tau", help="Table VIII: thresholds, e.g. 0.65,0.75,0.85."),

@@ -14,7 +14,7 @@ def register(app: typer.Typer) -> None:
 
 
 def bench(
-    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    checkpoint: Optional[str] = options.CHECKPOINT,
     iters: int = typer.Option(20, "--iters", help="Timed frames (after --warmup)."),
     warmup: int = typer.Option(3, "--warmup"),
     dataroot: Optional[str] = options.DATAROOT,

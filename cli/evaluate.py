@@ -18,7 +18,7 @@ def register(app: typer.Typer) -> None:
 
 
 def eval_command(
-    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    checkpoint: Optional[str] = options.CHECKPOINT,
     dataroot: Optional[str] = options.DATAROOT,
     version: Optional[str] = options.VERSION,
     split: Optional[str] = typer.Option(None, "--split", help="Split to evaluate (default: the config's val split)."),

@@ -209,3 +209,15 @@ def test_a_calibration_adds_its_inference_keys_beside_those_on_the_card(tmp_path
     card = json.loads(path.read_text())
     assert card["inference"] == {"model.det_nms_radii": [1.0], "model.seg_thresholds": [0.4]}
     assert card["seg_threshold_calibration"] == {"split": "mini_train"} and card["name"] == "m"
+
+
+def test_checkpoint_help_of_eval_ablate_and_bench_names_every_form_it_takes():
+    import typer.main
+
+    from rctad.cli.app import _register, app
+    _register()
+    commands = typer.main.get_command(app).commands
+    for name in ("eval", "ablate", "bench"):
+        (option,) = [p for p in commands[name].params if p.name == "checkpoint"]
+        assert "final.pt" in option.help and "shipped model's name" in option.help, name
+        assert str(zoo.DEFAULT_TRAIN_CHECKPOINT) in option.help and zoo.DEFAULT_SHIPPED in option.help, name
