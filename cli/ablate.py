@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
 
 
 def ablate(
-    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    checkpoint: Optional[str] = options.CHECKPOINT,
     no_filo: bool = typer.Option(False, "--no-filo", help="Table VII: FILO short-term buffer off."),
     no_rca: bool = typer.Option(False, "--no-rca", help="Table VII: RCA off."),
     tau: Optional[str] = typer.Option(None, "--tau", help="Table VIII: thresholds, e.g. 0.65,0.75,0.85."),
@@ -39,7 +39,7 @@ def ablate(
     from rctad.ablation.request import build_variants, corruption_for, train_variant
     from rctad.ablation.run import format_summary, run_ablation
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
-    from rctad.rundirs import default_out
+    from rctad.utils.run_names import default_out
 
     out = out or str(default_out("ablate", corrupt))
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)

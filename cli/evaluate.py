@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
 
 
 def eval_command(
-    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    checkpoint: Optional[str] = options.CHECKPOINT,
     dataroot: Optional[str] = options.DATAROOT,
     version: Optional[str] = options.VERSION,
     split: Optional[str] = typer.Option(None, "--split", help="Split to evaluate (default: the config's val split)."),
@@ -45,7 +45,7 @@ def eval_command(
     from rctad.evaluation.grid_spec import grid_spec
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
-    from rctad.rundirs import default_out
+    from rctad.utils.run_names import default_out
 
     # every argument is checked before torch and the model load (a refusal is instant)
     spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,

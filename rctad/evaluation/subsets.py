@@ -22,9 +22,9 @@ import numpy as np
 
 from rctad.data.records import SampleRecord
 from rctad.errors import UserError
+from rctad.synth.event_table import EVENTS, EVENTS_FILE
 
 HARD_CV_L2_3S = 4.5           # m: 0.5 * 1 m/s^2 * (3 s)^2
-from rctad.synth.event_table import EVENTS, EVENTS_FILE  # noqa: E402  (a constants module, no synthesis)
 
 
 def cv_error_3s(record: SampleRecord) -> float | None:
