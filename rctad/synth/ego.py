@@ -103,11 +103,13 @@ def drive_ego(world: World, car: Vehicle, route: Route, actors: list[Actor], fir
 
 
 def frame_events(route: Route, driven: Driven, roles: dict[int, str], speeds: dict[int, np.ndarray]) -> list[dict]:
-    """Per key frame: {"event", "cause" (agent index or -1), "distance" (m or None)} (module doc)."""
+    """Per key frame: {"event", "cause" (agent index or -1), "distance" (m or None)}: the role of the
+    leader acting on the ego (IDM interaction term >= FOLLOW_PULL), else "pass" during a lane change
+    around an obstacle, else "turn" on a turning connector, else "free"."""
     rows = []
     for k in range(len(driven.s)):
         cause, gap = int(driven.cause[k]), float(driven.gap[k])
-        if driven.passing[k] >= 0:
+        if driven.passing[k] >= 0 and not (cause >= 0 and driven.pull[k] >= FOLLOW_PULL):
             rows.append({"event": "pass", "cause": int(driven.passing[k]), "distance": None})
             continue
         if cause >= 0 and driven.pull[k] >= FOLLOW_PULL:
