@@ -1,6 +1,7 @@
 """`rctad score` on another system's outputs: a folder with only some tasks, lidar-frame plans, and one
 clear refusal (exit 2, one line) per bad input."""
 import json
+import re
 import subprocess
 import sys
 
@@ -54,14 +55,14 @@ def test_planning_only_folder_in_the_lidar_frame_scores_all_protocols(tmp_path, 
 @pytest.mark.parametrize("mutate, message", [
     (lambda rows: rows + [dict(rows[0])], "appears twice"),
     (lambda rows: rows[:1] + [{**rows[1], "sample_token": "nosuch"}] + rows[2:], "not in the split"),
-    (lambda rows: [{**rows[0], "plan": rows[0]["plan"][:4]}] + rows[1:], "shape (4, 2)"),
-    (lambda rows: [{**rows[0], "plan": [[float("nan"), 0.0]] * 6}] + rows[1:], "NaN or inf"),
-    (lambda rows: [{**rows[0], "frame": "global"}] + rows[1:], "frame 'global'"),
+    (lambda rows: [{**rows[0], "plan": rows[0]["plan"][:4]}] + rows[1:], "plan: List should have at least 6 items, not 4"),
+    (lambda rows: [{**rows[0], "plan": [[float("nan"), 0.0]] * 6}] + rows[1:], "plan[0][0]: Input should be a finite number (got NaN)"),
+    (lambda rows: [{**rows[0], "frame": "global"}] + rows[1:], """frame: Input should be 'ego' or 'lidar' (got "global")"""),
     (lambda rows: rows[1:], "have no row"),
 ])
 def test_bad_plans_are_refused(tmp_path, records, handmade_dataroot, mutate, message):
     d = write_plans(tmp_path / "p", mutate(gt_rows(records, handmade_dataroot)))
-    with pytest.raises(UserError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(UserError, match=re.escape(message)):
         score_predictions(d, records, handmade_dataroot, V, SPLIT, allow_missing=False)
 
 
@@ -78,7 +79,7 @@ def test_bad_motion_is_refused(tmp_path, records, handmade_dataroot):
     rows = [{"sample_token": r.token, "agents": []} for r in records]
     rows[0]["agents"] = [{"center": [1.0, 2.0], "score": 0.5, "label": "car", "trajectories": [[[0.0, 0.0]] * 6] * 6}]
     (d / "motion.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    with pytest.raises(UserError, match=r"trajectories of shape \(6, 6, 2\)"):
+    with pytest.raises(UserError, match=r"agents\[0\]\.trajectories\[0\]: List should have at least 12 items, not 6"):
         score_predictions(d, records, handmade_dataroot, V, SPLIT, protocols=("sparsedrive",))
 
 
@@ -101,11 +102,11 @@ def _write_mapping(folder, records, polyline):
 
 
 @pytest.mark.parametrize("polyline, message", [
-    ({"label": "river", "score": 0.5, "points": [[0, 0], [1, 1]]}, "label 'river' of a polyline"),
-    ({"label": 7, "score": 0.5, "points": [[0, 0], [1, 1]]}, "label 7 of a polyline"),
-    ({"label": "divider", "score": 0.5, "points": [[0, 0]]}, r"points of shape \(1, 2\)"),
-    ({"label": "divider", "score": float("inf"), "points": [[0, 0], [1, 1]]}, "NaN or inf"),
-    ({"label": "divider", "score": "high", "points": [[0, 0], [1, 1]]}, "non-numeric points or score"),
+    ({"label": "river", "score": 0.5, "points": [[0, 0], [1, 1]]}, "polylines\\[0\\].label: Input should be 'ped_crossing', 'divider' or 'boundary' \\(got \"river\"\\)"),
+    ({"label": 7, "score": 0.5, "points": [[0, 0], [1, 1]]}, "polylines\\[0\\].label: .* \\(got 7\\)"),
+    ({"label": "divider", "score": 0.5, "points": [[0, 0]]}, r"polylines\[0\].points: List should have at least 2 items, not 1"),
+    ({"label": "divider", "score": float("inf"), "points": [[0, 0], [1, 1]]}, r"polylines\[0\].score: Input should be a finite number \(got Infinity\)"),
+    ({"label": "divider", "score": "high", "points": [[0, 0], [1, 1]]}, r"polylines\[0\].score: Input should be a valid number \(got \"high\"\)"),
 ])
 def test_bad_map_polylines_are_refused(tmp_path, records, handmade_dataroot, polyline, message):
     d = _write_mapping(tmp_path / "m", records, polyline)

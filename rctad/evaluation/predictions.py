@@ -21,7 +21,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import zipfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -32,6 +31,8 @@ from rctad.data.records import SampleRecord
 from rctad.errors import UserError
 from rctad.evaluation import detection, mapping, motion, planning, segmentation, tracking
 from rctad.geometry import BevGrid
+from rctad.schemas import jsonl_rows, loads, read_text
+from rctad.schemas.segmentation import read_archive
 from rctad.utils.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 
 FILES = ("detection.json", "tracking.json", "planning.jsonl", "motion.jsonl", "segmentation.npz", "mapping.jsonl")
@@ -46,21 +47,13 @@ def write_jsonl(path: Path, rows: Iterable[dict]) -> None:
 
 
 def read_jsonl(path: Path) -> list[dict]:
-    rows = []
-    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
-        if line.strip():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError as err:
-                raise UserError(f"{path}:{n} is not valid JSON ({err}); rewrite the predictions") from None
-    return rows
+    """Every row of a JSON-lines file (one line for a file that is not UTF-8 JSON)."""
+    return [row for _, row in jsonl_rows(Path(path), "rewrite the predictions")]
 
 
 def read_json(path: Path) -> dict:
-    try:
-        data = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as err:
-        raise UserError(f"{path} is not valid JSON ({err}); rewrite the predictions") from None
+    """A devkit submission's JSON (checked against its schema by `inputs.check_predictions`)."""
+    data = loads(read_text(Path(path), "rewrite the predictions"), Path(path), None, "rewrite the predictions")
     if not isinstance(data, dict) or not isinstance(data.get("results"), dict):
         raise UserError(f"{path} is not a devkit submission (needs a 'results' mapping of sample tokens)")
     return data
@@ -110,7 +103,8 @@ def write_predictions(pred_dir: str | Path, predictions: Sequence, records: Sequ
             seg_preds.append(np.asarray(p.seg, dtype=np.uint8))
     atomic_write_json(out / "detection.json", detection.make_submission(det))
     atomic_write_json(out / "tracking.json", tracking.make_submission(trk))
-    write_jsonl(out / "planning.jsonl", plans)
+    if plans:   # a model without plans leaves planning unscored (an empty file is refused as input)
+        write_jsonl(out / "planning.jsonl", plans)
     write_jsonl(out / "motion.jsonl", motions)
     write_jsonl(out / "mapping.jsonl", maps)
     if seg_preds:
@@ -154,19 +148,7 @@ def read_mapping(path: Path) -> dict[str, list[mapping.MapPrediction]]:
 
 def read_segmentation(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
     """tokens (S,), pred (S, C, H, W) of 0 / 1, grid [range_m, H, W]; anything else is refused."""
-    fix = "write it with numpy.savez(tokens=(S,), pred=(S, C, H, W) uint8 of 0/1, grid=[range_m, H, W])"
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            tokens, pred, grid = z["tokens"], z["pred"], z["grid"]
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
-        raise UserError(f"{path} is not a segmentation archive ({type(err).__name__}: {err}); {fix}") from None
-    if tokens.ndim != 1 or pred.ndim != 4 or len(tokens) != len(pred) or grid.shape != (3,):
-        raise UserError(f"{path}: tokens {tokens.shape}, pred {pred.shape}, grid {grid.shape} do not fit; {fix}")
-    if pred.dtype.kind not in "biu" or (pred.size and pred.max() > 1) or (pred.size and pred.min() < 0):
-        raise UserError(f"{path}: pred must be thresholded masks of 0 / 1 (found dtype {pred.dtype}); {fix}")
-    if not np.isfinite(grid[1:]).all() or grid[1] != pred.shape[2] or grid[2] != pred.shape[3]:
-        raise UserError(f"{path}: grid {grid.tolist()} does not match masks of {pred.shape[2:]}; {fix}")
-    return [str(t) for t in tokens], pred, grid
+    return read_archive(Path(path))
 
 
 # ---- scoring ---------------------------------------------------------------------------------------
@@ -207,11 +189,13 @@ def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dat
     has = lambda name: (d / name).is_file()  # noqa: E731
     root = str(dataroot)
     from rctad.data.nusc import shared_tables
+    from rctad.evaluation.inputs import check_predictions
     from rctad.evaluation.protocols.scoring import score_protocols
+    checked = check_predictions(d, [r.token for r in records], allow_missing)   # every file, before any scoring
     with shared_tables():   # the protocols, detection and tracking read the same tables
-        named, checked = score_protocols(d, records, root, version, protocols, allow_missing)
+        named = score_protocols(d, records, root, version, protocols)
         blocks = _task_blocks(d, has, records, root, version, split, planning_protocol, ego_status_input)
-    return {**blocks, "protocols": named, "inputs": checked}
+    return {**blocks, "protocols": named, "inputs": checked.to_dict()}
 
 
 def _task_blocks(d: Path, has, records, root: str, version: str, split: str, planning_protocol: str,

@@ -50,11 +50,12 @@ def format_robustness(r: dict) -> str:
 def _grid_of(pred_dir: Path) -> dict:
     """The BEV grid the segmentation predictions were made on (the GT masks are built on the same)."""
     import numpy as np
+
+    from rctad.schemas.segmentation import read_archive
     path = pred_dir / "segmentation.npz"
     if not path.is_file():
         return {}
-    with np.load(path, allow_pickle=False) as z:
-        grid = z["grid"]
+    grid = read_archive(path)[2]   # refused in one line unless it is a segmentation archive
     out = {"data.bev_hw": (int(grid[1]), int(grid[2]))}
     if np.isfinite(grid[0]):
         out["data.bev_range"] = float(grid[0])
@@ -67,6 +68,9 @@ def score_saved(predictions: str, dataroot: str | None, version: str, split: str
     from rctad.evaluation.predictions import score_predictions
     from rctad.pipeline import ensure_dataroot, split_records
 
+    from rctad.utils.io import check_writable_file
+    if out is not None:
+        check_writable_file(out, "--out")   # before the scoring, not after it
     pred_dir = Path(predictions)
     if (pred_dir / "predictions").is_dir():
         pred_dir = pred_dir / "predictions"

@@ -95,6 +95,19 @@ def check_writable_dir(path: str | Path, what: str) -> None:
         raise UserError(f"{what} '{path}' cannot be written ('{probe}' is read-only for this user); pass another folder")
 
 
+def check_writable_file(path: str | Path, what: str) -> None:
+    """Refuse, before any work, an output file that is a folder, lies under a file, or whose folder
+    this user cannot create or write."""
+    from rctad.errors import UserError
+
+    path = Path(path)
+    if str(path).strip() == "":
+        raise UserError(f"{what} is empty; pass a file path")
+    if path.is_dir():
+        raise UserError(f"{what} '{path}' is a folder; pass a file path such as {path / 'metrics.json'}")
+    check_writable_dir(path.parent, f"the folder of {what}")
+
+
 def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
     """Refuse, before the work, an output whose file system has less than `need_bytes` free."""
     import shutil
