@@ -16,7 +16,7 @@ def models(
     """List the models shipped with the package (use a name as `--checkpoint NAME`)."""
     from rctad.zoo import describe_shipped, verify_shipped
 
-    if verify:
+    if verify is not None:
         typer.echo(verify_shipped(verify))
         return
     typer.echo(describe_shipped())

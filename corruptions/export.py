@@ -199,6 +199,6 @@ def _csv(rows: list, *, header: bool) -> str:
 
 
 def read_manifest(folder: Path) -> dict[tuple[str, str], bool]:
-    """(sample_token, camera) -> corrupted, from a level folder's manifest.csv."""
-    with open(Path(folder) / "manifest.csv", newline="") as fh:
-        return {(r["sample_token"], r["camera"]): r["corrupted"] == "1" for r in csv.DictReader(fh)}
+    """(sample_token, camera) -> corrupted, from a level folder's manifest.csv (checked: rctad.schemas.manifest)."""
+    from rctad.schemas.manifest import read_manifest as checked
+    return checked(Path(folder))

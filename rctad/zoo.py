@@ -15,7 +15,6 @@ version and that the file's sha256 is the card's; anything else is refused with 
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,8 +51,17 @@ class ModelCard:
 
 
 def shipped_dir(weights_dir: Path | None = None) -> Path:
-    """`weights_dir`, else $RCTAD_WEIGHTS_DIR, else the package's rctad/weights."""
-    return Path(weights_dir or os.environ.get(WEIGHTS_DIR_ENV) or WEIGHTS_DIR)
+    """`weights_dir`, else $RCTAD_WEIGHTS_DIR, else the package's rctad/weights; $RCTAD_WEIGHTS_DIR set
+    to an empty value or to no folder is refused (it would silently hide every shipped model)."""
+    if weights_dir:
+        return Path(weights_dir)
+    env = os.environ.get(WEIGHTS_DIR_ENV)
+    if env is None:
+        return WEIGHTS_DIR
+    if not env.strip() or not Path(env).is_dir():
+        raise UserError(f"${WEIGHTS_DIR_ENV} is '{env}', which is not a folder; point it at a folder of shipped "
+                        f"models or unset it (the package's own are in {WEIGHTS_DIR})")
+    return Path(env)
 
 
 def shipped_names(weights_dir: Path | None = None) -> list[str]:
@@ -69,11 +77,8 @@ def read_card(name: str, weights_dir: Path | None = None) -> ModelCard:
         known = ", ".join(shipped_names(weights_dir)) or "none"
         raise UserError(f"no shipped model named '{name}' (shipped: {known}; `rctad models` lists them); "
                         f"or pass the path of a final.pt written by `rctad train`")
-    try:
-        return ModelCard.from_dict(json.loads(path.read_text()))
-    except (ValueError, KeyError, TypeError) as err:
-        raise UserError(f"model card '{path}' is not a valid card ({type(err).__name__}: {err}); "
-                        f"reinstall the package") from None
+    from rctad.schemas.card import read_card_json
+    return ModelCard.from_dict(read_card_json(path))
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -117,6 +122,9 @@ def resolve_checkpoint(spec: str | None, weights_dir: Path | None = None) -> Res
     """`--checkpoint` as typed: a shipped model's name, a path, or nothing (then `runs/train/final.pt`
     where `rctad train` has written it, else the default shipped model)."""
     weights_dir = shipped_dir(weights_dir)
+    if spec is not None and not str(spec).strip():
+        raise UserError("--checkpoint is empty; pass a final.pt written by `rctad train` or a shipped model's name "
+                        "(`rctad models`), or leave the option out for the default")
     if spec:
         if is_model_name(spec) and not Path(spec).exists():
             path, card = verified_weights(spec, weights_dir)
@@ -167,6 +175,8 @@ def describe_shipped(weights_dir: Path | None = None) -> str:
 def verify_shipped(name: str, weights_dir: Path | None = None) -> str:
     """sha256 and code version (verified_weights), then the probe frames replayed against the card."""
     weights_dir = shipped_dir(weights_dir)
+    if not str(name).strip():
+        raise UserError(f"--verify needs a shipped model's name (shipped: {', '.join(shipped_names(weights_dir)) or 'none'})")
     import torch
 
     from rctad.evaluation.runner import load_model_for_eval

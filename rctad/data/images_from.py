@@ -11,7 +11,6 @@ per camera, whether the folder's `manifest.csv` says it is corrupted. A folder w
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
 from pathlib import Path
 
@@ -87,8 +86,8 @@ class ManifestFlags:
         path = Path(folder) / "manifest.csv"
         self.flags: dict | None = None
         if path.is_file():
-            with open(path, newline="") as fh:
-                self.flags = {(r["sample_token"], r["camera"]): r["corrupted"] == "1" for r in csv.DictReader(fh)}
+            from rctad.schemas.manifest import read_manifest
+            self.flags = read_manifest(Path(folder))
 
     def __call__(self, images, record, frame_index, previous):
         if self.flags is None:
