@@ -36,12 +36,14 @@ def ablate(
     device: str = typer.Option("auto", "--device"),
 ) -> None:
     """Each variant becomes a run directory under --out; ablation.json summarises them."""
+    from rctad.rundirs import default_out
+    from rctad.utils.rundir import hold_run_lock
+
+    out = out or str(default_out("ablate", corrupt))
+    hold_run_lock(out)   # before torch and the model: a second writer is refused at once
     from rctad.ablation.request import build_variants, corruption_for, train_variant
     from rctad.ablation.run import format_summary, run_ablation
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
-    from rctad.rundirs import default_out
-
-    out = out or str(default_out("ablate", corrupt))
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
     schedule = corruption_for(corrupt, severity, frames, cameras, seed)
     base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,

@@ -30,9 +30,11 @@ def baseline_command(
     from rctad.errors import UserError
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.summary import format_metrics
+    from rctad.utils.rundir import hold_run_lock
 
     if kind != "ego-mlp":
         raise UserError(f"unknown baseline '{kind}'; the one baseline is 'ego-mlp'")
+    hold_run_lock(out)
     req = BaselineRequest(out=Path(out), dataroot=dataroot, version=version, train_split=train_split, split=split,
                           seed=seed, steps=steps, protocols=parse_protocols(protocol))
     typer.echo(format_metrics(run_ego_mlp(req)))

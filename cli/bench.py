@@ -25,6 +25,9 @@ def bench(
     precision: str = typer.Option("fp32", "--precision", help="fp32, or amp: autocast in the device's native dtype (bf16 / fp16)."),
 ) -> None:
     """Parameters, GFLOPs, latency, FPS and peak memory at batch 1 (Table X), into <out>/metrics.json."""
+    from rctad.utils.rundir import hold_run_lock
+
+    hold_run_lock(out)   # before torch and the model: a second writer is refused at once
     from rctad.evaluation.bench import run_bench
     from rctad.evaluation.request import check_checkpoint_arg
 

@@ -24,6 +24,9 @@ def export_command(
     seed: int = typer.Option(0, "--seed", help="Seed of every random draw (non-negative)."),
 ) -> None:
     """Export corrupted camera key frames of a split in nuScenes-C's folder layout, with a manifest."""
+    from rctad.utils.rundir import hold_run_lock
+
+    hold_run_lock(out)   # before the data: a second writer is refused at once
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from rctad.corrupt_export import ExportRequest, run_export

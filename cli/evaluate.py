@@ -42,11 +42,13 @@ def eval_command(
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
     from rctad.rundirs import default_out
+    from rctad.utils.rundir import hold_run_lock
 
     # every argument is checked before torch and the model load (a refusal is instant)
     spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
                                                                                cameras=cameras, baseline=baseline)
     out = out or str(default_out("eval", corrupt))
+    hold_run_lock(out)   # before torch and the model: a second writer is refused at once
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                       planning_protocol=planning_protocol, protocols=parse_protocols(protocol))

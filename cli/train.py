@@ -29,6 +29,9 @@ def train(
     device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
 ) -> None:
     """Train RCT-AD (stage 1 perception, then stage 2 end to end). Under torchrun each rank plays its own scenes."""
+    from rctad.utils.rundir import hold_run_lock
+
+    hold_run_lock(out)   # before torch and the data: a second writer is refused at once
     from rctad.train.loop import train as run_training
 
     cfg = options.make_config(preset, config, overrides, dataroot, version,

@@ -135,7 +135,9 @@ class CameraRule:
             else:
                 raise UserError(f"unknown camera {part!r}; valid: {', '.join(camera_names)} "
                                 f"or indices 0..{len(camera_names) - 1} ({cls.FORMS})")
-        return cls("subset", indices=tuple(sorted(set(indices))))
+            if indices.count(indices[-1]) > 1:
+                raise UserError(f"camera {part!r} is named twice in --cameras {text!r}; name each camera once")
+        return cls("subset", indices=tuple(sorted(indices)))
 
     def __str__(self) -> str:
         if self.kind == "subset":

@@ -72,11 +72,22 @@ def check_out(dataroot: Path, out: Path) -> None:
         raise UserError(f"--out '{out}' is inside the dataroot '{dataroot}'; write the export to a folder outside it")
 
 
+def check_source_args(req: ExportRequest, embedded_version: str) -> None:
+    """Empty --dataroot / --version / --split refused, and a --version the embedded set cannot provide
+    (it is one version; another needs the --dataroot that holds it)."""
+    for flag, value in (("--dataroot", req.dataroot), ("--version", req.version), ("--split", req.split)):
+        if value is not None and not str(value).strip():
+            raise UserError(f"{flag} is empty; pass a value or leave the option out for the default")
+    if not req.dataroot and req.version is not None and req.version != embedded_version:
+        raise UserError(f"--version {req.version}: the embedded synthetic set is {embedded_version}; pass "
+                        f"--dataroot of a set of that version, or drop --version")
+
+
 def _source(req: ExportRequest) -> tuple[Path, str, str]:
+    from rctad.config import Config
     version, split = req.version or "v1.0-mini", req.split or "mini_val"
     if req.dataroot:
         return Path(req.dataroot).expanduser(), version, split
-    from rctad.config import Config
     from rctad.pipeline import ensure_dataroot
     cfg, root = ensure_dataroot(Config(), announce=True)   # the embedded set
     return root, cfg.data.version, req.split or cfg.data.val_split
@@ -89,13 +100,23 @@ def run_export(req: ExportRequest, *, on_start: Optional[Callable[[int], None]] 
     from rctad.data.keyframes import camera_keyframes
     from rctad.data.nusc import check_dataroot
 
-    todo = targets(req)
-    root, version, split = _source(req)
-    root = check_dataroot(root, version)
-    check_out(root, Path(req.out))
-    scenes = camera_keyframes(root, version, split)
-    if on_start is not None:
-        on_start(len(todo) * sum(6 * len(s.frames) for s in scenes))
-    base = {"dataroot": str(root.resolve()), "version": version, "split": split}
+    from rctad.utils.io import check_writable_dir
+    from rctad.utils.rundir import exclusive_writer
+
+    from rctad.config import Config
+
+    if not str(req.out).strip():
+        raise UserError("--out is empty; pass the folder to export into")
     out = Path(req.out).expanduser()
-    return [export_level(t, scenes, root, out, {**base, **t.describe()}, progress) for t in todo]
+    todo = targets(req)
+    check_source_args(req, Config().data.version)
+    check_writable_dir(out, "--out")   # a read-only or file --out: before the embedded set is written
+    with exclusive_writer(out):
+        root, version, split = _source(req)
+        root = check_dataroot(root, version)
+        check_out(root, out)
+        scenes = camera_keyframes(root, version, split)
+        if on_start is not None:
+            on_start(len(todo) * sum(6 * len(s.frames) for s in scenes))
+        base = {"dataroot": str(root.resolve()), "version": version, "split": split}
+        return [export_level(t, scenes, root, out, {**base, **t.describe()}, progress) for t in todo]

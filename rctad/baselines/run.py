@@ -22,6 +22,15 @@ class BaselineRequest:
 
 
 def run_ego_mlp(req: BaselineRequest) -> dict:
+    """Fit, plan and score under `req.out`'s lock (taken before any work; rctad.utils.rundir)."""
+    from rctad.utils.io import check_writable_dir
+    from rctad.utils.rundir import exclusive_writer
+    check_writable_dir(Path(req.out), "--out")
+    with exclusive_writer(Path(req.out)):
+        return _run_ego_mlp(req)
+
+
+def _run_ego_mlp(req: BaselineRequest) -> dict:
     import torch
     from rctad.baselines import ego_mlp
     from rctad.config import build_config

@@ -11,6 +11,8 @@ a full-val devkit TrackingEval can take longer than NCCL's 10-minute watchdog) a
 """
 from __future__ import annotations
 
+import contextlib
+
 import csv
 import io
 import math
@@ -74,9 +76,14 @@ def load_weights_for_variant(model, weights: dict, checkpoint: Path) -> None:
 
 def evaluate(req: EvalRequest) -> dict:
     """One evaluation (one condition) into `req.out`; returns the metrics dict written there (on every
-    rank: rank 0 writes and scores, the others receive its metrics)."""
+    rank: rank 0 writes and scores, the others receive its metrics). Rank 0 holds `req.out`'s lock from
+    before inference to the end (rctad.utils.rundir), so a second writer is refused at once."""
+    from rctad.utils.rundir import exclusive_writer
     with session(req.device) as info:
-        metrics = _evaluate(req, info)
+        if info.is_main:
+            check_request(req)
+        with exclusive_writer(Path(req.out)) if info.is_main else contextlib.nullcontext():
+            metrics = _evaluate(req, info)
         return share_from_main(metrics, info)
 
 

@@ -31,7 +31,7 @@ from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barr
                                       launched_as_main, session, to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
-from rctad.train.plan import enforce_memory, planned_steps, resolve_plan, toml_header, with_memory
+from rctad.train.plan import check_budgets, enforce_memory, planned_steps, resolve_plan, toml_header, with_memory
 from rctad.train.progress import TrainProgress
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
@@ -72,6 +72,7 @@ def train(cfg: Config, run_dir: str | Path, *, resume: bool = False, overwrite: 
     is continued (`resume`), replaced (`overwrite`) or refused; one writer at a time (rctad.utils.rundir).
     """
     run_dir = Path(run_dir)
+    check_budgets(max_steps, time_budget_s)
     check_train_target(run_dir, resume, overwrite, writer=launched_as_main())   # rank 0 writes (and locks) it
     start = _resume_point(run_dir, cfg, resume)  # refuse a wrong checkpoint before any data work
     with session(device) as info:   # nested in an ablation's session: that one destroys the group

@@ -122,6 +122,17 @@ def enforce_memory(plan: TrainPlan, cfg) -> None:
         check_fits(plan.memory, plan.free_bytes, plan.free_where)
 
 
+def check_budgets(max_steps: int | None, time_budget_s: float | None) -> None:
+    """`--max-steps` (a count of optimiser steps, >= 0; 0 leaves a stage without steps, which
+    `planned_steps` names) and `--time-budget` (a finite number of seconds > 0); None: no cap."""
+    import math
+    if max_steps is not None and (isinstance(max_steps, bool) or max_steps < 0):
+        raise UserError(f"--max-steps must be a non-negative number of optimiser steps per stage, got {max_steps}")
+    if time_budget_s is not None and not (math.isfinite(time_budget_s) and time_budget_s > 0):
+        raise UserError(f"--time-budget must be a positive number of seconds, got {time_budget_s}; leave it out "
+                        f"for no budget")
+
+
 def planned_steps(cfg, stage: int, max_steps: int | None) -> int:
     """The steps stage `stage` runs: the plan's, capped by `max_steps` (`--max-steps`); refuses zero steps."""
     steps = cfg.train.stage1_steps if stage == 1 else cfg.train.stage2_steps

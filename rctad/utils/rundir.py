@@ -19,6 +19,7 @@
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import shutil
@@ -86,31 +87,74 @@ def remove_leftovers(out: Path) -> list[Path]:
     return removed
 
 
-@contextlib.contextmanager
-def exclusive_writer(out: Path, what: str = "--out") -> Iterator[None]:
-    """Hold `.NAME.lock` beside `out` while the block runs; a live holder is refused at once."""
-    out = Path(out)
+_HELD: dict[Path, int] = {}   # lock files this process holds -> how many holders inside it
+
+
+def _cannot_write(out: Path, what: str, err: OSError) -> UserError:
+    """One line for a run folder whose lock cannot be made (read-only, full disk, a parent that is a file)."""
+    return UserError(f"{what} '{out}' cannot be written ({err.strerror or err}); free space or pass a folder "
+                     f"this user can write")
+
+
+def _acquire(out: Path, what: str) -> Path:
+    """Create `.NAME.lock` holding this PID (killed writers' leftovers cleared first); a live holder is
+    refused at once, naming its PID."""
     lock = _lock_path(out)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
+        out.parent.mkdir(parents=True, exist_ok=True)   # FileExistsError where a parent is a file
         remove_leftovers(out)
-    except OSError as err:   # a read-only or full file system, a parent that is a file
-        raise UserError(f"{what} '{out}' cannot be written ({err.strerror or err}); pass a folder this user "
-                        f"can write") from None
+    except OSError as err:
+        raise _cannot_write(out, what, err) from None
     try:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
     except FileExistsError:
         raise UserError(f"{what} '{out}' is being written by another rctad process (pid {_holder(lock)}); "
                         f"wait for it to finish or pass another {what}") from None
-    except OSError as err:   # a read-only or full file system, a parent that is a file
-        raise UserError(f"{what} '{out}' cannot be written ({err.strerror or err}); pass a folder this user "
-                        f"can write") from None
+    except OSError as err:
+        raise _cannot_write(out, what, err) from None
     try:
         os.write(fd, str(os.getpid()).encode())
+    except OSError as err:   # a full disk: the lock is not kept half-written
         os.close(fd)
+        lock.unlink(missing_ok=True)
+        raise _cannot_write(out, what, err) from None
+    os.close(fd)
+    return lock
+
+
+@contextlib.contextmanager
+def exclusive_writer(out: Path, what: str = "--out") -> Iterator[None]:
+    """Hold `.NAME.lock` beside `out` while the block runs; a live holder is refused at once. Re-entrant
+    within one process (a command that took the lock at its start, `hold_run_lock`, writes under it)."""
+    lock = _lock_path(Path(out)).absolute()
+    if lock not in _HELD:
+        _acquire(Path(out), what)
+    _HELD[lock] = _HELD.get(lock, 0) + 1
+    try:
         yield
     finally:
-        lock.unlink(missing_ok=True)
+        _HELD[lock] -= 1
+        if not _HELD[lock]:
+            del _HELD[lock]
+            lock.unlink(missing_ok=True)
+
+
+def hold_run_lock(out: str | Path, what: str = "--out") -> None:
+    """The lock rule: a command that writes a run folder (eval, ablate, grid, baseline, bench, export,
+    train) takes `out`'s lock at its start, before torch, the data or the model load, and holds it
+    until the process exits; a second writer is refused at once, naming this one's PID. Under torchrun
+    a rank other than 0 (RANK in the environment, as `runtime.distributed.launched_as_main`) writes
+    nothing and takes no lock."""
+    if not str(out).strip():
+        raise UserError(f"{what} is empty; pass a folder path (it is created if absent)")
+    if int(os.environ.get("RANK", "0") or 0) != 0:
+        return
+    lock = _lock_path(Path(out)).absolute()
+    if lock in _HELD:
+        return
+    holder = exclusive_writer(Path(out), what)
+    holder.__enter__()
+    atexit.register(holder.__exit__, None, None, None)
 
 
 @contextlib.contextmanager
