@@ -309,6 +309,9 @@ def check_report_path(path: Path) -> None:
         raise UserError(f"'{path}' does not exist; pass run, grid, ablation or training directories")
     if not path.is_dir():
         raise UserError(f"'{path}' is a file; pass the run directory that holds it (e.g. '{path.parent}')")
+    if _is_staging(path):
+        raise UserError(f"'{path}' is a run still being written or left by a killed writer (a hidden staging "
+                        f"folder); report the finished run beside it, or rerun the command that writes it")
     kind = _kind(path)
     if kind is None and not _children(path):
         raise UserError(f"'{path}' holds no run to report (no metrics.json, grid.json, ablation.json or "
@@ -371,3 +374,9 @@ def read_reliability(run: Run, notes: list[str]):
         return None
     df["corrupted"] = df["corrupted"].map(lambda v: str(v).strip().lower() in ("1", "true", "yes"))
     return df
+
+
+def _is_staging(path: Path) -> bool:
+    """`.NAME.partial-PID` / `.NAME.old-PID`: rctad.utils.rundir's staging folders, never a finished run."""
+    import re
+    return re.fullmatch(r"\..+\.(partial|old)-\d+(-\d+)?", Path(path).resolve().name) is not None

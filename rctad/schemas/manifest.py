@@ -41,8 +41,8 @@ def read_manifest(folder: Path) -> dict[tuple[str, str], bool]:
         for row in reader:
             line = reader.line_num
             if None in row or any(v is None for v in row.values()):
-                raise UserError(f"{path}:{line}: the row has {len(row) - (None in row)} fields for "
-                                f"{len(header)} columns; {FIX}")
+                given = sum(k is not None and v is not None for k, v in row.items()) + len(row.get(None) or [])
+                raise UserError(f"{path}:{line}: the row has {given} fields for {len(header)} columns; {FIX}")
             r = validate(ManifestRow, row, path, line, FIX)
             key = (r.sample_token, r.camera)
             if key in flags:
