@@ -46,6 +46,7 @@ def eval_command(
     from rctad.evaluation.protocols import parse_protocols
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
     from rctad.utils.run_names import default_out
+    from rctad.utils.rundir import hold_run_lock
 
     # every argument is checked before torch and the model load (a refusal is instant)
     spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
@@ -53,6 +54,7 @@ def eval_command(
     from rctad.evaluation.subsets import check_subset_name
     subset = check_subset_name(subset)
     out = out or str(default_out("eval", corrupt))
+    hold_run_lock(out)   # before torch and the model: a second writer is refused at once
     req = EvalRequest(subset=subset, checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
                       planning_protocol=planning_protocol, protocols=parse_protocols(protocol))

@@ -17,7 +17,7 @@ def models(
     from rctad.shipping import verify_shipped
     from rctad.zoo import describe_shipped
 
-    if verify:
+    if verify is not None:
         typer.echo(verify_shipped(verify))
         return
     typer.echo(describe_shipped())

@@ -62,11 +62,13 @@ def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dat
     has = lambda name: (d / name).is_file()  # noqa: E731
     root = str(dataroot)
     from rctad.data.nusc import shared_tables
+    from rctad.evaluation.inputs import check_predictions
     from rctad.evaluation.protocols.scoring import score_protocols
+    checked = check_predictions(d, [r.token for r in records], allow_missing)   # every file, before any scoring
     with shared_tables():   # the protocols, detection and tracking read the same tables
-        named, checked = score_protocols(d, records, root, version, protocols, allow_missing)
+        named = score_protocols(d, records, root, version, protocols)
         blocks = _task_blocks(d, has, records, root, version, split, planning_protocol, ego_status_input)
-    out = {**blocks, "protocols": named, "inputs": checked}
+    out = {**blocks, "protocols": named, "inputs": checked.to_dict()}
     if subset not in (None, "", "all"):
         from rctad.evaluation.subsets import subset_block
         plans = read_plans(d / "planning.jsonl") if _ego_plans(d, has) else {}
