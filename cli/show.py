@@ -31,6 +31,8 @@ def show(
     cfg = options.make_config(preset, config, overrides, dataroot, version)
     cfg, root = ensure_dataroot(cfg, announce=True)
     records = load_records(root, cfg.data.version, split or cfg.data.val_split, cfg.data)
+    from rctad.synth.event_table import read_event_table
     rec = find_record(records, sample)
-    path = render_sample(rec, root, out, grid=grid_of(cfg))
+    events = {r["sample_token"]: r for r in read_event_table(root, cfg.data.version) or []}
+    path = render_sample(rec, root, out, grid=grid_of(cfg), event=events.get(rec.token))
     typer.echo(f"wrote {path} ({rec.scene_name} #{rec.index_in_scene}, sample {rec.token})")

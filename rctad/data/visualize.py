@@ -59,7 +59,13 @@ def bev_image(rec: SampleRecord) -> np.ndarray:
     return bev_to_image(out).copy()
 
 
-def _draw_bev(ax, rec: SampleRecord, grid: BevGrid) -> None:
+def _event_text(event: dict) -> str:
+    if not event.get("cause_instance_token"):
+        return event["event"]
+    return f"{event['event']} (cause {event['cause_category']}, {event['distance_m']} m, thick box)"
+
+
+def _draw_bev(ax, rec: SampleRecord, grid: BevGrid, cause: str = "") -> None:
     r = grid.range
 
     def plot_xy(xy):  # ego (x fwd, y left) -> plot (right, up)
@@ -73,7 +79,8 @@ def _draw_bev(ax, rec: SampleRecord, grid: BevGrid) -> None:
     for i in range(len(rec.boxes)):
         fp = box_footprint(rec.boxes.center[i, :2], rec.boxes.wlh[i, :2], rec.boxes.yaw[i])
         fp = np.vstack([fp, fp[:1]])
-        ax.plot(*plot_xy(fp), color=CLASS_RGB[rec.boxes.label[i]] / 255.0, lw=1.0)
+        thick = bool(cause) and rec.boxes.instance[i] == cause
+        ax.plot(*plot_xy(fp), color=CLASS_RGB[rec.boxes.label[i]] / 255.0, lw=3.0 if thick else 1.0)
         v = rec.boxes.velocity[i]
         if np.isfinite(v).all() and np.hypot(*v) > 0.2:
             (x0, y0), (x1, y1) = [plot_xy(p) for p in (rec.boxes.center[i, :2], rec.boxes.center[i, :2] + v)]
@@ -95,8 +102,10 @@ def _draw_bev(ax, rec: SampleRecord, grid: BevGrid) -> None:
 
 
 def render_sample(rec: SampleRecord, dataroot: str | Path, out_png: str | Path, *, grid: BevGrid | None = None,
-                  width: int = 480) -> Path:
-    """Write the picture of `rec` to `out_png` (atomically) and return its path."""
+                  width: int = 480, event: dict | None = None) -> Path:
+    """Write the picture of `rec` to `out_png` (atomically) and return its path. `event`: the frame's row
+    of the synthetic set's event table (rctad/synth/event_table.py), named in the title; its cause's box
+    is drawn thick in the BEV."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
@@ -113,12 +122,12 @@ def render_sample(rec: SampleRecord, dataroot: str | Path, out_png: str | Path, 
             ax.axis("off")
     ax = fig.add_subplot(gs[:, 3])
     if rec.seg is not None:
-        _draw_bev(ax, rec, grid)
+        _draw_bev(ax, rec, grid, cause=(event or {}).get("cause_instance_token", ""))
     handles = [Patch(color=np.array(SEG_RGB[n]) / 255, label=n) for n in SEG_CLASSES]
     handles += [Patch(color=CLASS_RGB[i] / 255, label=n) for i, n in enumerate(DETECTION_CLASSES)]
     fig.legend(handles=handles, loc="lower center", ncol=8, fontsize=7, frameon=False)
-    fig.suptitle(f"{rec.scene_name} #{rec.index_in_scene}  sample {rec.token}  ({rec.location}, {len(rec.boxes)} boxes)",
-                 fontsize=10)
+    fig.suptitle(f"{rec.scene_name} #{rec.index_in_scene}  sample {rec.token}  ({rec.location}, {len(rec.boxes)} boxes)"
+                 + (f"  event: {_event_text(event)}" if event else ""), fontsize=10)
     out = Path(out_png)
     with atomic_path(out, ".png") as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")

@@ -14,7 +14,6 @@ belong to the dataroot (every row's sample token in its sample table).
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Sequence
 
@@ -22,7 +21,7 @@ import numpy as np
 
 from rctad.data.records import SampleRecord
 from rctad.errors import UserError
-from rctad.synth.event_table import EVENTS, EVENTS_FILE
+from rctad.synth.event_table import EVENTS, EVENTS_FILE, read_event_table
 
 HARD_CV_L2_3S = 4.5           # m: 0.5 * 1 m/s^2 * (3 s)^2
 
@@ -46,27 +45,6 @@ def hard_frames(records: Sequence[SampleRecord]) -> set[str]:
     return out
 
 
-def read_event_table(dataroot: str | Path, version: str) -> list[dict]:
-    """The sidecar's rows; UserError when absent, unreadable or not this dataroot's."""
-    path = Path(dataroot) / version / EVENTS_FILE
-    if not path.is_file():
-        raise UserError(f"'{path}' does not exist: event subsets need a set written by `rctad synth` "
-                        f"(use --subset hard or all on other data)")
-    try:
-        rows = json.loads(path.read_text())
-        tokens = {r["sample_token"] for r in rows}
-        events = [r["event"] for r in rows]
-    except (ValueError, TypeError, KeyError) as e:
-        raise UserError(f"event table '{path}' is not a list of rows with sample_token and event ({e}); "
-                        f"write the set again with `rctad synth`") from None
-    samples = json.loads((Path(dataroot) / version / "sample.json").read_text())
-    known = {s["token"] for s in samples}
-    if not tokens <= known or len(tokens) != len(events):
-        raise UserError(f"event table '{path}' does not match the dataroot's samples "
-                        f"({len(tokens - known)} unknown tokens); write the set again with `rctad synth`")
-    return rows
-
-
 def check_subset_name(name: str | None) -> str | None:
     """`--subset` as typed, refused (UserError) unless all, hard or event:EVENT; before any work."""
     if name in (None, "all"):
@@ -87,7 +65,11 @@ def frame_subset(name: str | None, records: Sequence[SampleRecord], dataroot: st
     if name == "hard":
         return hard_frames(records)
     event = name.split(":", 1)[1]
-    wanted = {r["sample_token"] for r in read_event_table(dataroot, version) if r["event"] == event}
+    rows = read_event_table(dataroot, version)
+    if rows is None:
+        raise UserError(f"--subset {name} needs the event table of a set written by `rctad synth` "
+                        f"({Path(dataroot) / version / EVENTS_FILE} is absent); use --subset hard on other data")
+    wanted = {r["sample_token"] for r in rows if r["event"] == event}
     return wanted & {r.token for r in records}
 
 
