@@ -126,9 +126,11 @@ CARD_METRICS = {   # card key -> path in metrics.json
 def verify_shipped(name: str, weights_dir: Path | None = None) -> str:
     """sha256 and code version (verified_weights), then the probe frames replayed against the card."""
     from rctad.evaluation.runner import load_model_for_eval
-    from rctad.zoo import sha256_file, shipped_dir, verified_weights
+    from rctad.zoo import sha256_file, shipped_dir, shipped_names, verified_weights
 
     weights_dir = shipped_dir(weights_dir)
+    if not str(name).strip():
+        raise UserError(f"--verify needs a shipped model's name (shipped: {', '.join(shipped_names(weights_dir)) or 'none'})")
     path, card = verified_weights(name, weights_dir)
     probe_card = card.fields.get("probe") or {}
     probe_path = weights_dir / probe_card.get("inputs", f"{name}.probe.pt")

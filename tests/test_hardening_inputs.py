@@ -108,12 +108,12 @@ def test_bad_prediction_files_are_one_line_exit_2(case, tokens, handmade_dataroo
 
 
 def test_score_out_under_a_file_is_refused_before_scoring(tokens, handmade_dataroot, tmp_path, monkeypatch, capsys):
-    from rctad.evaluation import predictions
+    from rctad.evaluation import scoring
     d = tmp_path / "pred"
     d.mkdir()
     (d / "planning.jsonl").write_text(_plans(tokens))
     (tmp_path / "afile").write_text("x")
-    monkeypatch.setattr(predictions, "score_predictions", lambda *a, **k: pytest.fail("scoring ran"))
+    monkeypatch.setattr(scoring, "score_predictions", lambda *a, **k: pytest.fail("scoring ran"))
     code, err = run_cli(monkeypatch, capsys, "score", d, "--dataroot", handmade_dataroot, "--version", V,
                         "--split", SPLIT, "--out", tmp_path / "afile" / "m.json")
     one_line_exit_2(code, err, "afile' is a file")
