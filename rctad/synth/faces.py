@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rctad.synth.exact import cos_sin
+
 NEAR = 0.1
 
 
@@ -47,13 +49,13 @@ def footprint(center, wl, yaw) -> np.ndarray:
     w, l = wl
     x = np.array([l, -l, -l, l]) / 2
     y = np.array([w, w, -w, -w]) / 2
-    c, s = np.cos(yaw), np.sin(yaw)
+    c, s = cos_sin(yaw)                   # the C library's, not numpy's CPU-dependent loop
     return np.stack([c * x - s * y, s * x + c * y], axis=1) + np.asarray(center[:2])
 
 
 def closest_distance(solid: Solid, point_xy: np.ndarray) -> float:
     """Distance in the ground plane from a point to the box footprint (0 inside)."""
-    c, s = np.cos(solid.yaw), np.sin(solid.yaw)
+    c, s = cos_sin(solid.yaw)
     d = point_xy - solid.center[:2]
     lx, ly = c * d[0] + s * d[1], -s * d[0] + c * d[1]
     w, l = solid.wlh[0], solid.wlh[1]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rctad.synth.exact import cos_sin, rotate, snap
 from rctad.synth.faces import Solid
 
 N_BEAMS, N_AZIMUTH, MAX_RANGE = 32, 1084, 80.0
@@ -19,8 +20,10 @@ _AZ = np.linspace(-np.pi, np.pi, N_AZIMUTH, endpoint=False)
 
 def _directions() -> np.ndarray:
     """(N_BEAMS, N_AZIMUTH, 3) unit ray directions in the lidar frame."""
-    ce, se = np.cos(_ELEV)[:, None], np.sin(_ELEV)[:, None]
-    return np.stack([ce * np.cos(_AZ)[None], ce * np.sin(_AZ)[None], np.repeat(se, N_AZIMUTH, 1)], -1)
+    elev = np.array([cos_sin(e) for e in _ELEV])                        # (B, 2) cos, sin (C library)
+    az = np.array([cos_sin(a) for a in _AZ])                            # (A, 2)
+    ce, se = elev[:, :1], elev[:, 1:]
+    return np.stack([ce * az[None, :, 0], ce * az[None, :, 1], np.repeat(se, N_AZIMUTH, 1)], -1)
 
 
 _DIRS = _directions()
@@ -56,8 +59,8 @@ def _slab(origin_local: np.ndarray, dirs_local: np.ndarray, half: np.ndarray) ->
 def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Generator,
          ground_intensity=None) -> tuple[np.ndarray, np.ndarray]:
     """One sweep: points (N, 5) float32 in the lidar frame and hit ids (N,) int32."""
-    rot, origin = lidar_to_global[:3, :3], lidar_to_global[:3, 3]
-    dirs = _DIRS @ rot.T                                                     # (B, A, 3) global
+    rot, origin = snap(lidar_to_global[:3, :3]), snap(lidar_to_global[:3, 3])
+    dirs = rotate(rot, _DIRS)                                                # (B, A, 3) global
     yaw0 = float(np.arctan2(rot[1, 0], rot[0, 0]))
     t = np.full((N_BEAMS, N_AZIMUTH), np.inf)
     ident = np.zeros((N_BEAMS, N_AZIMUTH), np.int32)
@@ -67,10 +70,10 @@ def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Genera
         if np.hypot(*(s.center[:2] - origin[:2])) - max(s.wlh[:2]) > MAX_RANGE:
             continue
         cols = _columns(s, origin, yaw0)
-        c, sn = np.cos(s.yaw), np.sin(s.yaw)
+        c, sn = cos_sin(s.yaw)
         r = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])          # global -> box
-        o = r @ (origin - s.center)
-        d = dirs[:, cols].reshape(-1, 3) @ r.T
+        o = rotate(r, origin - snap(s.center))
+        d = rotate(r, dirs[:, cols].reshape(-1, 3))
         half = np.array([s.wlh[1] / 2, s.wlh[0] / 2, s.wlh[2] / 2])
         th = _slab(o, d, half).reshape(N_BEAMS, len(cols))
         sub_t = t[:, cols]
@@ -90,5 +93,11 @@ def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Genera
         if g.any():
             gp = origin + (dirs[keep][g] * dist[g][:, None])
             intensity[g] = ground_intensity(gp[:, :2])
-    out = np.concatenate([pts_lidar, intensity[:, None], ring[:, None]], axis=1).astype(np.float32)
-    return out, ids.astype(np.int32)
+    out = np.concatenate([snap_mm(pts_lidar), intensity[:, None], ring[:, None]], axis=1)
+    return out.astype(np.float32), ids.astype(np.int32)
+
+
+def snap_mm(xyz: np.ndarray) -> np.ndarray:
+    """Points to whole millimetres before the float32 cast: a last-bit difference upstream almost never
+    moves a value across a millimetre, where it would often move it across a float32 step."""
+    return np.rint(xyz * 1000.0) / 1000.0

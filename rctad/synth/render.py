@@ -10,12 +10,16 @@ up with their pixels. The mask holds agent index + 1, -(building index + 1) and 
 """
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
 from rctad.geometry import make_transform, invert_transform, yaw_to_quat
 from rctad.synth.agents import Scene
+from rctad.synth import exact
 from rctad.synth.classes import band_fractions
+from rctad.synth.exact import snap
 from rctad.synth.faces import Solid, closest_distance, visible_faces
 from rctad.synth.rig import Camera, cameras
 from rctad.synth.texture import TERRAIN, GroundTexture
@@ -35,21 +39,23 @@ _GEOMETRY: dict = {}
 
 
 def _camera_geometry(cam: Camera) -> tuple:
-    """Ground hit points (H, W, 2) ego xy, ray length t (H, W) (0: sky) and sky elevation (H, W, 1)."""
+    """Ground hit points (H, W, 2) ego xy, ray length t (H, W) (0: sky) and sky elevation (H, W), in
+    float64 from snapped camera parameters with + - * / sqrt only (exact.py: the same on any CPU)."""
     key = (cam.channel, cam.hw, cam.translation, cam.rotation)
     if key not in _GEOMETRY:
         h, w = cam.hw
-        u, v = np.meshgrid(np.arange(w, dtype=np.float32) + 0.5, np.arange(h, dtype=np.float32) + 0.5)
-        m = (cam.cam_to_ego[:3, :3] @ np.linalg.inv(cam.intrinsic)).astype(np.float32)
-        rays = np.stack([u, v, np.ones_like(u)], -1) @ m.T                                  # (H, W, 3)
-        rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64) + 0.5, np.arange(h, dtype=np.float64) + 0.5)
+        m = snap(cam.cam_to_ego[:3, :3] @ np.linalg.inv(cam.intrinsic))
+        tx, ty, tz = (float(c) for c in snap(cam.translation))
+        rays = exact.rotate(m, np.stack([u, v, np.ones_like(u)], -1))                  # (H, W, 3)
+        rays /= np.sqrt((rays[..., 0] * rays[..., 0] + rays[..., 1] * rays[..., 1]) + rays[..., 2] * rays[..., 2])[..., None]
         hit = rays[..., 2] < -1e-4
-        t = np.where(hit, cam.translation[2] / np.maximum(-rays[..., 2], 1e-4), 0.0)
-        t = np.where(t < MAX_GROUND, t, 0.0).astype(np.float32)
-        ground = np.stack([cam.translation[0] + t * rays[..., 0], cam.translation[1] + t * rays[..., 1]], -1)
-        elev = np.clip(np.arcsin(np.clip(rays[..., 2], -1, 1)) / 0.6, 0.0, 1.0)[..., None]
+        t = np.where(hit, tz / np.maximum(-rays[..., 2], 1e-4), 0.0)
+        t = np.where(t < MAX_GROUND, t, 0.0)
+        ground = np.stack([tx + t * rays[..., 0], ty + t * rays[..., 1]], -1)
+        elev = snap(np.clip(np.arcsin(np.clip(rays[..., 2], -1, 1)) / 0.6, 0.0, 1.0), 2.0 ** -12)
         _GEOMETRY.clear() if len(_GEOMETRY) > 12 else None
-        _GEOMETRY[key] = (ground.astype(np.float32), t, elev.astype(np.float32))
+        _GEOMETRY[key] = (snap(ground), snap(t), elev)
     return _GEOMETRY[key]
 
 
@@ -58,16 +64,18 @@ class CameraView:
 
     def __init__(self, cam: Camera, light: dict):
         self.ground, t, elev = _camera_geometry(cam)
-        haze = np.where(t > 0, 1.0 - np.exp(-t / np.float32(light["fog"])), 1.0).astype(np.float32)
-        self.w_ground = 1.0 - haze
-        self.w_haze = haze
-        top, bottom = np.array(light["sky_top"], np.float32), np.array(light["sky_bottom"], np.float32)
-        self.sky = np.clip(bottom + (top - bottom) * elev, 0, 255).astype(np.uint8)                # (H, W, 3)
+        fog = float(snap(light["fog"]))
+        haze = snap(np.where(t > 0, 1.0 - np.exp(-t / fog), 1.0), 2.0 ** -12)   # whole 4096ths
+        top, bottom = snap(np.array(light["sky_top"], float)), snap(np.array(light["sky_bottom"], float))
+        self.sky = np.clip(np.rint(bottom + (top - bottom) * elev[..., None]), 0, 255).astype(np.uint8)  # (H, W, 3)
         self.cam = cam
         rows_ground = np.nonzero((t > 0).any(axis=1))[0]
         rows_haze = np.nonzero((haze > 0.01).any(axis=1))[0]
         self.r0 = int(rows_ground[0]) if len(rows_ground) else cam.hw[0]    # first row that sees ground
         self.r1 = int(rows_haze[-1]) + 1 if len(rows_haze) else 0          # rows below need no haze
+        r0, r1 = self.r0, max(self.r1, self.r0)
+        self.w_ground = exact.weights(1.0 - haze[r0:r1])                   # (r1 - r0, W, 3) in 4096ths
+        self.sky_base = exact.blend_base(self.sky[r0:r1], self.w_ground)
 
 
 def lighting_gain(light: dict, normal: np.ndarray) -> np.ndarray:
@@ -155,18 +163,20 @@ class SceneRenderer:
 
     def _ground(self, view: CameraView, e2g: np.ndarray) -> np.ndarray:
         """Sky above row r0, textured ground below it, haze blended over rows above r1."""
-        a = np.array([[e2g[0, 0], e2g[0, 1], e2g[0, 3]], [e2g[1, 0], e2g[1, 1], e2g[1, 3]], [0.0, 0.0, 1.0]])
-        m = (self.texture.pixel_affine() @ a).astype(np.float32)
+        c, s, x, y = (float(snap(e2g[i, j])) for i, j in ((0, 0), (1, 0), (0, 3), (1, 3)))
+        p, top = self.texture.ppm, self.texture.extent[1]
+        m = ((p * c, -(p * s), p * x), (-(p * s), -(p * c), p * (top - y)))    # ego xy -> texture (col, row)
         img = view.sky.copy()
         r0, r1 = view.r0, max(view.r1, view.r0)
         if r0 >= img.shape[0]:
             return img
-        uv = cv2.transform(view.ground[r0:], m)
-        g = cv2.remap(self.texture.image, uv, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+        u, v = exact.affine(m, view.ground[r0:, :, 0], view.ground[r0:, :, 1])
+        xy, frac = exact.remap_maps(u, v, self.texture.image.shape[1::-1])
+        g = cv2.remap(self.texture.image, xy, frac, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                       borderValue=TERRAIN)
         g = cv2.LUT(g, self.ground_lut)
         if r1 > r0:
-            g[: r1 - r0] = cv2.blendLinear(g[: r1 - r0], view.sky[r0:r1], view.w_ground[r0:r1], view.w_haze[r0:r1])
+            g[: r1 - r0] = exact.blend(g[: r1 - r0], view.w_ground, view.sky_base)
         img[r0:] = g
         return img
 
@@ -174,14 +184,14 @@ class SceneRenderer:
         """Paint one solid; with want_area, return its projected hull area inside the image."""
         wholes = []
         dist = closest_distance(solid, cam_pos[:2])
-        haze = 1.0 - np.exp(-dist / self.light["fog"])
+        haze = float(snap(1.0 - math.exp(-dist / self.light["fog"])))
         for nrm, whole, bands in visible_faces(solid, cam_pos, g2c, cam.intrinsic, cam.hw):
             if len(whole) < 3:
                 continue
             gain = lighting_gain(self.light, nrm) * (1 - haze)
             for uv, colour in bands:
                 if len(uv) >= 3:
-                    col = np.minimum(np.asarray(colour) * gain + self.haze * haze, 255)
+                    col = snap(np.minimum(np.asarray(colour) * gain + self.haze * haze, 255), 2.0 ** -12)
                     cv2.fillPoly(img, [np.round(uv * (1 << _SHIFT)).astype(np.int32)],
                                  (float(col[0]), float(col[1]), float(col[2])), cv2.LINE_AA, _SHIFT)
             cv2.fillPoly(mask, [np.round(whole * (1 << _SHIFT)).astype(np.int32)], int(solid.ident),

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rctad.synth.exact import gaussian_blur3
 from rctad.synth.paths import Path2D, strip_polygon
 from rctad.synth.world import CROSS_W, HALF_ROAD, LANE_W, World, location_seed
 
@@ -84,11 +85,11 @@ def build_texture(world: World, seed: int = 0, ppm: float = PPM) -> GroundTextur
     rng = np.random.default_rng(location_seed(world.location, seed) + 1)
     w, h = int(round(world.extent[0] * ppm)), int(round(world.extent[1] * ppm))
     low = rng.uniform(0.8, 1.15, (h // 64 + 2, w // 64 + 2, 1)) * np.asarray(TERRAIN, float)
-    img = cv2.resize(np.clip(low, 0, 255).astype(np.uint8), (w, h), interpolation=cv2.INTER_LINEAR)
+    img = cv2.resize(np.clip(low, 0, 255).astype(np.uint8), (w, h), interpolation=cv2.INTER_LINEAR_EXACT)
     _fill(img, world, world.walkway_polygons(), WALKWAY, ppm)
     _fill(img, world, drivable_polygons(world), ASPHALT, ppm)
     draw_markings(img, world, ppm)
-    grain = cv2.GaussianBlur(rng.uniform(0, 12, (256, 256)).astype(np.float32), (3, 3), 0.8)
+    grain = gaussian_blur3(rng.uniform(0, 12, (256, 256)).astype(np.float32), 0.8)   # not cv2's SIMD float path
     grain = np.repeat(np.round(grain).astype(np.uint8)[..., None], 3, axis=2)
     img = cv2.add(img, np.tile(grain, (h // 256 + 1, w // 256 + 1, 1))[:h, :w])
     img = cv2.subtract(img, (6.0, 6.0, 6.0, 0.0))
