@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 GRID = 2.0 ** -30          # snap grid of geometry (about 1e-9): last-bit noise of 1e-16 almost never crosses it
-TAB_BITS = 5               # cv2.remap's fixed-point fraction: 1/32 pixel (INTER_TAB_SIZE)
 WEIGHT_BITS = 12           # blend weights in 1/4096
 
 
@@ -30,27 +30,33 @@ def cos_sin(angle: float) -> tuple[float, float]:
     return float(snap(math.cos(float(angle)))), float(snap(math.sin(float(angle))))
 
 
-def affine(m, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(m[0,0] x + m[0,1] y + m[0,2], m[1,0] x + m[1,1] y + m[1,2]), elementwise (no BLAS)."""
-    return (x * m[0][0] + y * m[0][1]) + m[0][2], (x * m[1][0] + y * m[1][1]) + m[1][2]
-
-
 def rotate(r, v: np.ndarray) -> np.ndarray:
-    """Vectors (..., 3) times r.T (r: (3, 3)), elementwise in a fixed order (no BLAS)."""
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack([(x * r[i][0] + y * r[i][1]) + z * r[i][2] for i in range(3)], -1)
+    """Vectors (..., 3) times r.T (r: (3, 3)), elementwise in a fixed order (no BLAS); terms whose
+    coefficient is exactly zero are left out."""
+    cols = [v[..., j] for j in range(3)]
+    out = []
+    for i in range(3):
+        terms = [cols[j] * r[i][j] for j in range(3) if r[i][j] != 0.0]
+        acc = terms[0] if terms else np.zeros(v.shape[:-1])
+        for term in terms[1:]:
+            acc = acc + term
+        out.append(acc)
+    return np.stack(out, -1)
 
 
-def remap_maps(u: np.ndarray, v: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Float64 pixel coordinates -> cv2.remap's fixed-point maps (CV_16SC2 integer part, CV_16UC1
-    1/32 fraction); points far outside the (w, h) source land two pixels outside it (border)."""
-    w, h = size
-    n = 1 << TAB_BITS
-    fx = np.rint(np.clip(u, -2.0, w + 2.0) * n).astype(np.int32)
-    fy = np.rint(np.clip(v, -2.0, h + 2.0) * n).astype(np.int32)
-    xy = np.stack([fx >> TAB_BITS, fy >> TAB_BITS], -1).astype(np.int16)
-    frac = ((fy & (n - 1)) * n + (fx & (n - 1))).astype(np.uint16)
-    return xy, frac
+def remap_maps(m, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap's fixed-point maps (CV_16SC2 whole pixels, CV_16UC1 1/32 fractions) of the affine
+    image (m[0,0] x + m[0,1] y + m[0,2], m[1,0] x + m[1,1] y + m[1,2]) of float32 planes x, y.
+    Elementwise float32 * and + in this order round the same on any SIMD width, and the fixed-point
+    maps keep cv2.remap on its integer bilinear path (its float-map path has CPU-specific kernels)."""
+    m = np.asarray(m, np.float32)
+    u = x * m[0, 0]
+    u += y * m[0, 1]
+    u += m[0, 2]
+    v = x * m[1, 0]
+    v += y * m[1, 1]
+    v += m[1, 2]
+    return cv2.convertMaps(u, v, cv2.CV_16SC2)
 
 
 def weights(w: np.ndarray) -> np.ndarray:

@@ -44,6 +44,12 @@ def _columns(solid: Solid, origin: np.ndarray, yaw0: float) -> np.ndarray:
     return np.arange(first, first + int(np.ceil(2 * half / step)) + 1) % N_AZIMUTH
 
 
+def _to_box(c: float, sn: float, v: np.ndarray) -> np.ndarray:
+    """Global vectors (M, 3) into the frame of a box of yaw (cos c, sin sn), elementwise (no BLAS)."""
+    x, y = v[:, 0], v[:, 1]
+    return np.stack([x * c + y * sn, y * c - x * sn, v[:, 2]], 1)
+
+
 def _slab(origin_local: np.ndarray, dirs_local: np.ndarray, half: np.ndarray) -> np.ndarray:
     """Entry distance of rays (M, 3) from one origin into an axis-aligned box (inf: miss)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -71,9 +77,8 @@ def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Genera
             continue
         cols = _columns(s, origin, yaw0)
         c, sn = cos_sin(s.yaw)
-        r = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])          # global -> box
-        o = rotate(r, origin - snap(s.center))
-        d = rotate(r, dirs[:, cols].reshape(-1, 3))
+        o = _to_box(c, sn, (origin - snap(s.center))[None])[0]
+        d = _to_box(c, sn, dirs[:, cols].reshape(-1, 3))
         half = np.array([s.wlh[1] / 2, s.wlh[0] / 2, s.wlh[2] / 2])
         th = _slab(o, d, half).reshape(N_BEAMS, len(cols))
         sub_t = t[:, cols]

@@ -39,7 +39,7 @@ _GEOMETRY: dict = {}
 
 
 def _camera_geometry(cam: Camera) -> tuple:
-    """Ground hit points (H, W, 2) ego xy, ray length t (H, W) (0: sky) and sky elevation (H, W), in
+    """Ground hit points ego x, y (H, W) float32, ray length t (H, W) (0: sky) and sky elevation (H, W), in
     float64 from snapped camera parameters with + - * / sqrt only (exact.py: the same on any CPU)."""
     key = (cam.channel, cam.hw, cam.translation, cam.rotation)
     if key not in _GEOMETRY:
@@ -52,10 +52,10 @@ def _camera_geometry(cam: Camera) -> tuple:
         hit = rays[..., 2] < -1e-4
         t = np.where(hit, tz / np.maximum(-rays[..., 2], 1e-4), 0.0)
         t = np.where(t < MAX_GROUND, t, 0.0)
-        ground = np.stack([tx + t * rays[..., 0], ty + t * rays[..., 1]], -1)
         elev = snap(np.clip(np.arcsin(np.clip(rays[..., 2], -1, 1)) / 0.6, 0.0, 1.0), 2.0 ** -12)
         _GEOMETRY.clear() if len(_GEOMETRY) > 12 else None
-        _GEOMETRY[key] = (snap(ground), snap(t), elev)
+        gx, gy = ((c + t * rays[..., i]).astype(np.float32) for i, c in ((0, tx), (1, ty)))
+        _GEOMETRY[key] = (gx, gy, t, elev)
     return _GEOMETRY[key]
 
 
@@ -63,7 +63,7 @@ class CameraView:
     """Per camera and scene: ground hit points, haze weights and the sky image."""
 
     def __init__(self, cam: Camera, light: dict):
-        self.ground, t, elev = _camera_geometry(cam)
+        self.gx, self.gy, t, elev = _camera_geometry(cam)
         fog = float(snap(light["fog"]))
         haze = snap(np.where(t > 0, 1.0 - np.exp(-t / fog), 1.0), 2.0 ** -12)   # whole 4096ths
         top, bottom = snap(np.array(light["sky_top"], float)), snap(np.array(light["sky_bottom"], float))
@@ -170,8 +170,7 @@ class SceneRenderer:
         r0, r1 = view.r0, max(view.r1, view.r0)
         if r0 >= img.shape[0]:
             return img
-        u, v = exact.affine(m, view.ground[r0:, :, 0], view.ground[r0:, :, 1])
-        xy, frac = exact.remap_maps(u, v, self.texture.image.shape[1::-1])
+        xy, frac = exact.remap_maps(m, view.gx[r0:], view.gy[r0:])
         g = cv2.remap(self.texture.image, xy, frac, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                       borderValue=TERRAIN)
         g = cv2.LUT(g, self.ground_lut)
