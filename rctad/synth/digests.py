@@ -88,10 +88,17 @@ def check_set(root, override=None) -> dict[str, list[str]]:
     return compare(load_reference(summary, override), set_digests(root))
 
 
+def check_report(root, override=None) -> tuple[int, list[str]]:
+    """`rctad synth --check`: (exit status 0 identical / 1 different, lines to print)."""
+    diff = check_set(root, override)
+    head = f"{root}: " + ("the same bytes as the reference" if not any(diff.values()) else "differs from the reference")
+    return (1 if any(diff.values()) else 0), [head] + (report_lines(diff) if any(diff.values()) else [])
+
+
 def report_lines(diff: dict[str, list[str]], first: int = 5) -> list[str]:
     """Human-readable lines: counts, then the first few paths of each kind."""
     if not any(diff.values()):
-        return ["identical to the reference digests"]
+        return ["no file differs"]
     lines = [", ".join(f"{len(v)} {k}" for k, v in diff.items())]
     for kind, paths in diff.items():
         lines += [f"  {kind}: {p}" for p in paths[:first]]
