@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 GRID = 2.0 ** -30          # snap grid of geometry (about 1e-9): last-bit noise of 1e-16 almost never crosses it
+POS = 2.0 ** -20           # snap grid of world positions (about 1 micrometre): their last-bit noise is about 1e-13 m
 WEIGHT_BITS = 12           # blend weights in 1/4096
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rctad.synth.exact import cos_sin
+from rctad.synth.exact import cos_sin, rotate
 
 NEAR = 0.1
 
@@ -63,11 +63,17 @@ def closest_distance(solid: Solid, point_xy: np.ndarray) -> float:
     return float(np.hypot(qx, qy))
 
 
+def project(cam_pts: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Camera-frame points (..., 3) in front of the camera -> pixels (..., 2), elementwise (no BLAS)."""
+    x, y = cam_pts[..., 0] / cam_pts[..., 2], cam_pts[..., 1] / cam_pts[..., 2]
+    return np.stack([(x * k[0, 0] + y * k[0, 1]) + k[0, 2], (x * k[1, 0] + y * k[1, 1]) + k[1, 2]], -1)
+
+
 def outside_view(cam_pts: np.ndarray, k: np.ndarray, hw: tuple[int, int]) -> bool:
     """True when camera-frame points (N, 3), all in front of the camera, project to one side off-image."""
     if cam_pts[:, 2].min() < NEAR:
         return False
-    uv = cam_pts[:, :2] / cam_pts[:, 2:3] @ k[:2, :2].T + k[:2, 2]
+    uv = project(cam_pts, k)
     h, w = hw
     return bool(uv[:, 0].max() < 0 or uv[:, 0].min() > w or uv[:, 1].max() < 0 or uv[:, 1].min() > h)
 
@@ -82,12 +88,12 @@ def visible_faces(solid: Solid, cam_pos: np.ndarray, global_to_cam: np.ndarray, 
     levels = z0 + h * np.concatenate([[0.0], np.asarray(solid.fractions, float)])
     pts = np.concatenate([np.repeat(fp[None], len(levels), 0),
                           np.repeat(levels[:, None, None], 4, 1)], axis=2)  # (L, 4, 3)
-    cam = pts @ global_to_cam[:3, :3].T + global_to_cam[:3, 3]
+    cam = rotate(global_to_cam[:3, :3], pts) + global_to_cam[:3, 3]
     if cam[..., 2].max() < NEAR or outside_view(cam[[0, -1]].reshape(-1, 3), k, hw):
         return []
     fast = cam[..., 2].min() >= NEAR
     if fast:
-        uv_all = cam[..., :2] / cam[..., 2:3] @ k[:2, :2].T + k[:2, 2]     # (L, 4, 2)
+        uv_all = project(cam, k)                                        # (L, 4, 2)
         fast = uv_all.min() > -2 * max(hw) and uv_all[..., 0].max() < 3 * hw[1] and uv_all[..., 1].max() < 3 * hw[0]
 
     def poly(rows, cols):
@@ -117,7 +123,7 @@ def project_polygon(poly_cam: np.ndarray, k: np.ndarray, hw: tuple[int, int]) ->
         poly_cam = clip_halfplane(poly_cam, np.array([0.0, 0.0, 1.0]), -NEAR)
         if len(poly_cam) < 3:
             return np.zeros((0, 2))
-    uv = poly_cam[:, :2] / poly_cam[:, 2:3] @ k[:2, :2].T + k[:2, 2]
+    uv = project(poly_cam, k)
     h, w = hw
     if uv.min() < -2 * max(h, w) or uv[:, 0].max() > 3 * w or uv[:, 1].max() > 3 * h:
         for nrm, off in (((1, 0), w), ((-1, 0), 2 * w), ((0, 1), h), ((0, -1), 2 * h)):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rctad.synth.exact import cos_sin, rotate, snap
+from rctad.synth.exact import POS, cos_sin, rotate, snap
 from rctad.synth.faces import Solid
 
 N_BEAMS, N_AZIMUTH, MAX_RANGE = 32, 1084, 80.0
@@ -65,7 +65,7 @@ def _slab(origin_local: np.ndarray, dirs_local: np.ndarray, half: np.ndarray) ->
 def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Generator,
          ground_intensity=None) -> tuple[np.ndarray, np.ndarray]:
     """One sweep: points (N, 5) float32 in the lidar frame and hit ids (N,) int32."""
-    rot, origin = snap(lidar_to_global[:3, :3]), snap(lidar_to_global[:3, 3])
+    rot, origin = snap(lidar_to_global[:3, :3]), snap(lidar_to_global[:3, 3], POS)
     dirs = rotate(rot, _DIRS)                                                # (B, A, 3) global
     yaw0 = float(np.arctan2(rot[1, 0], rot[0, 0]))
     t = np.full((N_BEAMS, N_AZIMUTH), np.inf)
@@ -77,7 +77,7 @@ def cast(lidar_to_global: np.ndarray, solids: list[Solid], rng: np.random.Genera
             continue
         cols = _columns(s, origin, yaw0)
         c, sn = cos_sin(s.yaw)
-        o = _to_box(c, sn, (origin - snap(s.center))[None])[0]
+        o = _to_box(c, sn, (origin - snap(s.center, POS))[None])[0]
         d = _to_box(c, sn, dirs[:, cols].reshape(-1, 3))
         half = np.array([s.wlh[1] / 2, s.wlh[0] / 2, s.wlh[2] / 2])
         th = _slab(o, d, half).reshape(N_BEAMS, len(cols))

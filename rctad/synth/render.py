@@ -19,7 +19,7 @@ from rctad.geometry import make_transform, invert_transform, yaw_to_quat
 from rctad.synth.agents import Scene
 from rctad.synth import exact
 from rctad.synth.classes import band_fractions
-from rctad.synth.exact import snap
+from rctad.synth.exact import POS, snap
 from rctad.synth.faces import Solid, closest_distance, visible_faces
 from rctad.synth.rig import Camera, cameras
 from rctad.synth.texture import TERRAIN, GroundTexture
@@ -93,7 +93,7 @@ def building_solids(world: World) -> list[Solid]:
         for f in range(floors):
             fr += [(f + 0.8) / floors, min(1.0, (f + 1.35) / floors)]
             cols += [(55, 65, 80), wall]
-        out.append(Solid(np.array([b.center[0], b.center[1], b.height / 2]), (b.wl[0], b.wl[1], b.height),
+        out.append(Solid(snap([b.center[0], b.center[1], b.height / 2], POS), (b.wl[0], b.wl[1], b.height),
                          b.yaw, tuple(fr), tuple(cols), tuple(0.8 * np.array(wall)), -(i + 1)))
     return out
 
@@ -109,7 +109,7 @@ def agent_solids(scene: Scene, k: int) -> list[Solid]:
             lateral, *wlh = a.body
             x, y = x - lateral * np.sin(yaw), y + lateral * np.cos(yaw)
             wlh = tuple(wlh)
-        out.append(Solid(np.array([x, y, wlh[2] / 2]), wlh, float(yaw), band_fractions(a.cls),
+        out.append(Solid(snap([x, y, wlh[2] / 2], POS), wlh, float(yaw), band_fractions(a.cls),
                          a.colours, a.top, i + 1))
     return out
 
@@ -151,7 +151,8 @@ class SceneRenderer:
         mask = np.zeros(cam.hw, np.int32)
         c2g = e2g @ cam.cam_to_ego
         g2c = invert_transform(c2g)
-        cam_pos = c2g[:3, 3]
+        g2c[:3, :3], g2c[:3, 3] = snap(g2c[:3, :3]), snap(g2c[:3, 3], POS)      # exact.py: the same on any CPU
+        cam_pos = snap(c2g[:3, 3], POS)
         solids = self.buildings + agent_solids(self.scene, k)
         near = [solids[i] for i in np.nonzero(in_frustum(solids, g2c, cam))[0]]
         near.sort(key=lambda s: -closest_distance(s, cam_pos[:2]))
@@ -163,7 +164,8 @@ class SceneRenderer:
 
     def _ground(self, view: CameraView, e2g: np.ndarray) -> np.ndarray:
         """Sky above row r0, textured ground below it, haze blended over rows above r1."""
-        c, s, x, y = (float(snap(e2g[i, j])) for i, j in ((0, 0), (1, 0), (0, 3), (1, 3)))
+        c, s = float(snap(e2g[0, 0])), float(snap(e2g[1, 0]))
+        x, y = float(snap(e2g[0, 3], POS)), float(snap(e2g[1, 3], POS))
         p, top = self.texture.ppm, self.texture.extent[1]
         m = ((p * c, -(p * s), p * x), (-(p * s), -(p * c), p * (top - y)))    # ego xy -> texture (col, row)
         img = view.sky.copy()
