@@ -28,7 +28,12 @@ def snap(x, grid: float = GRID):
 
 def cos_sin(angle: float) -> tuple[float, float]:
     """cos and sin of a scalar through the C library, snapped."""
-    return float(snap(math.cos(float(angle)))), float(snap(math.sin(float(angle))))
+    return snap_float(math.cos(float(angle))), snap_float(math.sin(float(angle)))
+
+
+def snap_float(x: float, grid: float = GRID) -> float:
+    """`snap` of one Python float (round half to even, as np.rint)."""
+    return round(x / grid) * grid
 
 
 def rotate(r, v: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ from rctad.geometry import make_transform, invert_transform, yaw_to_quat
 from rctad.synth.agents import Scene
 from rctad.synth import exact
 from rctad.synth.classes import band_fractions
-from rctad.synth.exact import POS, snap
+from rctad.synth.exact import POS, snap, snap_float
 from rctad.synth.faces import Solid, closest_distance, visible_faces
 from rctad.synth.rig import Camera, cameras
 from rctad.synth.texture import TERRAIN, GroundTexture
@@ -185,16 +185,16 @@ class SceneRenderer:
         """Paint one solid; with want_area, return its projected hull area inside the image."""
         wholes = []
         dist = closest_distance(solid, cam_pos[:2])
-        haze = float(snap(1.0 - math.exp(-dist / self.light["fog"])))
+        haze = snap_float(1.0 - math.exp(-dist / self.light["fog"]))
         for nrm, whole, bands in visible_faces(solid, cam_pos, g2c, cam.intrinsic, cam.hw):
             if len(whole) < 3:
                 continue
-            gain = lighting_gain(self.light, nrm) * (1 - haze)
+            gain = [float(g) for g in lighting_gain(self.light, nrm) * (1 - haze)]
+            fog = [float(h) * haze for h in self.haze]
             for uv, colour in bands:
                 if len(uv) >= 3:
-                    col = snap(np.minimum(np.asarray(colour) * gain + self.haze * haze, 255), 2.0 ** -12)
-                    cv2.fillPoly(img, [np.round(uv * (1 << _SHIFT)).astype(np.int32)],
-                                 (float(col[0]), float(col[1]), float(col[2])), cv2.LINE_AA, _SHIFT)
+                    col = tuple(snap_float(min(c * g + f, 255.0), 2.0 ** -12) for c, g, f in zip(colour, gain, fog))
+                    cv2.fillPoly(img, [np.round(uv * (1 << _SHIFT)).astype(np.int32)], col, cv2.LINE_AA, _SHIFT)
             cv2.fillPoly(mask, [np.round(whole * (1 << _SHIFT)).astype(np.int32)], int(solid.ident),
                          cv2.LINE_8, _SHIFT)
             wholes.append(whole)
