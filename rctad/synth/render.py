@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 
 from rctad.geometry import make_transform, invert_transform, yaw_to_quat
-from rctad.synth.agents import Scene
 from rctad.synth import exact
+from rctad.synth.agents import Scene
 from rctad.synth.classes import band_fractions
 from rctad.synth.exact import POS, snap, snap_float
 from rctad.synth.faces import Solid, closest_distance, visible_faces
