@@ -121,9 +121,23 @@ def rebuild(scenes: int, samples_per_scene: int, seed: int, version: str, textur
     if other_categories:
         for i, sc in enumerate(scene_objs):
             add_other_categories(sc, worlds[sc.location], np.random.default_rng([seed, i, STREAM]), annotated(sc))
+    for sc in scene_objs:
+        _snap_scene(sc)
     used = sorted({s.location for s in scene_objs})
     tex = {loc: _texture(worlds[loc], seed) for loc in used} if textures else {}
     return worlds, tex, scene_objs
+
+
+def _snap_scene(scene) -> None:
+    """Every pose onto the exact.py grids (x, y to 2^-20 m, yaw to 2^-30 rad), in place: the simulation's
+    last-bit CPU noise (about 1e-13 m, from numpy's SIMD transcendental loops) then reaches neither the
+    tables' 9 decimals nor the pixels, except for a value within that noise of a grid boundary."""
+    from rctad.synth.exact import GRID, POS, snap
+    def on_grid(poses):
+        return np.concatenate([snap(poses[:, :2], POS), snap(poses[:, 2:3], GRID)], axis=1)
+    scene.ego = on_grid(scene.ego)
+    for a in scene.agents:
+        a.poses = on_grid(a.poses)
 
 
 _TEXTURES: dict = {}
