@@ -282,8 +282,15 @@ def test_nobody_drives_through_anybody_in_the_default_world(default_scenes):
         assert not hit.any(), (sc.name, [sc.agents[i].category for i in np.nonzero(hit.any(1))[0]])
         moving = [i for i, a in enumerate(sc.agents) if np.ptp(a.poses[:, :2], axis=0).max() > 0.5]
         for j, i in enumerate(moving[:-1]):
-            hit = overlaps(rects[moving[j + 1:]], rects[i]).any(1)
+            others = [o for o in moving[j + 1:] if not _towed_by(sc.agents, o, i)]
+            hit = overlaps(rects[others], rects[i]).any(1)
             assert not hit.any(), (sc.name, sc.agents[i].category, sc.agents[i].role)
+
+
+def _towed_by(agents, trailer: int, truck: int) -> bool:
+    """A trailer is written right after the truck towing it, with the truck's speeds."""
+    return (trailer == truck + 1 and agents[truck].cls == "truck" and agents[trailer].cls == "trailer"
+            and np.array_equal(agents[truck].speed, agents[trailer].speed))
 
 
 def test_every_event_kind_is_placed_in_the_default_world(default_scenes):
