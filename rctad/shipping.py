@@ -307,16 +307,16 @@ def remeasure_card(out_dir: Path, name: str, *, note: str, grid_dir: Path | None
     weights, _ = verified_weights(name, out_dir)
     card = json.loads((out_dir / f"{name}.json").read_text())
     m = _measure(weights, out_dir, name)
+    before = (card["data"].get("eval_fingerprint") or card["data"]["fingerprint"])["sha256"]
     card["data"]["eval_fingerprint"] = m["fingerprint"]
     card["data"]["eval_note"] = note
     card["metrics"]["clean"] = m["clean"]
     if grid_dir is not None:
         card["metrics"]["grid"] = grid_rows(grid_dir)
         card["metrics"].pop("grid_note", None)
-    elif card["metrics"].get("grid") and not card["metrics"].get("grid_note"):
-        old = card["data"]["fingerprint"]["sha256"]
-        card["metrics"]["grid_note"] = (f"Measured on the training data (fingerprint `{old[:12]}...`), not "
-                                        f"measured again on the evaluation data.")
+    elif card["metrics"].get("grid") and before != m["fingerprint"]["sha256"]:
+        card["metrics"]["grid_note"] = (f"Measured on other data (fingerprint `{before[:12]}...`), not measured "
+                                        f"again on the evaluation data above.")
     card["probe"] = m["probe"]
     atomic_write_json(out_dir / f"{name}.json", card)
     atomic_write_text(out_dir / f"{name}.md", card_markdown(card))
