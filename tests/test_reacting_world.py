@@ -115,3 +115,35 @@ def test_hard_frames_rule_by_hand():
     for bad in ("hardest", "event:teleport", ""):
         with pytest.raises(UserError):
             check_subset_name(bad)
+
+
+def test_an_event_table_that_is_not_the_dataroots_is_refused(tmp_path):
+    import json
+    from rctad.evaluation.subsets import frame_subset
+    from rctad.synth.event_table import read_event_table
+    v = tmp_path / "v1.0-mini"
+    v.mkdir()
+    (v / "sample.json").write_text(json.dumps([{"token": "a"}, {"token": "b"}]))
+    assert read_event_table(tmp_path, "v1.0-mini") is None
+    with pytest.raises(UserError, match="needs the event table"):
+        frame_subset("event:yield", [], tmp_path, "v1.0-mini")
+    (v / "rctad_events.json").write_text(json.dumps([{"sample_token": "a", "event": "yield"},
+                                                     {"sample_token": "zzz", "event": "free"}]))
+    with pytest.raises(UserError, match="does not match the dataroot"):
+        read_event_table(tmp_path, "v1.0-mini")
+    (v / "rctad_events.json").write_text("[{\"sample_token\": \"a\"}]")
+    with pytest.raises(UserError, match="is not a list of rows"):
+        read_event_table(tmp_path, "v1.0-mini")
+    (v / "rctad_events.json").write_text(json.dumps([{"sample_token": "a", "event": "yield"},
+                                                     {"sample_token": "b", "event": "free"}]))
+    assert [r["event"] for r in read_event_table(tmp_path, "v1.0-mini")] == ["yield", "free"]
+
+
+def test_an_unknown_subset_is_one_line_exit_2_before_any_work(tmp_path):
+    import subprocess
+    import sys
+    out = tmp_path / "m.json"
+    r = subprocess.run([sys.executable, "-m", "rctad", "score", str(tmp_path), "--subset", "hardest", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "unknown --subset 'hardest'" in r.stderr, r.stderr
+    assert not out.exists()
