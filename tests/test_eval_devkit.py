@@ -186,6 +186,9 @@ def test_score_predictions_rejects_a_folder_without_prediction_files(tmp_path, h
     with pytest.raises(UserError, match="holds none of"):
         score_predictions(tmp_path / "empty", hand_val, handmade_dataroot, HANDMADE_VERSION, "hand_val")
     (tmp_path / "empty" / "planning.jsonl").write_text('{"sample_token": "x", "plan": null}\n')
+    with pytest.raises(UserError, match="field plan: Input should be a valid list"):      # the schema first
+        score_predictions(tmp_path / "empty", hand_val, handmade_dataroot, HANDMADE_VERSION, "hand_val")
+    (tmp_path / "empty" / "planning.jsonl").write_text('{"sample_token": "x", "plan": %s}\n' % ([[0.0, 0.0]] * 6))
     with pytest.raises(UserError, match="sample x is not in the split being scored"):
         score_predictions(tmp_path / "empty", hand_val, handmade_dataroot, HANDMADE_VERSION, "hand_val")
 
