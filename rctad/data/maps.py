@@ -19,7 +19,7 @@ import numpy as np
 
 from rctad.errors import UserError
 
-POLYGON_LAYERS = ("drivable_area", "road_segment", "lane", "ped_crossing", "walkway")
+POLYGON_LAYERS = ("drivable_area", "road_segment", "lane", "ped_crossing", "walkway", "lane_connector")
 LINE_LAYERS = ("lane_divider", "road_divider")
 CLIP_MARGIN_M = 2.0  # polygons are clipped to the patch plus this margin before their contours are taken
 
@@ -45,6 +45,9 @@ class MapIndex:
                 tokens = rec["polygon_tokens"] if layer == "drivable_area" else [rec["polygon_token"]]
                 polys += [_valid(nmap.extract_polygon(t)) for t in tokens]
             self.geoms[layer] = [p for p in polys if not p.is_empty]
+        # road segments flagged as intersections (the pdm-open protocol's TTC rule)
+        self.geoms["intersection"] = [p for p in (_valid(nmap.extract_polygon(r["polygon_token"]))
+                                                  for r in nmap.road_segment if r.get("is_intersection")) if not p.is_empty]
         for layer in LINE_LAYERS:
             self.geoms[layer] = [nmap.extract_line(rec["line_token"]) for rec in getattr(nmap, layer)]
         self.trees = {k: shapely.STRtree(v) for k, v in self.geoms.items()}

@@ -4,6 +4,7 @@ exactly as one reference codebase does, in that codebase's frame (docs/protocols
     vad          VAD / ST-P3 metric_stp3 (the paper's Table I protocol; the default)
     uniad        UniAD PlanningMetric in its test loop
     sparsedrive  SparseDrive planning_eval, and its motion evaluation
+    pdm-open     NAVSIM v1.1's PDM score (NC, DAC, TTC, EP, C, PDMS), open loop on the key frames
     rctad        the toolkit's own ego-frame definitions (metrics.json "planning" and "motion" blocks)
 
 `evaluate_protocols` returns metrics.json's "protocols" block: {"default", "planning": {name: block},
@@ -15,9 +16,9 @@ from typing import Mapping, Sequence
 
 from rctad.errors import UserError
 
-PLANNING = ("vad", "uniad", "sparsedrive")
+PLANNING = ("vad", "uniad", "sparsedrive", "pdm-open")
 MOTION = ("sparsedrive",)
-NAMES = ("vad", "uniad", "sparsedrive", "rctad")
+NAMES = ("vad", "uniad", "sparsedrive", "pdm-open", "rctad")
 DEFAULT = "vad"
 
 
@@ -47,7 +48,11 @@ def evaluate_protocols(names: Sequence[str], records, dataroot, version: str,
         scenes = load_scenes(records, dataroot, version)
         impl = {"vad": vad, "uniad": uniad, "sparsedrive": sparsedrive}
         for n in wanted:
-            out["planning"][n] = impl[n].evaluate(scenes, plans).to_dict()
+            if n == "pdm-open":
+                from rctad.evaluation.protocols import pdm_open
+                out["planning"][n] = pdm_open.evaluate(records, scenes, plans, dataroot)
+            else:
+                out["planning"][n] = impl[n].evaluate(scenes, plans).to_dict()
     if motion_preds is not None and any(n in MOTION for n in names):
         from rctad.evaluation.protocols import motion_sparsedrive
         out["motion"]["sparsedrive"] = motion_sparsedrive.evaluate(records, motion_preds)
