@@ -49,6 +49,14 @@ class World:
     drivable: list[Polygon] = field(default_factory=list)     # drivable area / road segments / lanes
     lanes: list[Polygon] = field(default_factory=list)        # lanes and lane connectors
     intersections: list[Polygon] = field(default_factory=list)
+    _trees: dict = field(default_factory=dict, repr=False)
+
+    def hits(self, t: int, geom) -> list[int]:
+        """Indices (ascending) of the footprints at step t that intersect `geom` (an STRtree query, as
+        NAVSIM's PDMOccupancyMap)."""
+        if t not in self._trees:
+            self._trees[t] = shapely.STRtree(self.polygons[t])
+        return sorted(int(i) for i in self._trees[t].query(geom, predicate="intersects"))
 
 
 def ego_coords(states: np.ndarray) -> np.ndarray:
@@ -129,8 +137,9 @@ def no_at_fault_collision(states: np.ndarray, coords: np.ndarray, areas, world: 
     for p in range(len(states)):
         ignored: set[str] = set()
         for t in range(states.shape[1]):
-            for token, poly in zip(world.tokens[t], world.polygons[t]):
-                if token in ignored or not polys[p, t].intersects(poly):
+            for i in world.hits(t, polys[p, t]):
+                token, poly = world.tokens[t][i], world.polygons[t][i]
+                if token in ignored:
                     continue
                 track = world.tracks[token]
                 kind = collision_type(states[p, t], polys[p, t], track, poly)
@@ -166,8 +175,9 @@ def time_to_collision(states: np.ndarray, coords: np.ndarray, areas, world: Worl
             in_junction = any(poly.contains(Point(*rear)) for poly in world.intersections)
             for k in TTC_STEPS:
                 ego = polygons_of(coords[p, t] + dxy[p, t] * (k * dt))
-                for token, poly in zip(world.tokens[t + k], world.polygons[t + k]):
-                    if token in ignored or not ego.intersects(poly):
+                for i in world.hits(t + k, ego):
+                    token, poly = world.tokens[t + k][i], world.polygons[t + k][i]
+                    if token in ignored:
                         continue
                     c = poly.centroid
                     angle = relative_angle(rear, h[p, t], (c.x, c.y))
