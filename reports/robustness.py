@@ -4,8 +4,8 @@ per grid the resilience rate, corruption error and how well R_t flags corrupted 
 The numbers come from each grid's robustness.json as `rctad.evaluation.grid` writes it:
 {"protocol", "baseline", "metrics": {metric: {"per_corruption": {c: {"value", "RR", "CE"}}, "mRR", "mCE"}},
 "auroc": {c: v}}. The protocol (shared/notes/metrics.md, after RoboBEV / nuScenes-C and ImageNet-C) is
-that of `rctad.evaluation.robustness`: severities pooled by their mean; RR = m / m_clean for NDS and
-m_clean / m for L2 and collision (so 1 = unaffected, < 1 = degraded for all three); CE against the
+that of `rctad.evaluation.robustness`: severities pooled by their mean; RR = m / m_clean for NDS, PDMS
+and NC (pdm-open, where the runs scored it) and m_clean / m for L2 and collision (so 1 = unaffected, < 1 = degraded for all three); CE against the
 named baseline grid. Where robustness.json is absent or lacks a value, RR is computed here from the
 grid's runs with those same functions and AUROC from their reliability.csv (noted); CE stays "-".
 """
@@ -25,6 +25,8 @@ METRICS = {
     "NDS": ("detection", ("NDS",), 100.0, "NDS", ".1f"),
     "L2": ("planning", ("L2", "avg"), 1.0, "L2 Avg", ".2f"),
     "collision": ("planning", ("collision", "avg"), 1.0, "Collision Avg", ".2f"),
+    "PDMS": ("protocols", ("planning", "pdm-open", "PDMS"), 100.0, "PDMS", ".1f"),   # `--protocol pdm-open` runs
+    "NC": ("protocols", ("planning", "pdm-open", "NC"), 100.0, "NC", ".1f"),
 }
 
 

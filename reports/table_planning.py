@@ -5,7 +5,9 @@ protocol), "baseline_cv" (constant velocity: "protocol", "L2", "collision"), "pe
 
 Rows per run: one per reference protocol in `protocols.planning` (vad first: the paper's Table I
 protocol; docs/protocols.md), then the toolkit's own ego-frame block (its averaged and at-step
-reductions), and the constant-velocity baseline where present. The last column says what ego status the
+reductions), and the constant-velocity baseline where present. Where a run scored pdm-open, its row
+fills the NC / DAC / TTC / EP / C / PDMS columns (percent) and two rows follow: pdm-open's constant
+velocity and the human (GT) plan on the same frames. The last column says what ego status the
 planner saw: "yes" where velocity / acceleration were inputs (`ego_status_input`, e.g. the ego-status
 MLP baseline), "past positions only" where only past ego positions were. The baseline is no
 network, so its Backbone is "-", and its collision columns are filled only from
@@ -32,6 +34,15 @@ def _col(metric: str, horizon: str) -> str:
 
 L2_COLUMNS = [_col("L2", h) for h in HORIZONS]
 COLLISION_COLUMNS = [_col("Collision", h) for h in HORIZONS]
+PDM = "pdm-open"
+PDM_COLUMNS = ["NC", "DAC", "TTC", "EP", "C", "PDMS"]   # pdm-open's means, in percent as NAVSIM prints them
+GT_LABEL = "human (GT plan)"
+
+
+def _pdm_cells(block: dict | None) -> dict:
+    """pdm-open means (fractions in metrics.json) -> percent cells; '-' where absent."""
+    block = block or {}
+    return {c: (100.0 * block[c] if isinstance(block.get(c), (int, float)) else None) for c in PDM_COLUMNS}
 
 
 def with_sections(runs: list[Run], notes: list[str], *sections: str) -> list[Run]:
@@ -75,9 +86,23 @@ def _protocol_rows(run: Run, miss: Missing) -> list[dict]:
     rows = []
     for name in sorted(blocks, key=lambda n: (n != "vad", n)):
         row = {**head(run), "Protocol": blocks[name].get("protocol") or name}
-        for metric, cols in (("L2", L2_COLUMNS), ("collision", COLLISION_COLUMNS)):
-            row.update({c: miss.value(run, "protocols", "planning", name, metric, h) for c, h in zip(cols, HORIZONS)})
+        if name == PDM:
+            row.update(_pdm_cells(blocks[name]))
+        else:
+            for metric, cols in (("L2", L2_COLUMNS), ("collision", COLLISION_COLUMNS)):
+                row.update({c: miss.value(run, "protocols", "planning", name, metric, h) for c, h in zip(cols, HORIZONS)})
         rows.append(row)
+    return rows
+
+
+def _pdm_reference_rows(run: Run) -> list[dict]:
+    """pdm-open's constant-velocity and GT-plan rows (the same frames as the run's plans)."""
+    block = dig(run.metrics, "protocols", "planning", PDM) or {}
+    rows = []
+    for key, label, status in (("baseline_cv", CV_LABEL, "past positions only"), ("gt_plan", GT_LABEL, None)):
+        if isinstance(block.get(key), dict):
+            rows.append({"Method": f"{run.label}: {label}", "Backbone": None, "Protocol": block.get("protocol"),
+                         **_pdm_cells(block[key]), EGO_STATUS: status})
     return rows
 
 
@@ -97,7 +122,7 @@ def _rows_of(run: Run, miss: Missing, l2_only: list[str]) -> list[dict]:
         row[EGO_STATUS] = _ego_status(run)
     if isinstance(plan.get("baseline_cv"), dict) and plan["baseline_cv"].get("L2"):
         rows.append({**_cv_row(run, miss, l2_only), EGO_STATUS: "past positions only"})
-    return rows
+    return rows + _pdm_reference_rows(run)
 
 
 def planner_input_lines(runs: list[Run]) -> list[str]:
@@ -149,10 +174,14 @@ def planning_table(runs: list[Run]) -> pd.DataFrame:
     if any(r["Method"].endswith(CV_LABEL) for r in rows):
         notes.append(f"{CV_LABEL}: the ego displacement over the last 0.5 s (from the past ego positions) "
                      "repeated over the horizon; no network, hence no backbone")
-    df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS + [EGO_STATUS],
+    pdm = [c for c in PDM_COLUMNS if any(r.get(c) is not None for r in rows)]   # only where pdm-open was scored
+    df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS + pdm + [EGO_STATUS],
                 title="Table I: open-loop planning",
-                caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three.",
-                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS}, runs=runs, sections=("planning",),
+                caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three."
+                        + (" NC / DAC / TTC / EP / C / PDMS (%) ↑: pdm-open, NAVSIM v1.1's PDM score (docs/protocols.md)."
+                           if pdm else ""),
+                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS} | {c: ".1f" for c in pdm}, runs=runs,
+                sections=("planning",),
                 notes=notes + _sample_notes(runs) + miss.notes())
     df.attrs["inputs"] = planner_input_lines(runs)
     return df

@@ -64,7 +64,8 @@ def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_co
 
 
 GRID_METRICS = {"NDS": ("detection", "NDS"), "mAP": ("detection", "mAP"),
-                "L2": ("planning", "L2", "avg"), "collision": ("planning", "collision", "avg")}
+                "L2": ("planning", "L2", "avg"), "collision": ("planning", "collision", "avg"),
+                "PDMS": ("protocols", "planning", "pdm-open", "PDMS"), "NC": ("protocols", "planning", "pdm-open", "NC")}
 
 
 def _by_corruption(runs: dict[str, dict], path: tuple[str, ...]) -> dict[str, dict[int, float | None]]:
@@ -77,7 +78,8 @@ def _by_corruption(runs: dict[str, dict], path: tuple[str, ...]) -> dict[str, di
 
 
 def summarise(runs: dict[str, dict], baseline_dir: str | None) -> dict:
-    """RR / CE per corruption and their means (metrics.md, nuScenes-C) for NDS, mAP, L2, collision,
+    """RR / CE per corruption and their means (metrics.md, nuScenes-C) for NDS, mAP, L2, collision, and
+    pdm-open's PDMS and NC where the runs scored that protocol,
     plus the AUROC of 1 - R_t per corruption (mean over its severities)."""
     from rctad.evaluation.robustness import robustness_summary
     baseline = _load_baseline(baseline_dir) if baseline_dir else None

@@ -25,7 +25,8 @@ import numpy as np
 from scipy.stats import rankdata
 
 HIGHER_IS_BETTER = {"NDS": True, "mAP": True, "AMOTA": True, "mIoU": True, "EPA": True,
-                    "L2": False, "collision": False, "minADE": False, "minFDE": False}
+                    "L2": False, "collision": False, "minADE": False, "minFDE": False,
+                    "PDMS": True, "NC": True}   # pdm-open (NAVSIM's PDM score and its no-collision term)
 PROTOCOL = ("RR = m/m_clean (higher-better) or m_clean/m (lower-better); CE = (1-m)/(1-m_base) "
             "(higher-better) or m/m_base (lower-better); severities pooled by mean")
 
