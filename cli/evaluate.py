@@ -9,7 +9,7 @@ import typer
 from rctad.cli import options
 from rctad.config import parse_sets
 
-PROTOCOL_OPTION = typer.Option("vad", "--protocol", help="Reference protocol(s) to score side by side: vad (Table I, default), uniad, sparsedrive, rctad, comma-separated, or all (docs/protocols.md).")
+PROTOCOL_OPTION = typer.Option("vad", "--protocol", help="Reference protocol(s) to score side by side: vad (Table I, default), uniad, sparsedrive, pdm-open (NAVSIM's PDM score: NC, DAC, TTC, EP, C, PDMS), rctad, comma-separated, or all (docs/protocols.md).")
 
 
 def register(app: typer.Typer) -> None:
@@ -31,6 +31,7 @@ def eval_command(
     seed: int = typer.Option(0, "--seed", help="Seed of the corruption schedule."),
     planning_protocol: str = typer.Option("vad", "--planning-protocol", help="Reduction of the ego-frame 'planning' block: vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
     protocol: str = PROTOCOL_OPTION,
+    planning_probe: bool = typer.Option(False, "--planning-probe", help="Plan the frames again with every camera black and without ego status; metrics.json gains a perception_dependence block (L2, NC, DAC, PDMS and plan displacement; docs/protocols.md)."),
     out: Optional[str] = typer.Option(None, "--out", help="Run directory to write (default: the first free runs/eval[-CORRUPT][-N])."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing run at --out as a whole (without it, an existing run is refused)."),
     device: str = typer.Option("auto", "--device"),
@@ -40,16 +41,18 @@ def eval_command(
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
     from rctad.evaluation.grid_spec import grid_spec
     from rctad.evaluation.protocols import parse_protocols
-    from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
+    from rctad.evaluation.request import EvalRequest, check_checkpoint_arg, check_probe_arg
     from rctad.rundirs import default_out
 
     # every argument is checked before torch and the model load (a refusal is instant)
+    check_probe_arg(planning_probe, corrupt, images_from)
     spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
                                                                                cameras=cameras, baseline=baseline)
     out = out or str(default_out("eval", corrupt))
     req = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
-                      planning_protocol=planning_protocol, protocols=parse_protocols(protocol))
+                      planning_protocol=planning_protocol, protocols=parse_protocols(protocol),
+                      planning_probe=planning_probe)
     from rctad.evaluation.grid import evaluate_grid
     from rctad.evaluation.nuscenes_c import format_published
     from rctad.evaluation.runner import evaluate

@@ -29,6 +29,15 @@ class EvalRequest:
     protocols: tuple = ("vad",)                           # rctad.evaluation.protocols names, side by side
     images_from: Path | None = None                       # a nuScenes-C level folder read instead of the dataroot's images
     overwrite: bool = False                               # replace an existing run at `out` as a whole (rctad/utils/rundir.py)
+    planning_probe: bool = False                          # plan again blind and without ego status (rctad/evaluation/planning_probe.py)
+
+
+def check_probe_arg(planning_probe: bool, corrupt, images_from) -> None:
+    """--planning-probe plans clean frames again blind: refused with a corruption or nuScenes-C images."""
+    from rctad.errors import UserError
+    if planning_probe and (corrupt is not None or images_from is not None):
+        raise UserError("--planning-probe compares the clean plans with blind ones; run it without --corrupt "
+                        "and --images-from")
 
 
 def check_checkpoint_arg(checkpoint: str | None, announce=print) -> Path:

@@ -25,7 +25,7 @@ import torch
 from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
-from rctad.evaluation.request import EvalRequest
+from rctad.evaluation.request import EvalRequest, check_probe_arg
 from rctad.evaluation.results import RunMetrics
 from rctad.runtime.distributed import gather_to_main, launched_as_main, session, share_from_main, to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
@@ -92,6 +92,7 @@ def check_request(req: EvalRequest) -> None:
     from rctad.utils.rundir import check_run_target
 
     resolve_protocol(req.planning_protocol)
+    check_probe_arg(req.planning_probe, req.corruption, req.images_from)
     if req.seed < 0:
         raise UserError(f"--seed must be a non-negative integer, got {req.seed}")
     if launched_as_main():   # under torchrun rank 0 alone writes (and locks) --out: it checks it
@@ -126,6 +127,7 @@ class PendingEvaluation:
     predictions: list[SamplePrediction]
     device: str
     infer_s: float
+    probe_plans: dict | None = None   # probe name -> token -> (6, 2) plan (--planning-probe)
 
 
 def _infer(req: EvalRequest, info) -> PendingEvaluation | None:
@@ -150,10 +152,26 @@ def _infer(req: EvalRequest, info) -> PendingEvaluation | None:
     t0 = time.monotonic()
     predictions = _run_model(model, stream, info.device, cfg.model.det_nms_radii, cfg.model.seg_thresholds)
     predictions = _gather(predictions, info)
+    probes = _probe_plans(req, model, cfg, dataroot, records, hook, info) if req.planning_probe else None
     if not info.is_main:
         return None
     return PendingEvaluation(req, cfg, dataroot, split, list(records), predictions, str(info.device),
-                             time.monotonic() - t0)
+                             time.monotonic() - t0, probes)
+
+
+def _probe_plans(req: EvalRequest, model, cfg: Config, dataroot: Path, records, hook, info) -> dict:
+    """The frames planned again blind and without ego status (rctad.evaluation.planning_probe)."""
+    from rctad.evaluation import planning_probe
+    from rctad.pipeline import build_eval_stream
+    runs = {"blind_cameras": (records, planning_probe.blind_schedule(req.seed)),
+            "no_ego_status": (planning_probe.without_ego_status(records), None)}
+    out = {}
+    for name, (recs, schedule) in runs.items():
+        stream = build_eval_stream(cfg, dataroot, recs, batch_size=req.batch_size, corruption=schedule,
+                                   seed=req.seed, rank=info.rank, world=info.world)
+        preds = _gather(_run_model(model, stream, info.device, cfg.model.det_nms_radii, cfg.model.seg_thresholds), info)
+        out[name] = {p.sample_token: p.plan for p in preds if p.plan is not None}
+    return out
 
 
 def finish_evaluation(p: PendingEvaluation) -> dict:
@@ -175,6 +193,11 @@ def finish_evaluation(p: PendingEvaluation) -> dict:
             metrics.planning["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
         metrics.run = _run_info(req, cfg, p.dataroot, p.split, p.device, p.infer_s + time.monotonic() - t0)
         metrics.reliability = reliability_summary(predictions)
+        if p.probe_plans is not None:
+            from rctad.evaluation import planning_probe
+            clean = {q.sample_token: q.plan for q in predictions if q.plan is not None}
+            metrics.extra["perception_dependence"] = planning_probe.dependence(
+                clean, p.probe_plans, records, p.dataroot, cfg.data.version)
         atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, corruption_record(req)))
         atomic_write_json(out / "metrics.json", metrics.to_dict())
     return metrics.to_dict()
