@@ -9,7 +9,9 @@ def _f(v, digits: int = 3) -> str:
 def format_protocols(m: dict) -> list[str]:
     block = m.get("protocols") or {}
     plans, motions = block.get("planning") or {}, block.get("motion") or {}
-    lines = []
+    pdm = plans.get("pdm-open")
+    plans = {k: v for k, v in plans.items() if k != "pdm-open"}
+    lines = format_pdm(pdm) if pdm else []
     if plans:
         lines.append(f"{'planning by protocol':<22}" + "".join(f"{n:>28}" for n in plans))
         for metric, unit, digits in (("L2", "m", 3), ("collision", "%", 2)):
@@ -22,8 +24,34 @@ def format_protocols(m: dict) -> list[str]:
             r = b.get(g) or {}
             lines.append(f"motion [{name}] {g:<10} minADE {_f(r.get('minADE'))}  minFDE {_f(r.get('minFDE'))}  "
                          f"MR {_f(r.get('MR'))}  EPA {_f(r.get('EPA'))}")
+    lines += format_dependence(m.get("perception_dependence"))
     missing = {k: v for k, v in ((m.get("inputs") or {}).get("missing_samples") or {}).items() if v}
     if missing:
         lines.append("scored with samples missing (--allow-missing): "
                      + ", ".join(f"{k} {v}" for k, v in missing.items()))
+    return lines
+
+
+PDM_KEYS = ("NC", "DAC", "TTC", "EP", "C", "PDMS")
+
+
+def format_pdm(b: dict) -> list[str]:
+    """pdm-open: the plan's, constant velocity's and the GT plan's means side by side."""
+    lines = [f"{'pdm-open (NAVSIM PDM)':<22}" + "".join(f"{k:>8}" for k in PDM_KEYS)]
+    for label, row in (("plan", b), ("constant velocity", b.get("baseline_cv") or {}), ("GT plan", b.get("gt_plan") or {})):
+        lines.append(f"  {label:<20}" + "".join(f"{_f(row.get(k)):>8}" for k in PDM_KEYS))
+    lines.append(f"  {'frames scored':<20}{b.get('num_samples', '-'):>8}")
+    return lines
+
+
+def format_dependence(block: dict | None) -> list[str]:
+    """perception_dependence: each probe's scores and how far its plans moved from the clean ones."""
+    if not block:
+        return []
+    lines = [f"{'perception dependence':<22}{'L2 avg':>8}{'NC':>8}{'DAC':>8}{'PDMS':>8}{'moved m':>9}{'max m':>8}"]
+    for name in ("clean", "blind_cameras", "no_ego_status"):
+        r = block.get(name) or {}
+        d = r.get("displacement") or {}
+        lines.append(f"  {name:<20}" + "".join(f"{_f(r.get(k)):>8}" for k in ("L2_avg", "NC", "DAC", "PDMS"))
+                     + f"{_f(d.get('mean_m'), 2):>9}{_f(d.get('max_m'), 2):>8}")
     return lines
