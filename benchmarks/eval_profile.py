@@ -37,7 +37,8 @@ def main() -> None:
     from rctad.evaluation.grid_spec import GridSpec
     from rctad.evaluation.predictions import write_predictions
     from rctad.evaluation.runner import _run_model, load_model_for_eval
-    from rctad.pipeline import bev_grid, build_eval_stream, ensure_dataroot, split_records
+    from rctad.model.params import grid_of
+    from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
     from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.zoo import resolve_checkpoint
 
@@ -92,13 +93,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         with phase("write prediction files", rows):
-            write_predictions(d, preds, records, grid=bev_grid(cfg))
+            write_predictions(d, preds, records, grid=grid_of(cfg))
         score(d, records, cfg, root, rows)
 
 
 def score(d: Path, records, cfg, root, rows: list) -> None:
     from rctad.evaluation import detection, mapping, motion, planning, tracking
-    from rctad.evaluation.predictions import read_json, read_mapping, read_motion, read_plans, score_segmentation
+    from rctad.evaluation.predictions import read_json, read_mapping, read_motion, read_plans
+    from rctad.evaluation.scoring import score_segmentation
     from rctad.evaluation.protocols.scoring import score_protocols
     r, v, s = str(root), cfg.data.version, cfg.data.val_split
     with phase("score: protocols (vad) + input checks", rows):

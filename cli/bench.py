@@ -14,7 +14,7 @@ def register(app: typer.Typer) -> None:
 
 
 def bench(
-    checkpoint: Optional[str] = typer.Option(None, "--checkpoint", "-c", help="A final.pt written by `rctad train`."),
+    checkpoint: Optional[str] = options.CHECKPOINT,
     iters: int = typer.Option(20, "--iters", help="Timed frames (after --warmup)."),
     warmup: int = typer.Option(3, "--warmup"),
     dataroot: Optional[str] = options.DATAROOT,
@@ -25,6 +25,9 @@ def bench(
     precision: str = typer.Option("fp32", "--precision", help="fp32, or amp: autocast in the device's native dtype (bf16 / fp16)."),
 ) -> None:
     """Parameters, GFLOPs, latency, FPS and peak memory at batch 1 (Table X), into <out>/metrics.json."""
+    from rctad.utils.rundir import hold_run_lock
+
+    hold_run_lock(out)   # before torch and the model: a second writer is refused at once
     from rctad.evaluation.bench import run_bench
     from rctad.evaluation.request import check_checkpoint_arg
 

@@ -18,9 +18,7 @@ from typing import Optional
 import numpy as np
 
 from . import nuscenes_c
-from .schedule import Schedule, apply_schedule, scene_key
-
-_PIXELS = 4  # the schedule's purpose number for pixel draws (schedule._PIXELS)
+from .schedule import Schedule, apply_schedule, pixel_seed_of
 
 
 class ScheduleTarget:
@@ -39,13 +37,12 @@ class ScheduleTarget:
     @property
     def perturbs_calibration(self) -> bool:
         """True where the schedule can pick `extrinsic` (the export then writes tables)."""
-        from .alignment import resolve_record_types
-        return "extrinsic" in resolve_record_types(self.schedule)
+        return "extrinsic" in self.schedule.record_types()
 
     def record_faults(self, scene: str, frame: int, num_frames: int) -> list:
         """Per camera the alignment fault (lag / extrinsic) or None (`alignment.record_faults`)."""
-        from .alignment import has_record_faults, record_faults
-        if not has_record_faults(self.schedule):
+        from .alignment import record_faults
+        if not self.schedule.has_record_faults():
             return [None] * len(self.schedule.camera_names)
         return record_faults(self.schedule, scene, frame, num_frames)
 
@@ -80,7 +77,7 @@ class NuScenesCTarget:
         return self.crashed is None or bool(self.crashed)
 
     def _rng(self, scene: str, frame: int, cam: int) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence([_PIXELS, self.seed, scene_key(scene), frame, cam]))
+        return np.random.default_rng(pixel_seed_of(self.seed, scene, frame, cam))
 
     def deliver(self, images: list, scene: str, frame: int, num_frames: int, previous: Optional[list]):
         out, flags, applied = [], [], []

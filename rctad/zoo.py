@@ -15,7 +15,6 @@ version and that the file's sha256 is the card's; anything else is refused with 
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,8 +51,17 @@ class ModelCard:
 
 
 def shipped_dir(weights_dir: Path | None = None) -> Path:
-    """`weights_dir`, else $RCTAD_WEIGHTS_DIR, else the package's rctad/weights."""
-    return Path(weights_dir or os.environ.get(WEIGHTS_DIR_ENV) or WEIGHTS_DIR)
+    """`weights_dir`, else $RCTAD_WEIGHTS_DIR, else the package's rctad/weights; $RCTAD_WEIGHTS_DIR set
+    to an empty value or to no folder is refused (it would silently hide every shipped model)."""
+    if weights_dir:
+        return Path(weights_dir)
+    env = os.environ.get(WEIGHTS_DIR_ENV)
+    if env is None:
+        return WEIGHTS_DIR
+    if not env.strip() or not Path(env).is_dir():
+        raise UserError(f"${WEIGHTS_DIR_ENV} is '{env}', which is not a folder; point it at a folder of shipped "
+                        f"models or unset it (the package's own are in {WEIGHTS_DIR})")
+    return Path(env)
 
 
 def shipped_names(weights_dir: Path | None = None) -> list[str]:
@@ -69,11 +77,8 @@ def read_card(name: str, weights_dir: Path | None = None) -> ModelCard:
         known = ", ".join(shipped_names(weights_dir)) or "none"
         raise UserError(f"no shipped model named '{name}' (shipped: {known}; `rctad models` lists them); "
                         f"or pass the path of a final.pt written by `rctad train`")
-    try:
-        return ModelCard.from_dict(json.loads(path.read_text()))
-    except (ValueError, KeyError, TypeError) as err:
-        raise UserError(f"model card '{path}' is not a valid card ({type(err).__name__}: {err}); "
-                        f"reinstall the package") from None
+    from rctad.schemas.card import read_card_json
+    return ModelCard.from_dict(read_card_json(path))
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -117,6 +122,9 @@ def resolve_checkpoint(spec: str | None, weights_dir: Path | None = None) -> Res
     """`--checkpoint` as typed: a shipped model's name, a path, or nothing (then `runs/train/final.pt`
     where `rctad train` has written it, else the default shipped model)."""
     weights_dir = shipped_dir(weights_dir)
+    if spec is not None and not str(spec).strip():
+        raise UserError("--checkpoint is empty; pass a final.pt written by `rctad train` or a shipped model's name "
+                        "(`rctad models`), or leave the option out for the default")
     if spec:
         if is_model_name(spec) and not Path(spec).exists():
             path, card = verified_weights(spec, weights_dir)
@@ -164,30 +172,6 @@ def describe_shipped(weights_dir: Path | None = None) -> str:
     return "\n".join(lines)
 
 
-def verify_shipped(name: str, weights_dir: Path | None = None) -> str:
-    """sha256 and code version (verified_weights), then the probe frames replayed against the card."""
-    weights_dir = shipped_dir(weights_dir)
-    import torch
-
-    from rctad.evaluation.runner import load_model_for_eval
-    from rctad.shipping import compare_probe, run_probe
-
-    path, card = verified_weights(name, weights_dir)
-    probe_card = card.fields.get("probe") or {}
-    probe_path = weights_dir / probe_card.get("inputs", f"{name}.probe.pt")
-    if not probe_path.is_file() or sha256_file(probe_path) != probe_card.get("sha256"):
-        raise UserError(f"shipped model '{name}': probe file '{probe_path}' is missing or does not match its card; "
-                        f"reinstall the package")
-    model, _ = load_model_for_eval(path, {}, torch.device("cpu"))
-    probe = torch.load(probe_path, map_location="cpu", weights_only=True)
-    problems = compare_probe(probe_card.get("outputs") or [], run_probe(model, probe))
-    if problems:
-        raise UserError(f"shipped model '{name}' does not reproduce its card on the probe frames: {problems[0]}"
-                        f"{f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''}")
-    return (f"{name}: sha256 {card.sha256[:12]}... verified; {len(probe_card['outputs'])} probe frames match "
-            f"the card")
-
-
 def card_for_weights(path: Path, weights_dir: Path | None = None) -> ModelCard | None:
     """The card of a shipped weights file (a path inside `weights_dir` named by a card), else None."""
     weights_dir = shipped_dir(weights_dir)
@@ -208,12 +192,14 @@ def inference_settings(checkpoint: Path, weights_dir: Path | None = None) -> dic
 
 
 _FINGERPRINTS: dict[tuple[str, str], str] = {}
+_WARNED: set[tuple[str, str, str]] = set()   # (dataroot, version, card sha): warned once per process
 
 
 def data_warning(checkpoint: Path, dataroot: Path, version: str, weights_dir: Path | None = None) -> str | None:
     """A warning line when a shipped model is scored on a dataroot of its card's version whose
     fingerprint differs from the one its card's metrics were measured on (`data.eval_fingerprint`, else
-    the training data's `data.fingerprint`): its metrics are then not the card's; None otherwise."""
+    the training data's `data.fingerprint`): its metrics are then not the card's; None otherwise, and None
+    after the first warning for the same dataroot and card in this process (one warning per command)."""
     weights_dir = shipped_dir(weights_dir)
     from rctad.data.fingerprint import dataroot_fingerprint
 
@@ -224,8 +210,9 @@ def data_warning(checkpoint: Path, dataroot: Path, version: str, weights_dir: Pa
     key = (str(Path(dataroot).resolve()), version)
     if key not in _FINGERPRINTS:
         _FINGERPRINTS[key] = dataroot_fingerprint(dataroot, version, recorded.get("scope", "all"))["sha256"]
-    if _FINGERPRINTS[key] == recorded["sha256"]:
+    if _FINGERPRINTS[key] == recorded["sha256"] or (*key, recorded["sha256"]) in _WARNED:
         return None
+    _WARNED.add((*key, recorded["sha256"]))
     return (f"warning: dataroot '{dataroot}' differs from the data shipped model '{card.name}' was carded on "
             f"(fingerprint {_FINGERPRINTS[key][:12]}... vs {recorded['sha256'][:12]}...); its metrics will not be "
             f"the card's (another rctad synth seed or version, or another OpenCV JPEG encoder?)")

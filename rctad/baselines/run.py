@@ -19,13 +19,23 @@ class BaselineRequest:
     seed: int = 0
     steps: int = 2000
     protocols: tuple = ("vad",)
+    subset: str | None = None        # planning also on a frame subset (rctad.evaluation.subsets)
 
 
 def run_ego_mlp(req: BaselineRequest) -> dict:
+    """Fit, plan and score under `req.out`'s lock (taken before any work; rctad.utils.rundir)."""
+    from rctad.utils.io import check_writable_dir
+    from rctad.utils.rundir import exclusive_writer
+    check_writable_dir(Path(req.out), "--out")
+    with exclusive_writer(Path(req.out)):
+        return _run_ego_mlp(req)
+
+
+def _run_ego_mlp(req: BaselineRequest) -> dict:
     import torch
     from rctad.baselines import ego_mlp
     from rctad.config import build_config
-    from rctad.evaluation.predictions import score_predictions
+    from rctad.evaluation.scoring import score_predictions
     from rctad.evaluation.results import RunMetrics
     from rctad.pipeline import ensure_dataroot, split_records
 
@@ -41,7 +51,8 @@ def run_ego_mlp(req: BaselineRequest) -> dict:
     (out / "predictions").mkdir(parents=True, exist_ok=True)
     ego_mlp.write_plans(out / "predictions" / "planning.jsonl", ego_mlp.predict(net, records), records)
     metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, root, cfg.data.version, split,
-                                                     ego_status_input=True, protocols=req.protocols))
+                                                     ego_status_input=True, protocols=req.protocols,
+                                                     subset=req.subset))
     metrics.planning["planner_inputs"] = ego_mlp.INPUTS
     metrics.run = {"name": out.name, "preset": "ego-mlp", "backbone": "none (no images)",
                       "version": cfg.data.version, "split": split, "train_split": train_split, "seed": req.seed,

@@ -30,6 +30,7 @@ class EvalRequest:
     images_from: Path | None = None                       # a nuScenes-C level folder read instead of the dataroot's images
     overwrite: bool = False                               # replace an existing run at `out` as a whole (rctad/utils/rundir.py)
     planning_probe: bool = False                          # plan again blind and without ego status (rctad/evaluation/planning_probe.py)
+    subset: str | None = None                             # planning also on a frame subset (rctad.evaluation.subsets)
 
 
 def check_probe_arg(planning_probe: bool, corrupt, images_from) -> None:

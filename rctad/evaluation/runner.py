@@ -11,6 +11,8 @@ a full-val devkit TrackingEval can take longer than NCCL's 10-minute watchdog) a
 """
 from __future__ import annotations
 
+import contextlib
+
 import csv
 import io
 import math
@@ -74,9 +76,14 @@ def load_weights_for_variant(model, weights: dict, checkpoint: Path) -> None:
 
 def evaluate(req: EvalRequest) -> dict:
     """One evaluation (one condition) into `req.out`; returns the metrics dict written there (on every
-    rank: rank 0 writes and scores, the others receive its metrics)."""
+    rank: rank 0 writes and scores, the others receive its metrics). Rank 0 holds `req.out`'s lock from
+    before inference to the end (rctad.utils.rundir), so a second writer is refused at once."""
+    from rctad.utils.rundir import exclusive_writer
     with session(req.device) as info:
-        metrics = _evaluate(req, info)
+        if info.is_main:
+            check_request(req)
+        with exclusive_writer(Path(req.out)) if info.is_main else contextlib.nullcontext():
+            metrics = _evaluate(req, info)
         return share_from_main(metrics, info)
 
 
@@ -177,18 +184,19 @@ def _probe_plans(req: EvalRequest, model, cfg: Config, dataroot: Path, records, 
 def finish_evaluation(p: PendingEvaluation) -> dict:
     """Write the run directory of an inferred evaluation and score it; returns its metrics dict."""
     from rctad.evaluation.planning import resolve_protocol
-    from rctad.evaluation.predictions import score_predictions, write_predictions
-    from rctad.pipeline import bev_grid
+    from rctad.evaluation.predictions import write_predictions
+    from rctad.evaluation.scoring import score_predictions
+    from rctad.model.params import grid_of
     from rctad.utils.rundir import run_directory
 
     req, cfg, records, predictions = p.req, p.cfg, p.records, p.predictions
     t0 = time.monotonic()
     with run_directory(Path(req.out), req.overwrite) as out:   # staged: `req.out` is never a mix of two runs
         atomic_write_text(out / "config.toml", to_toml(cfg))
-        write_predictions(out / "predictions", predictions, records, grid=bev_grid(cfg))
+        write_predictions(out / "predictions", predictions, records, grid=grid_of(cfg))
         metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, p.dataroot, cfg.data.version,
                                                          p.split, planning_protocol=resolve_protocol(req.planning_protocol),
-                                                         protocols=req.protocols))
+                                                         protocols=req.protocols, subset=req.subset))
         if metrics.planning:
             metrics.planning["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
         metrics.run = _run_info(req, cfg, p.dataroot, p.split, p.device, p.infer_s + time.monotonic() - t0)
@@ -198,6 +206,11 @@ def finish_evaluation(p: PendingEvaluation) -> dict:
             clean = {q.sample_token: q.plan for q in predictions if q.plan is not None}
             metrics.extra["perception_dependence"] = planning_probe.dependence(
                 clean, p.probe_plans, records, p.dataroot, cfg.data.version)
+            if req.subset not in (None, "", "all"):
+                from rctad.evaluation.subsets import frame_subset
+                tokens = frame_subset(req.subset, records, p.dataroot, cfg.data.version)
+                metrics.extra["perception_dependence"]["subset"] = {"name": req.subset, **planning_probe.dependence(
+                    clean, p.probe_plans, records, p.dataroot, cfg.data.version, tokens)}
         atomic_write_text(out / "reliability.csv", reliability_csv(predictions, records, corruption_record(req)))
         atomic_write_json(out / "metrics.json", metrics.to_dict())
     return metrics.to_dict()

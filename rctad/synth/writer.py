@@ -28,6 +28,8 @@ import numpy as np
 from rctad.config import CAMERAS
 from rctad.errors import UserError
 from rctad.synth.agents import build_scene
+from rctad.synth.event_table import EVENTS_FILE, event_rows
+from rctad.synth.events import deal_kinds
 from rctad.synth.lidar import cast
 from rctad.synth.maps import write_maps
 from rctad.synth.motion import command_of
@@ -111,16 +113,31 @@ def rebuild(scenes: int, samples_per_scene: int, seed: int, version: str, textur
     `write_dataset` builds them: (worlds {location: World}, textures {location: GroundTexture}, [Scene]).
     other_categories: add the objects of the categories outside the detection classes (others.py),
     from their own random stream, after every other agent."""
-    plan, _ = scene_plan(scenes, version)
+    plan, splits = scene_plan(scenes, version)
     worlds = {loc: build_world(loc, seed) for loc in LOCATIONS}
-    scene_objs = [build_scene(worlds[loc], i, name, samples_per_scene, np.random.default_rng([seed, i]))
+    kinds = deal_kinds([name for name, _ in plan], splits, seed)
+    scene_objs = [build_scene(worlds[loc], i, name, samples_per_scene, np.random.default_rng([seed, i]), kinds[name])
                   for i, (name, loc) in enumerate(plan)]
     if other_categories:
         for i, sc in enumerate(scene_objs):
             add_other_categories(sc, worlds[sc.location], np.random.default_rng([seed, i, STREAM]), annotated(sc))
+    for sc in scene_objs:
+        _snap_scene(sc)
     used = sorted({s.location for s in scene_objs})
     tex = {loc: _texture(worlds[loc], seed) for loc in used} if textures else {}
     return worlds, tex, scene_objs
+
+
+def _snap_scene(scene) -> None:
+    """Every pose onto the exact.py grids (x, y to 2^-20 m, yaw to 2^-30 rad), in place: the simulation's
+    last-bit CPU noise (about 1e-13 m, from numpy's SIMD transcendental loops) then reaches neither the
+    tables' 9 decimals nor the pixels, except for a value within that noise of a grid boundary."""
+    from rctad.synth.exact import GRID, POS, snap
+    def on_grid(poses):
+        return np.concatenate([snap(poses[:, :2], POS), snap(poses[:, 2:3], GRID)], axis=1)
+    scene.ego = on_grid(scene.ego)
+    for a in scene.agents:
+        a.poses = on_grid(a.poses)
 
 
 _TEXTURES: dict = {}
@@ -205,7 +222,10 @@ def summarize(scenes, tables: dict, splits: dict, seconds: float, params: dict) 
         for k in range(len(sc.ego)):
             c = command_of(sc.ego, k)
             cmds["none (scene end)" if c is None else COMMANDS[c]] += 1
+    events = Counter(ev["event"] for sc in scenes for ev in sc.events)
+    drawn = Counter(f"{kind}: {outcome}" for sc in scenes for _, kind, outcome in sc.event_log)
     return {"generator": "rctad.synth", "complete": True, **params, "splits": splits,
+            "frames_per_event": dict(sorted(events.items())), "events_drawn": dict(sorted(drawn.items())),
             "scenes": len(scenes), "samples": len(tables["sample"]),
             "boxes_per_class": dict(sorted(boxes.items())), "boxes_other_categories": dict(sorted(others.items())),
             "commands": dict(sorted(cmds.items())),
@@ -247,6 +267,7 @@ def write_dataset(out_dir, *, scenes: int = 10, samples_per_scene: int = 40, ima
         for name, records in tables.items():
             _write_json(root / version / f"{name}.json", records)
         _write_json(root / version / "splits.json", splits)
+        _write_json(root / version / EVENTS_FILE, event_rows(scene_objs, results, seed))
         params = {"version": version, "seed": seed, "samples_per_scene": samples_per_scene,
                   "image_hw": list(image_hw), "other_categories": other_categories}
         _write_json(root / MARKER, summarize(scene_objs, tables, splits, time.time() - t0, params))
