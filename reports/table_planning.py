@@ -7,7 +7,8 @@ Rows per run: one per reference protocol in `protocols.planning` (vad first: the
 protocol; docs/protocols.md), then the toolkit's own ego-frame block (its averaged and at-step
 reductions), and the constant-velocity baseline where present. Where a run scored pdm-open, its row
 fills the NC / DAC / TTC / EP / C / PDMS columns (percent) and two rows follow: pdm-open's constant
-velocity and the human (GT) plan on the same frames. The last column says what ego status the
+velocity and the human (GT) plan on the same frames. A bev-planner-curb row fills the Curb 1s / 2s / 3s
+columns (BEV-Planner's curb collision rate, percent). The last column says what ego status the
 planner saw: "yes" where velocity / acceleration were inputs (`ego_status_input`, e.g. the ego-status
 MLP baseline), "past positions only" where only past ego positions were. The baseline is no
 network, so its Backbone is "-", and its collision columns are filled only from
@@ -37,6 +38,8 @@ COLLISION_COLUMNS = [_col("Collision", h) for h in HORIZONS]
 PDM = "pdm-open"
 PDM_COLUMNS = ["NC", "DAC", "TTC", "EP", "C", "PDMS"]   # pdm-open's means, in percent as NAVSIM prints them
 GT_LABEL = "human (GT plan)"
+CURB = "bev-planner-curb"
+CURB_COLUMNS = ["Curb 1s", "Curb 2s", "Curb 3s"]        # BEV-Planner's curb collision rate (%)
 
 
 def _pdm_cells(block: dict | None) -> dict:
@@ -88,6 +91,9 @@ def _protocol_rows(run: Run, miss: Missing) -> list[dict]:
         row = {**head(run), "Protocol": blocks[name].get("protocol") or name}
         if name == PDM:
             row.update(_pdm_cells(blocks[name]))
+        elif name == CURB:
+            rates = blocks[name].get("curb_collision") or {}
+            row.update({c: rates.get(c.split()[1]) for c in CURB_COLUMNS})
         else:
             for metric, cols in (("L2", L2_COLUMNS), ("collision", COLLISION_COLUMNS)):
                 row.update({c: miss.value(run, "protocols", "planning", name, metric, h) for c, h in zip(cols, HORIZONS)})
@@ -174,13 +180,15 @@ def planning_table(runs: list[Run]) -> pd.DataFrame:
     if any(r["Method"].endswith(CV_LABEL) for r in rows):
         notes.append(f"{CV_LABEL}: the ego displacement over the last 0.5 s (from the past ego positions) "
                      "repeated over the horizon; no network, hence no backbone")
-    pdm = [c for c in PDM_COLUMNS if any(r.get(c) is not None for r in rows)]   # only where pdm-open was scored
+    pdm = [c for c in PDM_COLUMNS + CURB_COLUMNS if any(r.get(c) is not None for r in rows)]   # only where scored
     df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS + pdm + [EGO_STATUS],
                 title="Table I: open-loop planning",
                 caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three."
                         + (" NC / DAC / TTC / EP / C / PDMS (%) ↑: pdm-open, NAVSIM v1.1's PDM score (docs/protocols.md)."
-                           if pdm else ""),
-                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS} | {c: ".1f" for c in pdm}, runs=runs,
+                           if set(pdm) & set(PDM_COLUMNS) else "")
+                        + (" Curb (%) ↓: BEV-Planner's curb collision rate." if set(pdm) & set(CURB_COLUMNS) else ""),
+                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS + CURB_COLUMNS} | {c: ".1f" for c in PDM_COLUMNS},
+                runs=runs,
                 sections=("planning",),
                 notes=notes + _sample_notes(runs) + miss.notes())
     df.attrs["inputs"] = planner_input_lines(runs)

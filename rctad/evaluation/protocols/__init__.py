@@ -5,6 +5,7 @@ exactly as one reference codebase does, in that codebase's frame (docs/protocols
     uniad        UniAD PlanningMetric in its test loop
     sparsedrive  SparseDrive planning_eval, and its motion evaluation
     pdm-open     NAVSIM v1.1's PDM score (NC, DAC, TTC, EP, C, PDMS), open loop on the key frames
+    bev-planner-curb  BEV-Planner's curb collision rate (plans crossing road boundaries) at 1 / 2 / 3 s
     rctad        the toolkit's own ego-frame definitions (metrics.json "planning" and "motion" blocks)
 
 `evaluate_protocols` returns metrics.json's "protocols" block: {"default", "planning": {name: block},
@@ -16,9 +17,9 @@ from typing import Mapping, Sequence
 
 from rctad.errors import UserError
 
-PLANNING = ("vad", "uniad", "sparsedrive", "pdm-open")
+PLANNING = ("vad", "uniad", "sparsedrive", "pdm-open", "bev-planner-curb")
 MOTION = ("sparsedrive",)
-NAMES = ("vad", "uniad", "sparsedrive", "pdm-open", "rctad")
+NAMES = ("vad", "uniad", "sparsedrive", "pdm-open", "bev-planner-curb", "rctad")
 DEFAULT = "vad"
 
 
@@ -51,6 +52,9 @@ def evaluate_protocols(names: Sequence[str], records, dataroot, version: str,
             if n == "pdm-open":
                 from rctad.evaluation.protocols import pdm_open
                 out["planning"][n] = pdm_open.evaluate(records, scenes, plans, dataroot)
+            elif n == "bev-planner-curb":
+                from rctad.evaluation.protocols import curb, pdm_open
+                out["planning"][n] = curb.evaluate(records, pdm_open.ego_plans(plans, scenes), dataroot)
             else:
                 out["planning"][n] = impl[n].evaluate(scenes, plans).to_dict()
     if motion_preds is not None and any(n in MOTION for n in names):

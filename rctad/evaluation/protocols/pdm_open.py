@@ -88,6 +88,16 @@ def lidar_plan_to_ego(plan: np.ndarray, lidar_to_ego: np.ndarray) -> np.ndarray:
     return origins - np.stack([c * arm[0] - s * arm[1], s * arm[0] + c * arm[1]], axis=1)
 
 
+def ego_plans(plans: Mapping[str, PlanEntry], scenes: Mapping[str, ProtocolScene]) -> dict[str, np.ndarray]:
+    """token -> (6, 2) rear-axle ego-frame plan, lidar-frame rows converted (lidar_plan_to_ego)."""
+    lidar = {s.token: s.lidar_to_ego for scene in scenes.values() for s in scene.samples}
+    out = {}
+    for token, e in plans.items():
+        plan = np.asarray(e.plan, float)[:STEPS]
+        out[token] = lidar_plan_to_ego(plan, lidar[token]) if e.frame == "lidar" and token in lidar else plan
+    return out
+
+
 def _means(rows: list[dict]) -> dict:
     return {k: (float(np.mean([r[k] for r in rows])) if rows else None) for k in METRICS}
 

@@ -9,9 +9,12 @@ def _f(v, digits: int = 3) -> str:
 def format_protocols(m: dict) -> list[str]:
     block = m.get("protocols") or {}
     plans, motions = block.get("planning") or {}, block.get("motion") or {}
-    pdm = plans.get("pdm-open")
-    plans = {k: v for k, v in plans.items() if k != "pdm-open"}
+    pdm, kerb = plans.get("pdm-open"), plans.get("bev-planner-curb")
+    plans = {k: v for k, v in plans.items() if k not in ("pdm-open", "bev-planner-curb")}
     lines = format_pdm(pdm) if pdm else []
+    if kerb:
+        rates = kerb.get("curb_collision") or {}
+        lines.append("curb collision (BEV-Planner) %  " + "  ".join(f"{h} {_f(rates.get(h), 2)}" for h in ("1s", "2s", "3s", "avg")))
     if plans:
         lines.append(f"{'planning by protocol':<22}" + "".join(f"{n:>28}" for n in plans))
         for metric, unit, digits in (("L2", "m", 3), ("collision", "%", 2)):
