@@ -15,7 +15,8 @@ from rctad.evaluation import robustness as R
 
 def test_direction_table():
     assert R.HIGHER_IS_BETTER == {"NDS": True, "mAP": True, "AMOTA": True, "mIoU": True, "EPA": True,
-                                  "L2": False, "collision": False, "minADE": False, "minFDE": False}
+                                  "L2": False, "collision": False, "minADE": False, "minFDE": False,
+                                  "PDMS": True, "NC": True}
 
 
 def test_resilience_rate_both_directions():
