@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from rctad.reports.robustness import METRICS, condition_runs, grid_labels, metric_of  # noqa: E402
+from rctad.reports.robustness import METRICS, condition_runs, grid_labels, metric_of, shown_metrics  # noqa: E402
 from rctad.reports.figure_files import Figure, save, slug  # noqa: E402
 from rctad.reports.runs import Run, RunSet, read_reliability  # noqa: E402
 
@@ -50,7 +50,7 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
     if not corruptions:
         return [], ["the grids hold no corrupted run: no metric-against-severity figures"]
     figures = []
-    for metric, (_, _, _, name, _) in METRICS.items():
+    for metric, (_, _, _, name, _) in ((m, METRICS[m]) for m in shown_metrics(grids)):
         values = [metric_of(r, metric) for d in by_grid for r in d.values()]
         if all(v is None for v in values):
             notes.append(f"no grid run has {name}: its metric-against-severity figure is not drawn")

@@ -30,6 +30,15 @@ METRICS = {
 }
 
 
+OPTIONAL = ("PDMS", "NC")   # shown only where some run of the grids scored pdm-open
+
+
+def shown_metrics(grids: list[Grid]) -> list[str]:
+    """METRICS' names to show: the core ones always, PDMS / NC where a run of the grids has them."""
+    runs = [r for g in grids for r in g.runs]
+    return [m for m in METRICS if m not in OPTIONAL or any(metric_of(r, m) is not None for r in runs)]
+
+
 def metric_of(run: Run | None, metric: str) -> float | None:
     """A grid metric of one run in its shown unit (NDS %, L2 m, collision %), or None."""
     if run is None or run.missing:
@@ -65,14 +74,15 @@ def severity_table(grids: list[Grid]) -> pd.DataFrame:
     by_grid = [condition_runs(g, notes) for g in grids]
     keys = sorted({k for d in by_grid for k in d}, key=lambda k: (k[0] != "clean", k[0], k[1]))
     columns, formats = ["Corruption", "Severity"], {}
-    for metric, (_, _, _, name, fmt) in METRICS.items():
+    shown = shown_metrics(grids)
+    for metric, (_, _, _, name, fmt) in ((m, METRICS[m]) for m in shown):
         for lab in labels:
             columns.append(f"{name} ({lab})")
             formats[columns[-1]] = fmt
     rows = []
     for key in keys:
         row = {"Corruption": key[0], "Severity": key[1] if key[0] != "clean" else None}
-        for metric, (_, _, _, name, _) in METRICS.items():
+        for metric, (_, _, _, name, _) in ((m, METRICS[m]) for m in shown):
             for lab, d in zip(labels, by_grid):
                 row[f"{name} ({lab})"] = metric_of(d.get(key), metric)
         rows.append(row)
@@ -149,7 +159,7 @@ def _computed_auroc(runs: dict[tuple[str, int], Run], corruption: str, notes: li
 def _undefined_notes(rows: list[dict], runs: dict[tuple[str, int], Run]) -> list[str]:
     """Why an RR is '-' although the grid has the metric: a ratio that would divide by zero."""
     notes = []
-    for m in METRICS:
+    for m in (m for m in METRICS if rows and f"RR {m}" in rows[0]):
         clean = _raw(runs.get(("clean", 0)), m)
         gaps = [r["Corruption"] for r in rows[:-1] if r[f"RR {m}"] is None]
         if not gaps or (clean is None and all(_raw(x, m) is None for x in runs.values())):
@@ -170,11 +180,12 @@ def resilience_table(grid: Grid) -> pd.DataFrame:
     runs = condition_runs(grid, notes)
     rob = grid.robustness
     corruptions = sorted({c for c, _ in runs if c != "clean"})
-    columns = ["Corruption"] + [f"RR {m}" for m in METRICS] + [f"CE {m}" for m in METRICS] + ["AUROC (1 − R_t)"]
+    shown = shown_metrics([grid])
+    columns = ["Corruption"] + [f"RR {m}" for m in shown] + [f"CE {m}" for m in shown] + ["AUROC (1 − R_t)"]
     rows, computed = [], set()
     for corr in corruptions:
         row = {"Corruption": corr}
-        for m in METRICS:
+        for m in shown:
             rr = _from_json(rob, m, "RR", corr)
             if rr is None:
                 rr = _computed_rr(runs, corr, m)
@@ -187,7 +198,7 @@ def resilience_table(grid: Grid) -> pd.DataFrame:
             computed.update(["AUROC"] if auc is not None else [])
         row["AUROC (1 − R_t)"] = auc
         rows.append(row)
-    rows.append(_mean_row(rows, rob))
+    rows.append(_mean_row(rows, rob, shown))
     if computed:
         notes.append(f"{' and '.join(sorted(computed))} computed by the report from the grid's runs "
                      "(robustness.json lacks them)")
@@ -201,7 +212,7 @@ def resilience_table(grid: Grid) -> pd.DataFrame:
                      f"{pub['note']}")
     if rob and rob.get("baseline"):
         notes.append(f"CE baseline: {rob['baseline']}")
-    elif all(r[f"CE {m}"] is None for r in rows for m in METRICS):
+    elif all(r[f"CE {m}"] is None for r in rows for m in shown):
         notes.append("no CE baseline named in robustness.json: CE and mCE show '-'")
     df = pd.DataFrame(rows, columns=columns, dtype=object)
     df = df.where(pd.notna(df), None)
@@ -221,10 +232,10 @@ def _pct(v) -> str:
     return "-" if v is None else f"{v:.2f}"
 
 
-def _mean_row(rows: list[dict], rob: dict | None) -> dict:
+def _mean_row(rows: list[dict], rob: dict | None, shown: list[str]) -> dict:
     out = {"Corruption": "mean (mRR / mCE)"}
     for kind, mean_key in (("RR", "mRR"), ("CE", "mCE")):
-        for m in METRICS:
+        for m in shown:
             given = _from_json(rob, m, mean_key)
             vals = [r[f"{kind} {m}"] for r in rows if r[f"{kind} {m}"] is not None]
             out[f"{kind} {m}"] = given if given is not None else (float(np.mean(vals)) if vals else None)

@@ -8,7 +8,9 @@ protocol; docs/protocols.md), then the toolkit's own ego-frame block (its averag
 reductions), and the constant-velocity baseline where present. Where a run scored pdm-open, its row
 fills the NC / DAC / TTC / EP / C / PDMS columns (percent) and two rows follow: pdm-open's constant
 velocity and the human (GT) plan on the same frames. A bev-planner-curb row fills the Curb 1s / 2s / 3s
-columns (BEV-Planner's curb collision rate, percent). The last column says what ego status the
+columns (BEV-Planner's curb collision rate, percent). A run evaluated with --planning-probe adds a
+"blind cameras" and a "no ego status" row (perception_dependence: L2 Avg, NC / DAC / PDMS, and how far
+the plans moved from the clean ones). The last column says what ego status the
 planner saw: "yes" where velocity / acceleration were inputs (`ego_status_input`, e.g. the ego-status
 MLP baseline), "past positions only" where only past ego positions were. The baseline is no
 network, so its Backbone is "-", and its collision columns are filled only from
@@ -40,6 +42,8 @@ PDM_COLUMNS = ["NC", "DAC", "TTC", "EP", "C", "PDMS"]   # pdm-open's means, in p
 GT_LABEL = "human (GT plan)"
 CURB = "bev-planner-curb"
 CURB_COLUMNS = ["Curb 1s", "Curb 2s", "Curb 3s"]        # BEV-Planner's curb collision rate (%)
+MOVED = "Plan moved (m)"                                  # perception probe: mean displacement from the clean plans
+PROBE_LABELS = {"blind_cameras": "blind cameras", "no_ego_status": "no ego status"}
 
 
 def _pdm_cells(block: dict | None) -> dict:
@@ -112,6 +116,22 @@ def _pdm_reference_rows(run: Run) -> list[dict]:
     return rows
 
 
+def _probe_rows(run: Run) -> list[dict]:
+    """`rctad eval --planning-probe` rows: the same frames planned blind / without ego status (metrics.json
+    perception_dependence): L2 Avg of the rctad protocol, pdm-open's NC / DAC / PDMS, the plan displacement."""
+    block = run.metrics.get("perception_dependence") or {}
+    rows = []
+    for key, label in PROBE_LABELS.items():
+        b = block.get(key)
+        if not isinstance(b, dict):
+            continue
+        row = {"Method": f"{run.label}: {label}", "Backbone": None, "Protocol": "perception probe (rctad L2, pdm-open)",
+               _col("L2", "avg"): b.get("L2_avg"), MOVED: dig(b, "displacement", "mean_m")}
+        row.update({k: v for k, v in _pdm_cells(b).items() if k in ("NC", "DAC", "PDMS")})
+        rows.append(row)
+    return rows
+
+
 def _ego_status(run: Run) -> str | None:
     flag = dig(run.metrics, "planning", "ego_status_input")
     return None if flag is None else ("yes" if flag else "past positions only")
@@ -128,7 +148,7 @@ def _rows_of(run: Run, miss: Missing, l2_only: list[str]) -> list[dict]:
         row[EGO_STATUS] = _ego_status(run)
     if isinstance(plan.get("baseline_cv"), dict) and plan["baseline_cv"].get("L2"):
         rows.append({**_cv_row(run, miss, l2_only), EGO_STATUS: "past positions only"})
-    return rows + _pdm_reference_rows(run)
+    return rows + _pdm_reference_rows(run) + _probe_rows(run)
 
 
 def planner_input_lines(runs: list[Run]) -> list[str]:
@@ -180,14 +200,17 @@ def planning_table(runs: list[Run]) -> pd.DataFrame:
     if any(r["Method"].endswith(CV_LABEL) for r in rows):
         notes.append(f"{CV_LABEL}: the ego displacement over the last 0.5 s (from the past ego positions) "
                      "repeated over the horizon; no network, hence no backbone")
-    pdm = [c for c in PDM_COLUMNS + CURB_COLUMNS if any(r.get(c) is not None for r in rows)]   # only where scored
+    pdm = [c for c in PDM_COLUMNS + CURB_COLUMNS + [MOVED] if any(r.get(c) is not None for r in rows)]   # only where scored
     df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS + pdm + [EGO_STATUS],
                 title="Table I: open-loop planning",
                 caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three."
                         + (" NC / DAC / TTC / EP / C / PDMS (%) ↑: pdm-open, NAVSIM v1.1's PDM score (docs/protocols.md)."
                            if set(pdm) & set(PDM_COLUMNS) else "")
-                        + (" Curb (%) ↓: BEV-Planner's curb collision rate." if set(pdm) & set(CURB_COLUMNS) else ""),
-                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS + CURB_COLUMNS} | {c: ".1f" for c in PDM_COLUMNS},
+                        + (" Curb (%) ↓: BEV-Planner's curb collision rate." if set(pdm) & set(CURB_COLUMNS) else "")
+                        + (f" {MOVED}: mean distance of the probe's plans from the clean ones (blind cameras: "
+                           "every camera black; no ego status: past ego positions zeroed)." if MOVED in pdm else ""),
+                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS + CURB_COLUMNS + [MOVED]}
+                        | {c: ".1f" for c in PDM_COLUMNS},
                 runs=runs,
                 sections=("planning",),
                 notes=notes + _sample_notes(runs) + miss.notes())
