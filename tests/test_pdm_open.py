@@ -194,8 +194,43 @@ def test_agrees_with_an_independent_implementation_on_random_plans(synth, small_
 def test_protocol_is_registered_and_a_dataroot_without_maps_is_refused(synth, small_dataroot, tmp_path):
     assert "pdm-open" in parse_protocols("vad,pdm-open")
     recs, scenes = synth
-    bare = tmp_path / "nomaps"
+    bare = tmp_path / "bare_root"
     shutil.copytree(small_dataroot / V, bare / V)
     plans = {r.token: PlanEntry(np.asarray(r.ego_future, float)[:6]) for r in recs}
     with pytest.raises(UserError, match="map expansion"):
         pdm_open.evaluate(recs, scenes, plans, bare)
+
+
+def test_rctad_score_pdm_open_from_saved_plans_and_refusals(synth, small_dataroot, tmp_path):
+    """`rctad score --protocol pdm-open,bev-planner-curb` on saved plans; one line and exit 2 for a NaN
+    plan, a short plan and a dataroot without map expansion."""
+    import json
+    import subprocess
+    import sys
+    recs, _ = synth
+    val = [r for r in recs if r.scene_name in {x.scene_name for x in load_records(small_dataroot, V, "synth_val")}]
+    rows = [{"sample_token": r.token, "plan": np.asarray(r.ego_future, float)[:6].tolist()} for r in val]
+
+    def score(rows, root, name):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "planning.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return subprocess.run([sys.executable, "-m", "rctad", "score", str(d), "--dataroot", str(root), "--version", V,
+                               "--split", "synth_val", "--protocol", "pdm-open,bev-planner-curb", "--out",
+                               str(d / "m.json")], capture_output=True, text=True, timeout=300)
+    ok = score(rows, small_dataroot, "ok")
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    m = json.loads((tmp_path / "ok" / "m.json").read_text())["protocols"]["planning"]
+    assert m["pdm-open"]["NC"] == 1.0 and m["pdm-open"]["DAC"] == 1.0 and m["pdm-open"]["num_samples"] > 0
+    assert m["bev-planner-curb"]["curb_collision"]["3s"] == 0.0
+    bad_rows = [{**rows[0], "plan": [[float("nan"), 0.0]] * 6}] + rows[1:]
+    short_rows = [{**rows[0], "plan": rows[0]["plan"][:5]}] + rows[1:]
+    bare = tmp_path / "bare_root"
+    shutil.copytree(small_dataroot, bare, ignore=shutil.ignore_patterns("expansion"))
+    for name, (rws, root, message) in {"nan": (bad_rows, small_dataroot, "NaN"),
+                                       "short": (short_rows, small_dataroot, "at least 6 items"),
+                                       "nomaps": (rows, bare, "map expansion")}.items():
+        res = score(rws, root, name)
+        assert res.returncode == 2 and message in res.stderr, (name, res.stderr[-2000:])
+        assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert not (tmp_path / name / "m.json").exists()
