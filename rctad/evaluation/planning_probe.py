@@ -42,17 +42,16 @@ def displacement(clean: Mapping[str, np.ndarray], other: Mapping[str, np.ndarray
             "num_frames": len(d)}
 
 
-def scores(plans: Mapping[str, np.ndarray], records: Sequence[SampleRecord], dataroot, version: str,
+def scores(plans: Mapping[str, np.ndarray], records: Sequence[SampleRecord], dataroot, scenes,
            tokens: set[str] | None = None) -> dict:
-    """L2 avg (rctad protocol) and pdm-open's NC, DAC, PDMS of one plan set."""
+    """L2 avg (rctad protocol) and pdm-open's NC, DAC, PDMS of one plan set (`scenes`: load_scenes')."""
     from rctad.evaluation.planning import evaluate_planning
     from rctad.evaluation.protocols import pdm_open
     from rctad.evaluation.protocols.driver import PlanEntry
-    from rctad.evaluation.protocols.scene import load_scenes
     chosen = [r for r in records if tokens is None or r.token in tokens]
     l2 = evaluate_planning(chosen, plans).to_dict()["L2"]["avg"]
-    pdm = pdm_open.evaluate(chosen, load_scenes(records, dataroot, version),
-                            {t: PlanEntry(np.asarray(p, float)) for t, p in plans.items()}, dataroot)
+    pdm = pdm_open.evaluate(chosen, scenes, {t: PlanEntry(np.asarray(p, float)) for t, p in plans.items()}, dataroot,
+                            references=False)
     return {"L2_avg": l2, **{k: pdm[k] for k in PDM_KEYS}}
 
 
@@ -60,12 +59,14 @@ def dependence(clean: Mapping[str, np.ndarray], probed: Mapping[str, Mapping[str
                records: Sequence[SampleRecord], dataroot, version: str, tokens: set[str] | None = None) -> dict:
     """metrics.json `perception_dependence`: the clean scores, and per probe its scores, their change
     from clean (probe - clean) and the plan displacement."""
-    base = scores(clean, records, dataroot, version, tokens)
+    from rctad.evaluation.protocols.scene import load_scenes
+    scenes = load_scenes(records, dataroot, version)
+    base = scores(clean, records, dataroot, scenes, tokens)
     out = {"clean": base, "tokens": None if tokens is None else "given tokens"}
     for name in PROBES:
         if name not in probed:
             continue
-        s = scores(probed[name], records, dataroot, version, tokens)
+        s = scores(probed[name], records, dataroot, scenes, tokens)
         delta = {k: (None if s[k] is None or base[k] is None else s[k] - base[k]) for k in s}
         out[name] = {**s, "change": delta, "displacement": displacement(clean, probed[name], tokens)}
     return out

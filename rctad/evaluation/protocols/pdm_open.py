@@ -103,8 +103,9 @@ def _means(rows: list[dict]) -> dict:
 
 
 def evaluate(records: Sequence[SampleRecord], scenes: Mapping[str, ProtocolScene], plans: Mapping[str, PlanEntry],
-             dataroot, tokens: set[str] | None = None) -> dict:
-    """metrics.json protocols.planning["pdm-open"] (module doc)."""
+             dataroot, tokens: set[str] | None = None, references: bool = True) -> dict:
+    """metrics.json protocols.planning["pdm-open"] (module doc); `references=False` leaves out the
+    constant-velocity and GT-plan scores (their blocks are then absent)."""
     by_token = {s.token: (scene, k) for scene in scenes.values() for k, s in enumerate(scene.samples)}
     rows, cv_rows, gt_rows, skipped, missing = [], [], [], 0, 0
     for rec in records:
@@ -124,11 +125,12 @@ def evaluate(records: Sequence[SampleRecord], scenes: Mapping[str, ProtocolScene
         if entry.frame == "lidar":
             plan = lidar_plan_to_ego(plan, scene.samples[k].lidar_to_ego)
         rows.append({"sample_token": rec.token, **score_frame(plan, rec, world)})
-        cv = constant_velocity_plan(rec.ego_history, rec.ego_history_mask, STEPS)
-        cv_rows.append(score_frame(cv, rec, world))
-        gt_rows.append(score_frame(np.asarray(rec.ego_future, float)[:STEPS], rec, world))
+        if references:
+            cv = constant_velocity_plan(rec.ego_history, rec.ego_history_mask, STEPS)
+            cv_rows.append(score_frame(cv, rec, world))
+            gt_rows.append(score_frame(np.asarray(rec.ego_future, float)[:STEPS], rec, world))
+    refs = {"baseline_cv": _means(cv_rows), "gt_plan": _means(gt_rows)} if references else {}
     return {"protocol": LABEL, "reference": REFERENCE, "frame": "ego (rear axle)", "horizon_s": N_SIM * pdm_sim.DT,
-            **_means(rows), "per_frame": rows, "baseline_cv": _means(cv_rows), "gt_plan": _means(gt_rows),
-            "subset": None if tokens is None else "given tokens", "num_samples": len(rows),
-            "num_skipped": skipped, "num_missing": missing}
+            **_means(rows), "per_frame": rows, **refs, "subset": None if tokens is None else "given tokens",
+            "num_samples": len(rows), "num_skipped": skipped, "num_missing": missing}
 
