@@ -9,7 +9,7 @@ import typer
 from rctad.cli import options
 from rctad.config import parse_sets
 
-PROTOCOL_OPTION = typer.Option("vad", "--protocol", help="Reference protocol(s) to score side by side: vad (Table I, default), uniad, sparsedrive, rctad, comma-separated, or all (docs/protocols.md).")
+PROTOCOL_OPTION = typer.Option("vad", "--protocol", help="Reference protocol(s) to score side by side: vad (Table I, default), uniad, sparsedrive, pdm-open (NAVSIM's PDM score: NC, DAC, TTC, EP, C, PDMS), rctad, comma-separated, or all (docs/protocols.md).")
 
 
 SUBSET_OPTION = typer.Option(None, "--subset", help="Also score planning on a frame subset: hard (constant velocity's 3 s error > 4.5 m, any dataroot) or event:NAME (the synthetic set's event table: yield, stop-for-lead, obstacle, pass, cut-in, pull-out, follow, turn, free); docs/protocols.md.")
@@ -35,6 +35,7 @@ def eval_command(
     subset: Optional[str] = SUBSET_OPTION,
     planning_protocol: str = typer.Option("vad", "--planning-protocol", help="Reduction of the ego-frame 'planning' block: vad (averaged over steps 1..2t, default) or uniad (at step 2t); both are always stored."),
     protocol: str = PROTOCOL_OPTION,
+    planning_probe: bool = typer.Option(False, "--planning-probe", help="Plan the frames again with every camera black and without ego status; metrics.json gains a perception_dependence block (L2, NC, DAC, PDMS and plan displacement; docs/protocols.md)."),
     out: Optional[str] = typer.Option(None, "--out", help="Run directory to write (default: the first free runs/eval[-CORRUPT][-N])."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing run at --out as a whole (without it, an existing run is refused)."),
     device: str = typer.Option("auto", "--device"),
@@ -44,11 +45,12 @@ def eval_command(
     """Every metric of Tables I-V into a run directory; with --corrupt, a grid with RR / CE / AUROC."""
     from rctad.evaluation.grid_spec import grid_spec
     from rctad.evaluation.protocols import parse_protocols
-    from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
+    from rctad.evaluation.request import EvalRequest, check_checkpoint_arg, check_probe_arg
     from rctad.utils.run_names import default_out
     from rctad.utils.rundir import hold_run_lock
 
     # every argument is checked before torch and the model load (a refusal is instant)
+    check_probe_arg(planning_probe, corrupt, images_from)
     spec = None if corrupt is None or images_from is not None else grid_spec(corrupt, severity, frames=frames,
                                                                                cameras=cameras, baseline=baseline)
     from rctad.evaluation.subsets import check_subset_name
@@ -57,7 +59,8 @@ def eval_command(
     hold_run_lock(out)   # before torch and the model: a second writer is refused at once
     req = EvalRequest(subset=subset, checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                       split=split, overrides=parse_sets(overrides), seed=seed, device=device,
-                      planning_protocol=planning_protocol, protocols=parse_protocols(protocol))
+                      planning_protocol=planning_protocol, protocols=parse_protocols(protocol),
+                      planning_probe=planning_probe)
     from rctad.evaluation.grid import evaluate_grid
     from rctad.evaluation.nuscenes_c import format_published
     from rctad.evaluation.runner import evaluate

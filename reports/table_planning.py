@@ -5,7 +5,12 @@ protocol), "baseline_cv" (constant velocity: "protocol", "L2", "collision"), "pe
 
 Rows per run: one per reference protocol in `protocols.planning` (vad first: the paper's Table I
 protocol; docs/protocols.md), then the toolkit's own ego-frame block (its averaged and at-step
-reductions), and the constant-velocity baseline where present. The last column says what ego status the
+reductions), and the constant-velocity baseline where present. Where a run scored pdm-open, its row
+fills the NC / DAC / TTC / EP / C / PDMS columns (percent) and two rows follow: pdm-open's constant
+velocity and the human (GT) plan on the same frames. A bev-planner-curb row fills the Curb 1s / 2s / 3s
+columns (BEV-Planner's curb collision rate, percent). A run evaluated with --planning-probe adds a
+"blind cameras" and a "no ego status" row (perception_dependence: L2 Avg, NC / DAC / PDMS, and how far
+the plans moved from the clean ones). The last column says what ego status the
 planner saw: "yes" where velocity / acceleration were inputs (`ego_status_input`, e.g. the ego-status
 MLP baseline), "past positions only" where only past ego positions were. The baseline is no
 network, so its Backbone is "-", and its collision columns are filled only from
@@ -32,6 +37,19 @@ def _col(metric: str, horizon: str) -> str:
 
 L2_COLUMNS = [_col("L2", h) for h in HORIZONS]
 COLLISION_COLUMNS = [_col("Collision", h) for h in HORIZONS]
+PDM = "pdm-open"
+PDM_COLUMNS = ["NC", "DAC", "TTC", "EP", "C", "PDMS"]   # pdm-open's means, in percent as NAVSIM prints them
+GT_LABEL = "human (GT plan)"
+CURB = "bev-planner-curb"
+CURB_COLUMNS = ["Curb 1s", "Curb 2s", "Curb 3s"]        # BEV-Planner's curb collision rate (%)
+MOVED = "Plan moved (m)"                                  # perception probe: mean displacement from the clean plans
+PROBE_LABELS = {"blind_cameras": "blind cameras", "no_ego_status": "no ego status"}
+
+
+def _pdm_cells(block: dict | None) -> dict:
+    """pdm-open means (fractions in metrics.json) -> percent cells; '-' where absent."""
+    block = block or {}
+    return {c: (100.0 * block[c] if isinstance(block.get(c), (int, float)) else None) for c in PDM_COLUMNS}
 
 
 def with_sections(runs: list[Run], notes: list[str], *sections: str) -> list[Run]:
@@ -75,8 +93,41 @@ def _protocol_rows(run: Run, miss: Missing) -> list[dict]:
     rows = []
     for name in sorted(blocks, key=lambda n: (n != "vad", n)):
         row = {**head(run), "Protocol": blocks[name].get("protocol") or name}
-        for metric, cols in (("L2", L2_COLUMNS), ("collision", COLLISION_COLUMNS)):
-            row.update({c: miss.value(run, "protocols", "planning", name, metric, h) for c, h in zip(cols, HORIZONS)})
+        if name == PDM:
+            row.update(_pdm_cells(blocks[name]))
+        elif name == CURB:
+            rates = blocks[name].get("curb_collision") or {}
+            row.update({c: rates.get(c.split()[1]) for c in CURB_COLUMNS})
+        else:
+            for metric, cols in (("L2", L2_COLUMNS), ("collision", COLLISION_COLUMNS)):
+                row.update({c: miss.value(run, "protocols", "planning", name, metric, h) for c, h in zip(cols, HORIZONS)})
+        rows.append(row)
+    return rows
+
+
+def _pdm_reference_rows(run: Run) -> list[dict]:
+    """pdm-open's constant-velocity and GT-plan rows (the same frames as the run's plans)."""
+    block = dig(run.metrics, "protocols", "planning", PDM) or {}
+    rows = []
+    for key, label, status in (("baseline_cv", CV_LABEL, "past positions only"), ("gt_plan", GT_LABEL, None)):
+        if isinstance(block.get(key), dict):
+            rows.append({"Method": f"{run.label}: {label}", "Backbone": None, "Protocol": block.get("protocol"),
+                         **_pdm_cells(block[key]), EGO_STATUS: status})
+    return rows
+
+
+def _probe_rows(run: Run) -> list[dict]:
+    """`rctad eval --planning-probe` rows: the same frames planned blind / without ego status (metrics.json
+    perception_dependence): L2 Avg of the rctad protocol, pdm-open's NC / DAC / PDMS, the plan displacement."""
+    block = run.metrics.get("perception_dependence") or {}
+    rows = []
+    for key, label in PROBE_LABELS.items():
+        b = block.get(key)
+        if not isinstance(b, dict):
+            continue
+        row = {"Method": f"{run.label}: {label}", "Backbone": None, "Protocol": "perception probe (rctad L2, pdm-open)",
+               _col("L2", "avg"): b.get("L2_avg"), MOVED: dig(b, "displacement", "mean_m")}
+        row.update({k: v for k, v in _pdm_cells(b).items() if k in ("NC", "DAC", "PDMS")})
         rows.append(row)
     return rows
 
@@ -97,7 +148,7 @@ def _rows_of(run: Run, miss: Missing, l2_only: list[str]) -> list[dict]:
         row[EGO_STATUS] = _ego_status(run)
     if isinstance(plan.get("baseline_cv"), dict) and plan["baseline_cv"].get("L2"):
         rows.append({**_cv_row(run, miss, l2_only), EGO_STATUS: "past positions only"})
-    return rows
+    return rows + _pdm_reference_rows(run) + _probe_rows(run)
 
 
 def planner_input_lines(runs: list[Run]) -> list[str]:
@@ -149,10 +200,19 @@ def planning_table(runs: list[Run]) -> pd.DataFrame:
     if any(r["Method"].endswith(CV_LABEL) for r in rows):
         notes.append(f"{CV_LABEL}: the ego displacement over the last 0.5 s (from the past ego positions) "
                      "repeated over the horizon; no network, hence no backbone")
-    df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS + [EGO_STATUS],
+    pdm = [c for c in PDM_COLUMNS + CURB_COLUMNS + [MOVED] if any(r.get(c) is not None for r in rows)]   # only where scored
+    df = finish(rows, ["Method", "Backbone", "Protocol"] + L2_COLUMNS + COLLISION_COLUMNS + pdm + [EGO_STATUS],
                 title="Table I: open-loop planning",
-                caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three.",
-                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS}, runs=runs, sections=("planning",),
+                caption="L2 (m) ↓ and collision rate (%) ↓ at 1 s, 2 s, 3 s; Avg = mean of the three."
+                        + (" NC / DAC / TTC / EP / C / PDMS (%) ↑: pdm-open, NAVSIM v1.1's PDM score (docs/protocols.md)."
+                           if set(pdm) & set(PDM_COLUMNS) else "")
+                        + (" Curb (%) ↓: BEV-Planner's curb collision rate." if set(pdm) & set(CURB_COLUMNS) else "")
+                        + (f" {MOVED}: mean distance of the probe's plans from the clean ones (blind cameras: "
+                           "every camera black; no ego status: past ego positions zeroed)." if MOVED in pdm else ""),
+                formats={c: ".2f" for c in L2_COLUMNS + COLLISION_COLUMNS + CURB_COLUMNS + [MOVED]}
+                        | {c: ".1f" for c in PDM_COLUMNS},
+                runs=runs,
+                sections=("planning",),
                 notes=notes + _sample_notes(runs) + miss.notes())
     df.attrs["inputs"] = planner_input_lines(runs)
     return df

@@ -73,7 +73,20 @@ def score_predictions(pred_dir: str | Path, records: Sequence[SampleRecord], dat
         from rctad.evaluation.subsets import subset_block
         plans = read_plans(d / "planning.jsonl") if _ego_plans(d, has) else {}
         out["subset"] = subset_block(subset, records, plans, root, version, planning_protocol)
+        if out["subset"] and plans and "pdm-open" in protocols:
+            out["subset"]["pdm-open"] = _pdm_on_subset(subset, records, plans, root, version)
     return out
+
+
+def _pdm_on_subset(subset: str, records, plans: dict, root: str, version: str) -> dict:
+    """pdm-open (rctad.evaluation.protocols.pdm_open) on the subset's frames only."""
+    from rctad.evaluation.protocols import pdm_open
+    from rctad.evaluation.protocols.driver import PlanEntry
+    from rctad.evaluation.protocols.scene import load_scenes
+    from rctad.evaluation.subsets import frame_subset
+    tokens = frame_subset(subset, records, root, version)
+    return pdm_open.evaluate(records, load_scenes(records, root, version), {t: PlanEntry(p) for t, p in plans.items()},
+                             root, tokens=tokens)
 
 
 def _task_blocks(d: Path, has, records, root: str, version: str, split: str, planning_protocol: str,
