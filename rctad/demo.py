@@ -2,7 +2,9 @@
 
 Writes the synthetic nuScenes-format set if absent, then:
   1-2 evaluates the shipped model (rctad/zoo.py, `tiny-synth`) clean and over a corruption grid of
-      sensor faults and image degradations in bursts, with RCA on and off;
+      sensor faults and image degradations in bursts, with RCA on and off, and once more clean with
+      the pdm-open and curb protocols and the planning probe (blind cameras, no ego status), its
+      planning also on the hard frames;
   3   runs the no-FILO / no-RCA / tau / alpha ablations on it under the grid's strongest condition;
   4   trains the tiny preset from scratch for a short budget and evaluates it clean, to show that
       training works (the report labels it a short training run and draws its loss curve);
@@ -51,6 +53,9 @@ QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, settle_fra
                  taus=(0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2)
 
 
+PROBE_PROTOCOLS = ("vad", "pdm-open", "bev-planner-curb")   # the clean planning run's protocols
+
+
 def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: str | None = None,
              overrides: Mapping[str, Any] | None = None, device: str = "auto", model: str | None = None,
              log: Callable[[str], None] = print) -> Path:
@@ -95,7 +100,12 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets,
                            overwrite=True)   # a demo rerun replaces its own parts, each as a whole
         grids = _grids(base, plan, label, out, log)
+        log(f"      {label}: clean, with pdm-open, the curb rate and the planning probe (blind cameras, no ego status)")
+        probe = evaluate_later(dataclasses.replace(base, out=out / "planning_probe", name=f"{label} (planning probe)",
+                                                   protocols=PROBE_PROTOCOLS, planning_probe=True, subset="hard"))
+        runs.append(out / "planning_probe")
         _ablations(base, plan, out, log)
+        probe.result()
         if short_run is not None:
             short_run.result()
     run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets, overwrite=True)
