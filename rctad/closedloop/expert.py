@@ -40,6 +40,9 @@ class ExpertPlanner:
     needs_images = False
     inputs = "privileged: the route and every actor's logged future (the world's own driver, IDM)"
 
+    def __init__(self, evade: bool = True):
+        self.evade = evade                                     # False: the world's driver alone (it stops)
+
     def reset(self, episode) -> None:
         self.ep = episode
         self.target_d = 0.0
@@ -51,7 +54,7 @@ class ExpertPlanner:
         path = ep.route.path
         s_now, d_now = (float(v[0]) for v in project(path, state.pose[None, :2], reach=1e9))
         bounds, speeds, kinds = self._obstacles(obs.step)
-        if self.target_d == 0.0 and self._should_evade(bounds, kinds, s_now, d_now):
+        if self.evade and self.target_d == 0.0 and self._should_evade(bounds, kinds, s_now, d_now):
             self.target_d = self.side
         obstacles = [Obstacle(i, self._relative(b), v, CROSSER_MARGIN if kind == "crossing" else 0.3)
                      for i, (b, v, kind) in enumerate(zip(bounds, speeds, kinds))]

@@ -45,7 +45,9 @@ class DriveRequest:
 
 
 def check_request(req: DriveRequest):
-    """Everything about the request that can be refused before a planner loads: (episodes' specs, schedule)."""
+    """Everything about the request that can be refused before a planner loads or the run is locked:
+    (the episodes, built, so an actor off the map is refused here; the corruption schedule or None)."""
+    from rctad.closedloop.episode import build_episode
     from rctad.closedloop.scenarios import load_scenarios, select
     from rctad.utils.rundir import check_run_target
     if req.planner not in PLANNERS:
@@ -57,7 +59,8 @@ def check_request(req: DriveRequest):
     specs = select(load_scenarios(req.scenarios), req.only)
     schedule = corruption_schedule(req)
     check_run_target(Path(req.out), req.overwrite)
-    return specs, schedule
+    episodes = [build_episode(s, seed) for s in specs for seed in range(req.seeds or s.seeds)]
+    return episodes, schedule
 
 
 def corruption_schedule(req: DriveRequest):
@@ -98,10 +101,8 @@ def build_planner(req: DriveRequest):
 def run_drive(req: DriveRequest, announce=print) -> dict:
     """Check, build the planner, drive every episode, write the run directory; returns summary.json's dict."""
     import torch
-    from rctad.closedloop.episode import build_episode
     from rctad.utils.rundir import run_directory
-    specs, schedule = check_request(req)
-    episodes = [build_episode(s, seed) for s in specs for seed in range(req.seeds or s.seeds)]
+    episodes, schedule = check_request(req)
     torch.manual_seed(0)
     torch.set_num_threads(1)
     planner = build_planner(req)
