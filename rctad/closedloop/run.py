@@ -100,11 +100,12 @@ def build_planner(req: DriveRequest):
 
 def run_drive(req: DriveRequest, announce=print) -> dict:
     """Check, build the planner, drive every episode, write the run directory; returns summary.json's dict."""
-    import torch
     from rctad.utils.rundir import run_directory
     episodes, schedule = check_request(req)
-    torch.manual_seed(0)
-    torch.set_num_threads(1)
+    if req.planner in ("ego-mlp", "checkpoint"):   # torch only where a network plans
+        import torch
+        torch.manual_seed(0)
+        torch.set_num_threads(1)
     planner = build_planner(req)
     t0 = time.monotonic()
     with run_directory(Path(req.out), req.overwrite) as tmp:
