@@ -28,7 +28,9 @@ def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) ->
     if not run_dirs:
         raise UserError("no run directories given: pass one or more runs/<name> paths")
     out.parent.mkdir(parents=True, exist_ok=True)
-    runset = load_runs([Path(p) for p in run_dirs])
+    from rctad.reports.closed_loop import closed_loop_section, split_closed_loop
+    drives, others = split_closed_loop([Path(p) for p in run_dirs])
+    runset = load_runs(others) if others or not drives else RunSet()
     fig_dir = out.parent / f"{out.stem}_figures"
     from rctad.reports.figures import make_figures  # matplotlib only when a report is written
 
@@ -45,6 +47,7 @@ def write_report(run_dirs: list[Path], out: Path, include_paper: bool = True) ->
         parts.append(_robustness_section(runset))
         parts.append(_training_section(runset, staging, link))
         parts.append(_figures_section(figures, fig_notes, link))
+        parts.append(closed_loop_section(drives, staging, link))
     atomic_write_text(out, "\n\n".join(p for p in parts if p) + "\n")
     return out
 

@@ -123,3 +123,16 @@ def test_run_directory_is_the_same_bytes_twice(tmp_path):
                        for p in sorted((tmp_path / name).rglob("*")) if p.is_file() and p.name != "timing.json"}
     assert files["a"] == files["b"] and len(files["a"]) == 5                 # config, episodes, summary, 2 traces
     assert summary["per_type"]["stationary"]["collision_rate"] == 1.0 and summary["not_in_paper"]
+
+
+def test_report_turns_drive_runs_into_the_closed_loop_table(tmp_path):
+    from rctad.closedloop.run import DriveRequest, run_drive
+    from rctad.reports.markdown import write_report
+    runs = tmp_path / "runs"
+    for planner in ("expert", "constant-velocity"):
+        run_drive(DriveRequest(planner=planner, out=runs / planner, only="stationary", seeds=1), announce=None)
+    text = write_report([runs], tmp_path / "report.md").read_text()
+    section = text[text.index("## Closed loop (not in the paper)"):]
+    assert "| expert | expert | clean | stationary | 1 | 5.00 | 0.0 |" in section
+    assert "| constant-velocity | constant-velocity | clean | stationary | 1 | 0.00 | 100.0 |" in section
+    assert (tmp_path / "report_figures" / "closed_loop_stationary.png").is_file()

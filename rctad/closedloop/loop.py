@@ -36,7 +36,7 @@ class Trace:
     plans: list = field(default_factory=list)        # (6, 2) per key frame, ego frame
     collision: Collision | None = None
     corrupted: list = field(default_factory=list)    # per key frame: cameras corrupted
-    frames: dict = field(default_factory=dict)       # key frame -> six delivered images (kept ones only)
+    frames: dict = field(default_factory=dict)       # key frame -> the six delivered images (image planners)
 
 
 def ego_corners(states: list[CarState]) -> np.ndarray:
@@ -66,13 +66,12 @@ def first_collision(ep: Episode, state: CarState, step: int) -> Collision | None
 class Cameras:
     """Draws, crops and corrupts the six cameras of the car's pose (module doc)."""
 
-    def __init__(self, ep: Episode, planner, schedule=None, keep_frames: tuple = ()):
+    def __init__(self, ep: Episode, planner, schedule=None):
         from rctad.synth.render import SceneRenderer
         from rctad.synth.texture import build_texture
         self.ep, self.planner, self.schedule = ep, planner, schedule
         self.renderer = SceneRenderer(ep.scene, ep.world, _texture(ep.world, build_texture), planner.hw)
         self.previous = None
-        self.keep = set(keep_frames)
 
     def frame(self, k: int, state: CarState) -> tuple[list, list]:
         from rctad.corruptions.schedule import apply_schedule
@@ -95,10 +94,10 @@ def _texture(world, build):
     return _TEXTURES[world.location][1]
 
 
-def drive_episode(ep: Episode, planner, schedule=None, keep_frames: tuple = ()) -> Trace:
+def drive_episode(ep: Episode, planner, schedule=None) -> Trace:
     """Run one episode in closed loop (module doc); deterministic in the episode and the planner."""
     planner.reset(ep)
-    cams = Cameras(ep, planner, schedule, keep_frames) if planner.needs_images else None
+    cams = Cameras(ep, planner, schedule) if planner.needs_images else None
     state = ep.log_state(0)
     trace, key_poses = Trace([state]), []
     for k in range(ep.n_keyframes - 1):
@@ -107,8 +106,7 @@ def drive_episode(ep: Episode, planner, schedule=None, keep_frames: tuple = ()) 
         obs = Observation(k, step0, state, hist, mask, route_command(ep.route.path, state.pose, state.v))
         if cams is not None:
             obs.images, obs.corrupted = cams.frame(k, state)
-            if k in cams.keep:
-                trace.frames[k] = obs.images
+            trace.frames[k] = obs.images
         trace.corrupted.append(sum(obs.corrupted))
         plan = np.asarray(planner.plan(obs), float).reshape(6, 2)
         trace.plans.append(plan)

@@ -5,6 +5,7 @@ Run directory (staged and moved into place when complete, one writer: rctad.util
     episodes.jsonl   one row per episode (scores.py)
     summary.json     per scenario type and overall (scores.summarize), labelled "not in the paper"
     traces/NAME-SEED.json  the driven 10 Hz poses, the actor's, the plans and the collision (figures)
+    frames/NAME-SEED.png   image planners: the six images it was given at the critical key frame
     timing.json      wall seconds and the CPU (the one file that differs between two identical runs)
 Everything but timing.json is the same bytes for the same request (the loop is seeded and single-threaded).
 """
@@ -131,6 +132,8 @@ def _drive_all(episodes, planner, schedule, tmp: Path, announce):
         rows.append(row)
         seconds[ep.name] = round(time.monotonic() - t, 2)
         atomic_write_json(tmp / "traces" / f"{ep.spec.name}-{ep.seed}.json", trace_record(ep, trace))
+        if trace.frames:
+            write_strip(tmp / "frames" / f"{ep.spec.name}-{ep.seed}.png", ep, trace)
         if announce is not None:
             announce(f"{ep.name}: score {row['ncap_score']:.2f}"
                      + (f", collision at {row['collision_time_s']} s ({row['impact_speed']:.1f} m/s)"
@@ -151,6 +154,24 @@ def trace_record(ep, trace) -> dict:
             "plans": np.round(np.array(trace.plans), 3).tolist(), "steps_per_keyframe": STEPS_PER_KEYFRAME,
             "collision": None if hit is None else {"step": hit.step, "xy": list(hit.xy),
                                                    "impact_speed": round(hit.impact_speed, 4)}}
+
+
+def critical_keyframe(ep, trace) -> int:
+    """The key frame of the critical moment: the last one before the collision, else the one at the
+    scenario's time_to_collision (or the last driven)."""
+    if trace.collision is not None:
+        return max(trace.frames)
+    return min(int(round(ep.spec.time_to_collision / 0.5)), max(trace.frames))
+
+
+def write_strip(path: Path, ep, trace) -> None:
+    """The six delivered camera images of the critical key frame, 3 x 2, as a PNG (RGB as drawn)."""
+    import cv2
+    from rctad.utils.io import atomic_write_bytes
+    imgs = trace.frames[critical_keyframe(ep, trace)]
+    strip = np.concatenate([np.concatenate(imgs[:3], axis=1), np.concatenate(imgs[3:], axis=1)], axis=0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, cv2.imencode(".png", strip)[1].tobytes())
 
 
 def _summary(req: DriveRequest, planner, schedule, rows: list[dict]) -> dict:
