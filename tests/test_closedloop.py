@@ -65,12 +65,12 @@ def test_ncap_score_by_hand():
 
 
 def test_reference_impact_speed_is_the_relative_speed_of_the_unreacting_log():
-    spec = {s.type: s for s in load_scenarios("neuroncap")}
-    v_stat, hit = reference_impact_speed(build_episode(spec["stationary"], 0))
+    spec = {s.name: s for s in load_scenarios("neuroncap")}
+    v_stat, hit = reference_impact_speed(build_episode(spec["stationary-boston"], 0))
     assert hit and v_stat == pytest.approx(8.0, abs=0.05)                            # standing actor
-    v_front, hit = reference_impact_speed(build_episode(spec["frontal"], 0))
+    v_front, hit = reference_impact_speed(build_episode(spec["frontal-boston"], 0))
     assert hit and v_front == pytest.approx(8.0 + 6.0, abs=0.1)                      # head-on
-    v_side, hit = reference_impact_speed(build_episode(spec["side"], 0))
+    v_side, hit = reference_impact_speed(build_episode(spec["side-boston"], 0))
     assert hit and 8.0 < v_side < 14.0                                               # about sqrt(8^2 + 7^2)
 
 
@@ -121,7 +121,7 @@ def test_run_directory_is_the_same_bytes_twice(tmp_path):
         summary = run_drive(req, announce=None)
         files[name] = {p.relative_to(tmp_path / name): p.read_bytes()
                        for p in sorted((tmp_path / name).rglob("*")) if p.is_file() and p.name != "timing.json"}
-    assert files["a"] == files["b"] and len(files["a"]) == 5                 # config, episodes, summary, 2 traces
+    assert files["a"] == files["b"] and len(files["a"]) == 7                 # config, episodes, summary, 4 traces
     assert summary["per_type"]["stationary"]["collision_rate"] == 1.0 and summary["not_in_paper"]
 
 
@@ -133,6 +133,6 @@ def test_report_turns_drive_runs_into_the_closed_loop_table(tmp_path):
         run_drive(DriveRequest(planner=planner, out=runs / planner, only="stationary", seeds=1), announce=None)
     text = write_report([runs], tmp_path / "report.md").read_text()
     section = text[text.index("## Closed loop (not in the paper)"):]
-    assert "| expert | expert | clean | stationary | 1 | 5.00 | 0.0 |" in section
-    assert "| constant-velocity | constant-velocity | clean | stationary | 1 | 0.00 | 100.0 |" in section
+    assert "| expert | expert | clean | stationary | 2 | 5.00 | 0.0 |" in section             # two maps, 1 seed
+    assert "| constant-velocity | constant-velocity | clean | stationary | 2 | 0.00 | 100.0 |" in section
     assert (tmp_path / "report_figures" / "closed_loop_stationary.png").is_file()
