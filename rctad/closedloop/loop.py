@@ -37,6 +37,7 @@ class Trace:
     collision: Collision | None = None
     corrupted: list = field(default_factory=list)    # per key frame: cameras corrupted
     frames: dict = field(default_factory=dict)       # key frame -> the six delivered images (image planners)
+    routes: list = field(default_factory=list)       # per key frame: the RCA route of a checkpoint ("" without)
 
 
 def ego_corners(states: list[CarState]) -> np.ndarray:
@@ -110,6 +111,7 @@ def drive_episode(ep: Episode, planner, schedule=None) -> Trace:
         trace.corrupted.append(sum(obs.corrupted))
         plan = np.asarray(planner.plan(obs), float).reshape(6, 2)
         trace.plans.append(plan)
+        trace.routes.append(str(getattr(planner, "last_reliability", {}).get("route", "")))
         key_poses.append(state.pose)
         nxt = [ep.reference_state(step0 + i + 1) for i in range(STEPS_PER_KEYFRAME)] if k < PRIMING \
             else execute(state, plan)

@@ -119,6 +119,7 @@ def episode_scores(ep: Episode, trace: Trace) -> dict:
         "comfort_extremes": {k: round(v, 3) for k, v in comfort.items()},
         "final_speed": round(trace.states[-1].v, 3), "simulated_s": round((len(trace.states) - 1) * DT, 2),
         "corrupted_cameras": int(sum(trace.corrupted)),
+        "rca_routes": {r: trace.routes.count(r) for r in sorted(set(trace.routes)) if r},
     }
 
 
