@@ -102,6 +102,10 @@ def test_refusals_are_one_line_exit_2_and_write_nothing(tmp_path, monkeypatch, c
     assert code == 2 and "reads none" in err
     code, err = run_cli(monkeypatch, capsys, "drive", "--expert", "--baseline", "ego-mlp", "--out", out)
     assert code == 2 and "exactly one" in err
+    code, err = run_cli(monkeypatch, capsys, "drive", "--expert", "--rca", "off", "--out", out)
+    assert code == 2 and "routing" in err
+    code, err = run_cli(monkeypatch, capsys, "drive", "--baseline", "ego-mlp", "--out", out)
+    assert code == 2 and "--dataroot" in err
     assert not out.exists() and not any(p.name.startswith(".run") for p in tmp_path.iterdir())
 
 

@@ -111,3 +111,18 @@ def test_kill_and_rerun_gives_the_same_files(tmp_path):
         return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file() and p.name != "timing.json"}
     assert files(out) == files(tmp_path / "clean")
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".killed")]
+
+
+def test_a_checkpoint_without_a_planner_cannot_drive(tmp_path):
+    import torch
+    from rctad.closedloop.model_planner import CheckpointPlanner
+    from rctad.config import build_config
+    from rctad.errors import UserError
+    from rctad.model import build_model
+    from rctad.runtime import checkpoint as ckpt_io
+    cfg = build_config("tiny", overrides={"planner.enabled": False})
+    torch.manual_seed(0)
+    path = ckpt_io.atomic_save({"format_version": ckpt_io.FORMAT_VERSION, "config": cfg.to_dict(),
+                                "model": build_model(cfg).state_dict(), "stage": 2, "step": 0}, tmp_path / "p.pt")
+    with pytest.raises(UserError, match="cannot drive"):
+        CheckpointPlanner(path)

@@ -57,6 +57,8 @@ def check_request(req: DriveRequest):
         raise UserError(f"--seeds must be >= 1, got {req.seeds}")
     if req.rca is not None and req.planner != "checkpoint":
         raise UserError("--rca on|off switches a checkpoint's routing; the baselines have none")
+    if req.planner == "ego-mlp" and not req.dataroot:
+        raise UserError("--baseline ego-mlp fits on a set's train split: pass --dataroot (a `rctad synth` set)")
     specs = select(load_scenarios(req.scenarios), req.only)
     schedule = corruption_schedule(req)
     check_run_target(Path(req.out), req.overwrite)
