@@ -79,8 +79,20 @@ def closed_loop_section(runs: list[Path], fig_dir: Path, link: Callable[[Path], 
     except Exception as err:   # a figure never stops the report
         lines += [f"Closed-loop figures not drawn: {type(err).__name__}: {err}", ""]
     for path in runs:
-        for png in sorted((path / "frames").glob("*.png")) if (path / "frames").is_dir() else []:
+        for png in first_strip_per_type(path):
             lines += [f"Cameras given to {path.name} at the critical moment of {png.stem} (CAM_FRONT, "
                       f"CAM_FRONT_RIGHT, CAM_BACK_RIGHT / CAM_BACK, CAM_BACK_LEFT, CAM_FRONT_LEFT):", "",
                       f"![{path.name} {png.stem}]({link(png)})", ""]
     return "\n".join(lines)
+
+
+def first_strip_per_type(run: Path) -> list[Path]:
+    """frames/NAME-SEED.png of the first episode of each scenario type (image planners write them)."""
+    seen, out = set(), []
+    for png in sorted((run / "frames").glob("*.png")) if (run / "frames").is_dir() else []:
+        trace = run / "traces" / f"{png.stem}.json"
+        kind = json.loads(trace.read_text()).get("type") if trace.is_file() else png.stem
+        if kind not in seen:
+            seen.add(kind)
+            out.append(png)
+    return out

@@ -115,6 +115,13 @@ def test_an_actor_off_the_map_is_refused(tmp_path):
     with pytest.raises(UserError, match="drivable area"):
         build_episode(spec, 0)
     build_episode(load(str(_file(tmp_path, lateral=1.0)))[0], 0)      # still on the road: accepted
+    spec = load(str(_file(tmp_path)))[0]
+    with pytest.raises(UserError, match="not on the boston-seaport map"):
+        build_episode(ScenarioSpec(**{**spec.__dict__, "lane": 10 ** 6}), 0)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"scenarios": [{"name": "x", "type": "diagonal", "location": "boston-seaport"}]}))
+    with pytest.raises(UserError, match="unknown scenario type 'diagonal'"):
+        load(str(bad))
 
 
 def test_run_directory_is_the_same_bytes_twice(tmp_path):
