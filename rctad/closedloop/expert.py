@@ -5,7 +5,8 @@ other actors' logged futures, plus one evasive rule of its own.
 Each key frame:
 1. every actor becomes an `Obstacle` on the route (its footprint's arc-length / lateral bounds,
    rctad.synth.frenet), swept over the next SWEEP_S seconds (the union of its bounds from now to then),
-   so a crossing actor counts from the moment it will be in the lane within SWEEP_S;
+   so a crossing actor counts from the moment it will be in the lane within SWEEP_S; a moving actor
+   (neither standing nor oncoming) gets the world's crosser margin (1.5 m beyond the ego's half width);
 2. evasion (not part of the world's driver, which only passes standing obstacles): when the nearest
    actor ahead in the current lane within EVADE_RANGE is standing (< 0.3 m/s) or oncoming (its velocity
    against the route heading below -1 m/s), and the neighbouring lane of the same direction is clear of
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rctad.closedloop.vehicle import STEPS_PER_KEYFRAME, CarState, to_frame
+from rctad.closedloop.vehicle import STEPS_PER_KEYFRAME, to_frame
 from rctad.geometry import EGO_BOX
 from rctad.synth.drive import Obstacle, Vehicle, drive
 from rctad.synth.events import CROSSER_MARGIN
@@ -56,7 +57,7 @@ class ExpertPlanner:
         bounds, speeds, kinds = self._obstacles(obs.step)
         if self.evade and self.target_d == 0.0 and self._should_evade(bounds, kinds, s_now, d_now):
             self.target_d = self.side
-        obstacles = [Obstacle(i, self._relative(b), v, CROSSER_MARGIN if kind == "crossing" else 0.3)
+        obstacles = [Obstacle(i, self._relative(b), v, CROSSER_MARGIN if kind == "moving" else 0.3)
                      for i, (b, v, kind) in enumerate(zip(bounds, speeds, kinds))]
         car = Vehicle(path, s_now, state.v, ep.spec.ego_speed, front=EGO_BOX.front, back=EGO_BOX.back,
                       half_width=EGO_BOX.width / 2)
@@ -85,14 +86,14 @@ class ExpertPlanner:
             out_v.append(np.gradient(mid, 0.5)[:HORIZON])
             vel = ep.actor_velocity(a, step)
             along = float(vel @ np.array([np.cos(heading), np.sin(heading)]))
-            kinds.append("standing" if np.linalg.norm(vel) < 0.3 else "oncoming" if along < -1.0 else "crossing")
+            kinds.append("standing" if np.linalg.norm(vel) < 0.3 else "oncoming" if along < -1.0 else "moving")
         return out_b, out_v, kinds
 
     def _should_evade(self, bounds, kinds, s_now: float, d_now: float) -> bool:
         half = EGO_BOX.width / 2 + 0.3
         ahead = [(b[0, 0], kind) for b, kind in zip(bounds, kinds)
                  if b[0, 3] > d_now - half and b[0, 2] < d_now + half and s_now < b[0, 0] < s_now + EVADE_RANGE]
-        if not ahead or min(ahead)[1] == "crossing":
+        if not ahead or min(ahead)[1] == "moving":
             return False
         lo, hi = s_now - 10.0, s_now + EVADE_RANGE
         for b in bounds:
