@@ -47,5 +47,6 @@ def test_eval_with_the_probe_writes_perception_dependence(small_eval_base, tmp_p
         b = block[name]
         assert b["displacement"]["num_frames"] == 8 and b["displacement"]["max_m"] >= b["displacement"]["mean_m"] >= 0
         assert set(b) >= {"L2_avg", "NC", "DAC", "PDMS", "change"}
-        assert b["change"]["PDMS"] == pytest.approx(b["PDMS"] - block["clean"]["PDMS"])
+        # the written scores are rounded to 6 decimals, their difference computed before rounding
+        assert b["change"]["PDMS"] == pytest.approx(b["PDMS"] - block["clean"]["PDMS"], abs=2e-6)
     assert block["clean"]["PDMS"] == pytest.approx(pdm["PDMS"])

@@ -98,19 +98,27 @@ def test_a_hidden_actor_is_not_seen():
 
 
 def test_hard_frames_rule_by_hand():
-    from rctad.evaluation.subsets import HARD_CV_L2_3S, check_subset_name, hard_frames
+    from rctad.evaluation.subsets import HARD_L2_3S, check_subset_name, constant_acceleration_plan, hard_frames
     from tests.test_eval_planning import make_record
-    history = np.array([[-6.0, 0.0], [-4.0, 0.0], [-2.0, 0.0]])       # 4 m/s, 2 m per step
-    cruise = np.stack([np.arange(1, 7) * 2.0, np.zeros(6)], 1)
-    braking = cruise.copy()
-    braking[:, 0] = np.minimum(braking[:, 0], 12.0 - HARD_CV_L2_3S - 0.1)   # 3 s error just above the threshold
-    edge = cruise.copy()
-    edge[:, 0] = np.minimum(edge[:, 0], 12.0 - HARD_CV_L2_3S + 0.1)         # just below
-    recs = [make_record("cruise", cruise, history=history, history_mask=np.ones(3, bool)),
-            make_record("brake", braking, history=history, history_mask=np.ones(3, bool)),
-            make_record("edge", edge, history=history, history_mask=np.ones(3, bool)),
-            make_record("nopast", braking)]
-    assert hard_frames(recs) == {"brake"}
+    steady = np.array([[-6.0, 0.0], [-4.0, 0.0], [-2.0, 0.0]])        # 2 m per half second, no acceleration
+    # the history ends half a second ago; the current frame (0, 0) is implicit: displacements 2.5, then 2.0
+    slowing = np.array([[-7.0, 0.0], [-4.5, 0.0], [-2.0, 0.0]])
+    # constant acceleration by hand: 2.0 - 0.5 j per step, then 0 (it never reverses)
+    assert constant_acceleration_plan(slowing)[:, 0].tolist() == [1.5, 2.5, 3.0, 3.0, 3.0, 3.0]
+    cruise = np.stack([np.arange(1, 7) * 2.0, np.zeros(6)], 1)        # keeps 2 m per step
+    line = lambda xs: np.stack([np.asarray(xs, float), np.zeros(6)], 1)  # noqa: E731
+    ones = np.ones(3, bool)
+    recs = [make_record("cruise", cruise, history=steady, history_mask=ones),          # both right
+            make_record("slowing-on", line([1.5, 2.5, 3.0, 3.0, 3.0, 3.0]), history=slowing, history_mask=ones),
+            # goes on at 2 m per step after slowing: constant velocity lands at 12, constant acceleration at 3
+            make_record("speeds-up", line([2.0, 4.0, 6.0, 8.0, 10.0, 12.0 - HARD_L2_3S + 0.1]), history=slowing,
+                        history_mask=ones),                                             # cv within the threshold
+            make_record("stops-short", line([2.0, 3.0, 3.0 + HARD_L2_3S + 0.1, 0, 0, 0][:3] + [6.2, 6.2, 6.2]),
+                        history=slowing, history_mask=ones),
+            make_record("nopast", cruise)]
+    # stops-short ends at 6.2 m: 5.8 m from constant velocity (12) and 3.2 m from constant acceleration (3)
+    assert hard_frames(recs) == {"stops-short"}
+    assert hard_frames(recs, threshold=3.3) == set()
     assert check_subset_name("all") is None and check_subset_name("event:yield") == "event:yield"
     for bad in ("hardest", "event:teleport", ""):
         with pytest.raises(UserError):

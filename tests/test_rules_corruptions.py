@@ -85,7 +85,9 @@ def test_ramp_values_and_rounding():
 
 
 def test_camera_rules():
-    assert CameraRule.parse("CAM_BACK,0, 0").indices == (0, 3)
+    assert CameraRule.parse("CAM_BACK, 0").indices == (0, 3)
+    with pytest.raises(UserError, match="named twice"):          # a camera named twice is refused (issue 37)
+        CameraRule.parse("CAM_BACK,0, 0")
     assert CameraRule.parse("5").indices == (5,)
     for bad in ("6", "CAM_X", "k:0", "k:7", "k:2:x", "k:1:frame:1", "-1"):
         with pytest.raises(UserError):
