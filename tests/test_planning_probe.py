@@ -49,4 +49,5 @@ def test_eval_with_the_probe_writes_perception_dependence(small_eval_base, tmp_p
         assert set(b) >= {"L2_avg", "NC", "DAC", "PDMS", "change"}
         # the written scores are rounded to 6 decimals, their difference computed before rounding
         assert b["change"]["PDMS"] == pytest.approx(b["PDMS"] - block["clean"]["PDMS"], abs=2e-6)
-    assert block["clean"]["PDMS"] == pytest.approx(pdm["PDMS"])
+    # the protocol scores the plans as written to planning.jsonl (rounded), the probe the plans in memory
+    assert block["clean"]["PDMS"] == pytest.approx(pdm["PDMS"], abs=1e-5)

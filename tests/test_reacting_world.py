@@ -97,9 +97,21 @@ def test_a_hidden_actor_is_not_seen():
     assert seen.tolist() == [False, True, False]
 
 
+def make_record(token, future, history=None, history_mask=None):
+    from rctad.data.records import Boxes, SampleRecord
+    return SampleRecord(
+        token=token, scene_token="s", scene_name="scene-0001", index_in_scene=0, timestamp=0,
+        location="boston-seaport", cam_paths=[""] * 6, intrinsics=np.zeros((6, 3, 3)),
+        cam_to_ego=np.tile(np.eye(4), (6, 1, 1)), image_hw=(8, 8), ego_to_global=np.eye(4),
+        boxes=Boxes.empty(), agent_future=np.zeros((0, 12, 2)), agent_future_mask=np.zeros((0, 12), bool),
+        ego_future=np.asarray(future, float), ego_future_mask=np.ones(len(future), bool),
+        ego_history=np.zeros((3, 2)) if history is None else np.asarray(history, float),
+        ego_history_mask=np.zeros(3, bool) if history_mask is None else np.asarray(history_mask),
+        command=2, future_boxes=[Boxes.empty() for _ in future])
+
+
 def test_hard_frames_rule_by_hand():
     from rctad.evaluation.subsets import HARD_L2_3S, check_subset_name, constant_acceleration_plan, hard_frames
-    from tests.test_eval_planning import make_record
     steady = np.array([[-6.0, 0.0], [-4.0, 0.0], [-2.0, 0.0]])        # 2 m per half second, no acceleration
     # the history ends half a second ago; the current frame (0, 0) is implicit: displacements 2.5, then 2.0
     slowing = np.array([[-7.0, 0.0], [-4.5, 0.0], [-2.0, 0.0]])
