@@ -115,6 +115,8 @@ class PlannerConfig:
     gnn_layers: int = 1
     gnn_residual: bool = True       # Z = H + GNN(H) around Eq. 10 (off: Z = GNN(H); planner.py says why)
     cv_prior: bool = True           # ego plans = constant-velocity extrapolation of the history + learned residual
+    ego_status: str = "history"     # what the planner reads of the past ego positions: history (the last 3),
+                                    # velocity (the last one only), none (nothing: the paper's Eq. 9-10 inputs)
     num_motion_states: int = 3      # Psi_stat classes: stopped, cruising, changing speed (rule in planning_loss.py)
 
 
@@ -309,6 +311,9 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
+EGO_STATUS = ("history", "velocity", "none")     # planner.ego_status (rctad/model/planner/planner.py)
+
+
 def check_tau(tau: float, what: str = "rca.tau") -> None:
     """RCA's reliability threshold lies in [0, 1]: the config's `rca.tau`, or a value of `rctad ablate --tau`."""
     if not 0.0 <= tau <= 1.0:
@@ -325,6 +330,11 @@ def validate(cfg: Config) -> None:
     if len(cfg.rca.alphas) != 5 or abs(total - 1.0) > 1e-6:
         raise ConfigError(f"rca.alphas must be five weights summing to 1 (got {cfg.rca.alphas}, sum {total:.4f})")
     check_tau(cfg.rca.tau)
+    if cfg.planner.ego_status not in EGO_STATUS:
+        raise ConfigError(f"planner.ego_status must be one of {', '.join(EGO_STATUS)}, got {cfg.planner.ego_status!r}")
+    if cfg.planner.ego_status == "none" and cfg.planner.cv_prior:
+        raise ConfigError("planner.ego_status=none reads no ego status, but planner.cv_prior=true extrapolates the "
+                          "past ego positions; set planner.cv_prior=false with it")
     if cfg.model.backbone_depth not in (18, 34, 50, 101):
         raise ConfigError(f"model.backbone_depth must be 18, 34, 50 or 101, got {cfg.model.backbone_depth}")
     if cfg.model.feature_stride not in (4, 8):

@@ -233,3 +233,35 @@ def test_gnn_residual_switch_keeps_the_parameters_and_changes_eq10():
         a = on(*inputs[:3], [PlannerSlot(), PlannerSlot()], *inputs[3:])
         b = off(*inputs[:3], [PlannerSlot(), PlannerSlot()], *inputs[3:])
     assert not torch.allclose(a["plan_all"], b["plan_all"]) and not torch.allclose(a["motion"], b["motion"])
+
+
+def _plans_for(cfg, hist, seed=0):
+    torch.manual_seed(seed)
+    planner = TemporalTrajectoryPlanner(planner_params(cfg)).eval()
+    bev, _, hmask, agents, map_out = _planner_inputs(cfg)
+    return planner(bev, hist, hmask, [PlannerSlot(), PlannerSlot()], agents, map_out)["plan"]
+
+
+def test_ego_status_switch_decides_what_the_planner_reads():
+    """planner.ego_status: none plans the same whatever the past ego positions; velocity reads only the
+    last one; history (the default) reads all three."""
+    g = torch.Generator().manual_seed(3)
+    hist = torch.randn(2, 3, 2, generator=g)
+    older_changed = hist.clone()
+    older_changed[:, :-1] += 5.0
+    all_changed = hist + 5.0
+    none = tiny_cfg(**{"planner.ego_status": "none", "planner.cv_prior": False})
+    assert torch.allclose(_plans_for(none, hist), _plans_for(none, all_changed))
+    velocity = tiny_cfg(**{"planner.ego_status": "velocity"})
+    assert torch.allclose(_plans_for(velocity, hist), _plans_for(velocity, older_changed))
+    assert not torch.allclose(_plans_for(velocity, hist), _plans_for(velocity, all_changed))
+    history = tiny_cfg()
+    assert not torch.allclose(_plans_for(history, hist), _plans_for(history, older_changed))
+
+
+def test_ego_status_none_with_the_constant_velocity_prior_is_refused():
+    from rctad.config import ConfigError
+    with pytest.raises(ConfigError, match="cv_prior=false"):
+        tiny_cfg(**{"planner.ego_status": "none"})
+    with pytest.raises(ConfigError, match="planner.ego_status must be one of"):
+        tiny_cfg(**{"planner.ego_status": "can-bus"})

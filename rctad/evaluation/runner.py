@@ -35,6 +35,21 @@ from rctad.utils.io import atomic_write_json, atomic_write_text
 PLANNER_INPUTS = ("camera images, the driving command, and the past ego positions of the last 3 key frames "
                   "in the current ego frame; no CAN-bus ego status and nothing from the future")
 CV_PRIOR_NOTE = "; the ego plans are residuals on the constant-velocity extrapolation of those past positions"
+EGO_STATUS_NOTE = {"history": "the past ego positions of the last 3 key frames",
+                   "velocity": "the last past ego position only (its last 0.5 s displacement)",
+                   "none": "no past ego positions"}
+
+
+def planner_inputs(cfg) -> str:
+    """The planner's inputs in words, by `planner.ego_status` and `planner.cv_prior` (metrics.json)."""
+    if cfg.planner.ego_status == "history":
+        return PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
+    note = EGO_STATUS_NOTE[cfg.planner.ego_status]
+    return (f"camera images, the driving command and {note} in the current ego frame; no CAN-bus ego status and "
+            f"nothing from the future" + ("; the ego plans are residuals on the constant-velocity extrapolation "
+                                          "of the last displacement" if cfg.planner.cv_prior else ""))
+
+
 RELIABILITY_COLUMNS = ("scene", "frame", "timestamp", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
                        "R", "route", "iters", "corruption", "corrupted")
 
@@ -198,7 +213,7 @@ def finish_evaluation(p: PendingEvaluation) -> dict:
                                                          p.split, planning_protocol=resolve_protocol(req.planning_protocol),
                                                          protocols=req.protocols, subset=req.subset))
         if metrics.planning:
-            metrics.planning["planner_inputs"] = PLANNER_INPUTS + (CV_PRIOR_NOTE if cfg.planner.cv_prior else "")
+            metrics.planning["planner_inputs"] = planner_inputs(cfg)
         metrics.run = _run_info(req, cfg, p.dataroot, p.split, p.device, p.infer_s + time.monotonic() - t0)
         metrics.reliability = reliability_summary(predictions)
         if p.probe_plans is not None:

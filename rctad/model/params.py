@@ -76,6 +76,7 @@ class PlannerParams:
     gnn_residual: bool
     cv_prior: bool
     num_motion_states: int
+    ego_status: str = "history"
 
 
 @dataclass(frozen=True)
@@ -198,7 +199,7 @@ def planner_params(cfg: Config) -> PlannerParams:
                          plan_modes=m.plan_modes, motion_history=d.motion_history, plan_history=d.plan_history,
                          motion_steps=d.motion_steps, plan_steps=d.plan_steps, enabled=p.enabled,
                          temporal_lstm=p.temporal_lstm, gnn_layers=p.gnn_layers, gnn_residual=p.gnn_residual,
-                         cv_prior=p.cv_prior, num_motion_states=p.num_motion_states)
+                         cv_prior=p.cv_prior, num_motion_states=p.num_motion_states, ego_status=p.ego_status)
 
 
 def encoder_params(cfg: Config) -> EncoderParams:

@@ -10,6 +10,9 @@ Nodes and their per-mode inputs Q_t^m (frame t):
 Ego trajectories are residuals on a constant-velocity extrapolation of the same ego history
 (`constant_velocity_prior`, the rule of the evaluation's baseline), so an untrained planner starts at
 that baseline and learning only has to explain the deviation (`planner.cv_prior=False`: absolute).
+`planner.ego_status` says what the planner reads of those past positions (`visible_ego_status`):
+history (the last 3, default), velocity (the last one), none (the paper's Eq. 9-10: no ego status;
+it needs `cv_prior=False`, which would read them).
 Eq. 10 is wrapped in a residual, Z = H + GNN(H) (`planner.gnn_residual`, default on; off: Z = GNN(H) as
 the paper writes it). Without it the post-LayerNorm graph layers drown each node's own Eq. 9 encoding
 (command, speed) in the attention over ~100 agent queries and the map: trained alone on frozen
@@ -52,6 +55,19 @@ def constant_velocity_prior(ego_history: torch.Tensor, ego_mask: torch.Tensor, s
     velocity = -ego_history[:, -1].float() * ego_mask[:, -1].float().unsqueeze(-1)   # (B, 2) per step
     k = torch.arange(1, steps + 1, device=ego_history.device, dtype=velocity.dtype)
     return velocity[:, None, :] * k[None, :, None]
+
+
+def visible_ego_status(ego_history: torch.Tensor, ego_mask: torch.Tensor, mode: str):
+    """What the planner may read of the past ego positions (`planner.ego_status`): (B, Tp, 2), (B, Tp) ->
+    the same shapes. history: all Tp; velocity: the last one only (the last 0.5 s displacement); none:
+    nothing (zeros, mask False), the paper's Eq. 9-10 inputs (BEV, agents, map)."""
+    if mode == "history":
+        return ego_history, ego_mask
+    keep = torch.zeros_like(ego_mask)
+    if mode == "velocity":
+        keep[:, -1] = True
+    mask = ego_mask & keep
+    return ego_history * mask.unsqueeze(-1).to(ego_history.dtype), mask
 
 
 def _mlp(i: int, o: int) -> nn.Sequential:
@@ -127,6 +143,7 @@ class TemporalTrajectoryPlanner(nn.Module):
                 map_out: dict | None) -> dict:
         """agents: {feats (B, Q, C), boxes (B, Q, 9), valid (B, Q), ids (B, Q)} or None; map_out: MapHead dict."""
         bsz, d = bev.shape[0], bev.shape[1]
+        ego_history, ego_mask = visible_ego_status(ego_history, ego_mask, self.p.ego_status)
         x_ego = self.ego_inputs(bev, ego_history, ego_mask)                          # (B, Se, C)
         if agents is not None:
             x_ag = self.agent_inputs(agents["feats"], agents["boxes"])                # (B, Q, Sa, C)
