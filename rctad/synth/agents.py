@@ -22,7 +22,7 @@ from rctad.synth.collide import Occupancy, footprints
 from rctad.synth.drive import Obstacle, Vehicle, drive
 from rctad.synth.ego import ego_rects, ego_vehicle, frame_events
 from rctad.synth.episode import play
-from rctad.synth.frenet import footprint_bounds
+from rctad.synth.frenet import footprint_bounds, speed_along
 from rctad.synth.idm import allowed_speed
 from rctad.synth.motion import KEYFRAME_DT, ego_route, lanes_near, poses_along, random_route
 from rctad.synth.world import HALF_ROAD, PARK_W, WALK_W, World
@@ -192,8 +192,7 @@ def _obstacles_on(b: _Builder, path) -> list[Obstacle]:
 
 def _obstacle(path, index: int, poses: np.ndarray, wl) -> Obstacle:
     bounds = footprint_bounds(path, poses, wl)
-    mid = np.where(np.isfinite(bounds[:, 0] + bounds[:, 1]), (bounds[:, 0] + bounds[:, 1]) / 2, 0.0)
-    return Obstacle(index, bounds, np.gradient(mid, KEYFRAME_DT))
+    return Obstacle(index, bounds, speed_along(bounds, KEYFRAME_DT))
 
 
 def _parked(b: _Builder, count: int) -> None:

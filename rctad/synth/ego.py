@@ -15,7 +15,7 @@ from rctad.geometry import EGO_BOX
 from rctad.synth.collide import footprints
 from rctad.synth.drive import Driven, Obstacle, Vehicle, drive
 from rctad.synth.events import CROSSER_MARGIN, Actor
-from rctad.synth.frenet import footprint_bounds
+from rctad.synth.frenet import footprint_bounds, speed_along
 from rctad.synth.motion import Route
 from rctad.synth.scripted import offset_poses
 from rctad.synth.world import World
@@ -80,10 +80,8 @@ def actor_obstacles(route: Route, actors: list[Actor], first_index: int) -> list
                                  np.minimum(g.bounds[:, 2], b[:, 2]), np.maximum(g.bounds[:, 3], b[:, 3])], 1)
             continue
         groups[key] = len(out)
-        s_mid = (b[:, 0] + b[:, 1]) / 2
-        speed = np.gradient(np.where(np.isfinite(s_mid), s_mid, 0.0), 0.5) if len(s_mid) > 1 else np.zeros(1)
         margin = CROSSER_MARGIN if a.role == "crosser" else 0.3
-        out.append(Obstacle(first_index + j, b, speed, margin, standing))
+        out.append(Obstacle(first_index + j, b, speed_along(b), margin, standing))
     return out
 
 

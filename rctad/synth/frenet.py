@@ -55,3 +55,11 @@ def footprint_bounds(path: Path2D, poses: np.ndarray, wl: tuple[float, float]) -
     s, l = project(path, corners.reshape(-1, 2))
     s, l = s.reshape(-1, 4), l.reshape(-1, 4)
     return np.stack([s.min(1), s.max(1), l.min(1), l.max(1)], axis=1)
+
+
+def speed_along(bounds: np.ndarray, dt: float = 0.5) -> np.ndarray:
+    """(T, 4) footprint bounds at key frames dt apart -> (T,) speed of the footprint's middle along the path
+    (0 where it is far from the path)."""
+    mid = (bounds[:, 0] + bounds[:, 1]) / 2
+    mid = np.where(np.isfinite(mid), mid, 0.0)
+    return np.gradient(mid, dt) if len(mid) > 1 else np.zeros(len(mid))
