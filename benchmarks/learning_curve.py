@@ -7,7 +7,7 @@ One `rctad train` run (the same loop, schedule over the whole planned length; `t
 the call, data set-up and the end-of-stage cue calibration included) keeps a weights-only
 snapshot every `--every` steps (`train.snapshot_every`) and at the end of each stage. Each snapshot is
 then settled on the training split exactly as the end of a stage does (BatchNorm statistics recomputed,
-RCA cues calibrated: `rctad.train.loop.settle_statistics`)
+RCA cues calibrated: `rctad.train.settle.settle_statistics`)
 and scored with `rctad eval` on the val split: detection mAP / NDS (devkit DetectionEval), BEV
 segmentation mIoU and planning L2 (VAD protocol) beside the constant-velocity baseline. Prints one
 markdown table and writes it, with every number, to <out>/curve.md and <out>/curve.json.
@@ -27,7 +27,8 @@ from rctad.evaluation.runner import evaluate
 from rctad.model import build_model
 from rctad.pipeline import ensure_dataroot
 from rctad.runtime.checkpoint import atomic_save, load_checkpoint
-from rctad.train.loop import settle_statistics, snapshot_path, train
+from rctad.train.loop import snapshot_path, train
+from rctad.train.settle import settle_statistics
 from rctad.utils.io import atomic_write_text
 
 

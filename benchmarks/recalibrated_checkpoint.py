@@ -18,6 +18,7 @@ from rctad.model import build_model
 from rctad.pipeline import ensure_dataroot
 from rctad.runtime.checkpoint import atomic_save, load_checkpoint
 from rctad.train.calibrate import calibrate_reliability
+from rctad.train.settle import with_fitted_alphas
 from rctad.zoo import resolve_checkpoint
 
 
@@ -29,7 +30,7 @@ def main(spec: str, out: str, *sets: str) -> None:
     torch.manual_seed(cfg.train.seed)
     data_cfg, dataroot = ensure_dataroot(cfg)
     calibration = calibrate_reliability(model, data_cfg, dataroot)
-    atomic_save({**ckpt, "config": cfg.to_dict(), "model": model.state_dict()}, out)
+    atomic_save({**ckpt, "config": with_fitted_alphas(cfg, calibration).to_dict(), "model": model.state_dict()}, out)
     print(f"wrote {out}; cue calibration: {calibration}")
 
 

@@ -168,7 +168,8 @@ class TrainConfig:
     seed: int = 0
     precise_bn: bool = True         # BatchNorm statistics recomputed over the split after a stage (not in the paper)
     bn_frames: int = 64             # training key frames that pass plays (rctad/train/precise_bn.py)
-    calibration_frames: int = 48    # training key frames each cue-calibration pass plays, clean then black (calibrate.py)
+    calibration_frames: int = 48    # training key frames each RCA calibration pass plays: clean, then each fault (calibrate.py)
+    fit_alphas: bool = True         # after a stage, fit the Eq. 2 weights on training frames (alpha_fit.py); off: rca.alphas
 
 
 @dataclass

@@ -100,23 +100,23 @@ def test_maintain_reliable_frames_off_skips_step_4_for_reliable_frames(maintain)
 
 
 def test_precise_bn_switch_decides_whether_the_statistics_are_recomputed(monkeypatch):
-    import rctad.train.loop as loop
+    import rctad.train.settle as settle
     calls = []
-    monkeypatch.setattr(loop, "recompute_batchnorm_stats", lambda *a, **k: calls.append("bn"))
-    monkeypatch.setattr(loop, "calibrate_reliability", lambda *a, **k: calls.append("cues"))
+    monkeypatch.setattr(settle, "recompute_batchnorm_stats", lambda *a, **k: calls.append("bn"))
+    monkeypatch.setattr(settle, "calibrate_reliability", lambda *a, **k: calls.append("cues"))
     for on in (True, False):
-        loop.settle_statistics(None, build_config("tiny", overrides={"train.precise_bn": on}), Path("."))
+        settle.settle_statistics(None, build_config("tiny", overrides={"train.precise_bn": on}), Path("."))
     assert calls == ["bn", "cues", "cues"]
 
 
 def test_the_passes_after_a_stage_play_the_configured_frame_counts(monkeypatch):
-    import rctad.train.loop as loop
+    import rctad.train.settle as settle
     calls = []
-    monkeypatch.setattr(loop, "recompute_batchnorm_stats", lambda *a, frames=None, **k: calls.append(("bn", frames)))
-    monkeypatch.setattr(loop, "calibrate_reliability", lambda *a, frames=None, **k: calls.append(("cues", frames)))
-    loop.settle_statistics(None, build_config("tiny"), Path("."))
-    loop.settle_statistics(None, build_config("tiny", overrides={"train.bn_frames": 5, "train.calibration_frames": 3}),
-                           Path("."))
+    monkeypatch.setattr(settle, "recompute_batchnorm_stats", lambda *a, frames=None, **k: calls.append(("bn", frames)))
+    monkeypatch.setattr(settle, "calibrate_reliability", lambda *a, frames=None, **k: calls.append(("cues", frames)))
+    settle.settle_statistics(None, build_config("tiny"), Path("."))
+    settle.settle_statistics(None, build_config("tiny", overrides={"train.bn_frames": 5, "train.calibration_frames": 3}),
+                             Path("."))
     assert calls == [("bn", 64), ("cues", 48), ("bn", 5), ("cues", 3)]
     with pytest.raises(ConfigError, match=r"train\.calibration_frames must be >= 1"):
         build_config("tiny", overrides={"train.calibration_frames": 0})

@@ -25,14 +25,13 @@ from torch.nn.parallel import DistributedDataParallel
 from rctad.config import Config, to_toml
 from rctad.errors import UserError
 from rctad.runtime import checkpoint as ckpt_io
-from rctad.train.calibrate import calibrate_reliability
-from rctad.train.precise_bn import recompute_batchnorm_stats
 from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main,
                                       launched_as_main, session, to_device)
 from rctad.runtime.precision import autocast_dtype
 from rctad.train.optim import build_optimizer, build_scheduler, freeze_for_stage, frozen_in_stage
 from rctad.train.plan import check_budgets, enforce_memory, planned_steps, resolve_plan, toml_header, with_memory
 from rctad.train.progress import TrainProgress
+from rctad.train.settle import pass_lines, settle_statistics, with_fitted_alphas
 from rctad.model.state import move_state
 from rctad.train.state_io import from_plain, plain_to, to_plain
 from rctad.utils.io import atomic_write_text
@@ -97,11 +96,12 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
     model = build_model(cfg)
     plan = with_memory(plan, cfg, model, info.device)
     if info.is_main and show_progress:
-        print("\n".join(plan.lines()), flush=True)
+        print("\n".join(plan.lines() + pass_lines(cfg, planned)), flush=True)
     enforce_memory(plan, cfg)                                # refused here when the run cannot fit
     model = model.to(info.device)
     if cfg.train.init_from and start is None:   # a resume point wins: it already holds these weights
         init_weights(model, cfg)
+    cfg = carry_fitted_alphas(model, cfg, start)
     # ImageNet weights (cfg.model.pretrained, a local torchvision file) load inside the encoder.
     result = TrainResult(run_dir=run_dir)
     if info.is_main:
@@ -123,7 +123,8 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
                             share, show_progress, fail_at_step, span)
         result.stages.append(status)
         start = None
-        result.cue_reference = settle_statistics(model, cfg, dataroot, rank=info.rank, world=info.world)
+        result.cue_reference = settle_statistics(model, cfg, dataroot, steps=planned[s], rank=info.rank, world=info.world)
+        cfg = with_fitted_alphas(cfg, result.cue_reference)        # final.pt / stage1.pt record the fitted weights
         if info.is_main and s == 1 and len(stages) > 1:
             _save(run_dir / "stage1.pt", model, None, None, None, stream, cfg, status)
     if info.is_main:
@@ -133,16 +134,6 @@ def _train(cfg: Config, run_dir: Path, start: dict | None, info: DistInfo, max_s
         _write_summary(result)
     barrier(info)
     return result
-
-
-def settle_statistics(model, cfg: Config, dataroot, *, rank: int = 0, world: int = 1) -> dict | None:
-    """What the end of a stage measures on the training split with the final weights: BatchNorm
-    statistics of the split, not of its last scene (rctad/train/precise_bn.py; `train.precise_bn`, not in
-    the paper: off keeps the moving averages), then RCA's cue reference and floor under those statistics
-    (rctad/train/calibrate.py). Returns the cue calibration."""
-    if cfg.train.precise_bn:
-        recompute_batchnorm_stats(model, cfg, dataroot, rank=rank, world=world, frames=cfg.train.bn_frames)
-    return calibrate_reliability(model, cfg, dataroot, rank=rank, world=world, frames=cfg.train.calibration_frames)
 
 
 def _run_stage(model, stream, cfg: Config, stage: int, total: int, run_dir: Path, info: DistInfo,
@@ -314,6 +305,19 @@ def init_weights(model, cfg: Config) -> None:
         what = f"missing {missing[:3]}" if missing else f"unexpected {unexpected[:3]}"
         raise UserError(f"train.init_from '{cfg.train.init_from}' does not fit this model ({what}); "
                         f"pass a checkpoint trained with the same model switches")
+
+
+def carry_fitted_alphas(model, cfg: Config, start: dict | None) -> Config:
+    """With `train.fit_alphas`, a run that continues weights (a resume point, else `train.init_from`) scores
+    Eq. 2 with the weights fitted after their last stage, as the run that wrote them did."""
+    if not cfg.train.fit_alphas or getattr(model, "rca", None) is None:
+        return cfg
+    source = start if start is not None else (ckpt_io.load_checkpoint(cfg.train.init_from) if cfg.train.init_from else None)
+    alphas = ((source or {}).get("config") or {}).get("rca", {}).get("alphas")
+    if alphas is None:
+        return cfg
+    model.rca.use_alphas(tuple(alphas))
+    return cfg.with_overrides({"rca.alphas": tuple(alphas)})
 
 
 def snapshot_path(run_dir: Path, stage: int, step: int) -> Path:

@@ -149,6 +149,11 @@ class RCA(nn.Module):
                 return raw
             return C.calibrate_cues(raw, self.cue_reference.tolist(), CUE_KEYS, self.cue_floor.tolist())
 
+    def use_alphas(self, alphas: tuple[float, ...]) -> None:
+        """Score Eq. 2 with these weights from now on (the fit of rctad/train/calibrate.py)."""
+        from dataclasses import replace
+        self.p = replace(self.p, alphas=tuple(float(a) for a in alphas))
+
     def score(self, cues: dict) -> float:
         """Eq. 2 on a cue dict."""
         return float(reliability_score(*(cues[k] for k in CUE_KEYS), alphas=self.p.alphas))
