@@ -8,7 +8,8 @@ Writes the synthetic nuScenes-format set if absent, then:
   3   runs the no-FILO / no-RCA / tau / alpha ablations on it under the grid's strongest condition;
   4   trains the tiny preset from scratch for a short budget and evaluates it clean, to show that
       training works (the report labels it a short training run and draws its loss curve);
-  5   measures runtime and writes the markdown report.
+  5   measures runtime (Table X, in a fresh `rctad bench` process, so that its peak memory is the
+      model's) and writes the markdown report.
 Steps 1-4's evaluations share one encoder cache (rctad/runtime/encoder_cache.py: the RCA-off grid and
 the ablations run no encoder pass of their own) and score in a worker process beside the next
 inference (rctad/evaluation/overlap.py); both leave every number as an evaluation alone gives it.
@@ -43,17 +44,18 @@ class DemoPlan:
     settle_frames: tuple[int, int]   # the short run's `train.bn_frames` / `train.calibration_frames` (a --set wins)
 
 
-FULL = DemoPlan(stage1_steps=40, stage2_steps=40, time_budget_s=120.0, settle_frames=(16, 16),   # stage 1 ends by its
+FULL = DemoPlan(stage1_steps=30, stage2_steps=30, time_budget_s=90.0, settle_frames=(16, 16),   # stage 1 ends by its
                 # steps: the BatchNorm and calibration pass after it would otherwise eat stage 2's share
-                corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(2, 4),
-                taus=(0.65, 0.75, 0.85), alpha_sweep=True, ablate_on="motion_blur", frames="bursts:4:10",
-                bench_iters=10)
+                corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(4,),
+                taus=(0.0, 0.65, 0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:4:10",
+                bench_iters=10)   # the alpha sweep (Table IX, 10 evaluations) is `rctad ablate --alphas`'s
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, settle_frames=(8, 8), corruptions="motion_blur", severities=(2, 4),
-                 taus=(0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2)
+                 taus=(0.0, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2)
 
 
 PROBE_PROTOCOLS = ("vad", "pdm-open", "bev-planner-curb")   # the clean planning run's protocols
+ROUTING_OFF = "grid_routing_off"   # the second grid: RCA with tau 0 (Algorithm 1 accepts every frame)
 
 
 def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: str | None = None,
@@ -61,7 +63,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
              log: Callable[[str], None] = print) -> Path:
     """Every step of the module docstring; returns the report's path. `model`: a shipped model's name
     or a checkpoint path to evaluate (default: the shipped `tiny-synth`)."""
-    from rctad.evaluation.bench import run_bench
+    from rctad.evaluation.bench import run_bench_fresh
     from rctad.evaluation.overlap import overlapped_scoring
     from rctad.evaluation.request import EvalRequest
     from rctad.evaluation.runner import evaluate_later
@@ -108,7 +110,8 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         probe.result()
         if short_run is not None:
             short_run.result()
-    run_bench(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets, overwrite=True)
+    run_bench_fresh(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets,
+                    overwrite=True)   # its own process: Table X's peak memory is the model's, not the grids' caches
     log("[5/5] writing the report")
     report = write_report([*grids, *runs, out / "ablate", out / "bench"], out / "report.md")
     log(f"done in {time.monotonic() - t0:.0f} s")
@@ -121,11 +124,11 @@ def _grids(base, plan: DemoPlan, label: str, out: Path, log) -> list[Path]:
     spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
     log(f"[2/5] {label}: corruption grid with RCA ({plan.corruptions} x severities {plan.severities}, frames {plan.frames})")
     evaluate_grid(dataclasses.replace(base, out=out / "grid_rca", name=label), spec, on_condition=lambda t: log(f"      {t}"))
-    log(f"[3/5] {label}: the same grid with RCA off")
-    evaluate_grid(dataclasses.replace(base, out=out / "grid_no_rca", name=f"{label} (no RCA)",
-                                      overrides={**base.overrides, "rca.enabled": False}),
+    log(f"[3/5] {label}: the same grid with RCA's routing off (tau 0: every frame accepted as it is)")
+    evaluate_grid(dataclasses.replace(base, out=out / ROUTING_OFF, name=f"{label} (routing off, tau 0)",
+                                      overrides={**base.overrides, "rca.tau": 0.0}),
                   spec, on_condition=lambda t: log(f"      {t}"))
-    return [out / "grid_rca", out / "grid_no_rca"]
+    return [out / "grid_rca", out / ROUTING_OFF]
 
 
 def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
@@ -139,8 +142,7 @@ def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
     tag = condition_tag(name, severity)
     log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep" + (", alpha sweep" if plan.alpha_sweep else ""))
     ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=spec.schedule(name, severity, base.seed))
-    default_tau = tau_sweep([RCAConfig().tau])[0].name   # the grid ran at the default tau: its run is that row
-    reuse = {"no_rca": out / "grid_no_rca" / tag, default_tau: out / "grid_rca" / tag,
-             "alpha_default": out / "grid_rca" / tag}
+    default_tau = tau_sweep([RCAConfig().tau])[0].name   # the grids ran at the default tau and at 0: their runs are those rows
+    reuse = {default_tau: out / "grid_rca" / tag, tau_sweep([0.0])[0].name: out / ROUTING_OFF / tag}
     variants = [no_filo(), no_rca(), *tau_sweep(list(plan.taus)), *(alpha_sweep() if plan.alpha_sweep else [])]
     run_ablation(ablate_base, variants, reuse=reuse, on_variant=lambda v: log(f"      {v.name}"))

@@ -76,12 +76,14 @@ EFFECT_METRICS = {"NDS": ("detection", "NDS"), "mIoU": ("segmentation", "mIoU"),
 
 
 def rca_effect_table(grids: list[Grid]) -> pd.DataFrame | None:
-    """Per condition, NDS / mIoU / L2 / collision with RCA on beside RCA off: the first grid of each
-    kind; None unless one grid has RCA on and one off."""
-    on = next((g for g in grids if g.rca is True), None)
-    off = next((g for g in grids if g.rca is False), None)
+    """Per condition, NDS / mIoU / L2 / collision with RCA routing beside without it: the first grid with
+    RCA on and tau > 0 against the first with routing off (tau 0), else the first with RCA removed; None
+    unless both kinds are there."""
+    on = next((g for g in grids if g.rca is True and not g.routing_off), None)
+    off = next((g for g in grids if g.routing_off), None) or next((g for g in grids if g.rca is False), None)
     if on is None or off is None:
         return None
+    off_what = "RCA's routing off (τ = 0: every frame accepted)" if off.routing_off else "RCA removed at inference"
     notes: list[str] = []
     runs_on, runs_off = condition_runs(on, notes), condition_runs(off, notes)
     rows = []
@@ -96,7 +98,7 @@ def rca_effect_table(grids: list[Grid]) -> pd.DataFrame | None:
     df = pd.DataFrame(rows, columns=columns, dtype=object)
     df = df.where(pd.notna(df), None)
     df.attrs.update(title=f"RCA on vs off: grids '{on.name}' and '{off.name}'",
-                    caption="Same checkpoint, same corruption schedule; RCA switched at inference. NDS ↑, mIoU ↑ "
+                    caption=f"Same checkpoint, same corruption schedule; off: {off_what}. NDS ↑, mIoU ↑ "
                             "(fractions), L2 Avg ↓ (m), collision Avg ↓ (%).",
                     formats={c: ".3f" for c in columns[2:]}, notes=notes,
                     protocols=["detection, segmentation and planning as in Tables I, III, IV"],

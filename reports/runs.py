@@ -165,7 +165,15 @@ class Grid:
         return flags.pop() if len(flags) == 1 else None
 
     @property
+    def routing_off(self) -> bool:
+        """RCA on with tau 0 in every run: Algorithm 1 accepts every frame as it is (rctad demo's second grid)."""
+        taus = {r.tau for r in self.runs if not r.missing}
+        return self.rca is True and len(taus) == 1 and taus.pop() in (0, 0.0)
+
+    @property
     def label(self) -> str:
+        if self.routing_off:
+            return "RCA, routing off (τ = 0)"
         return {True: "RCA", False: "no RCA"}.get(self.rca, self.name)
 
     @property

@@ -277,6 +277,11 @@ def alpha_table(runs: list[Run]) -> pd.DataFrame:
                   sections=("detection",), notes=notes + miss.notes())
 
 
+MEMORY_KINDS = {"cpu_peak_rss": "cpu_peak_rss, the peak RSS of the process that ran `rctad bench` (the model, its input "
+                                "frames and the Python runtime; `rctad demo` runs it in a process of its own)",
+                "cuda_max_allocated": "cuda_max_allocated, torch's peak of allocated GPU memory over the timed frames"}
+
+
 def runtime_table(runs: list[Run]) -> pd.DataFrame:
     """Table X: peak memory (GB), latency (ms), GFLOPs, parameters (M), FPS, and the device."""
     miss, rows = Missing(), []
@@ -293,7 +298,7 @@ def runtime_table(runs: list[Run]) -> pd.DataFrame:
         rt = r.metrics.get("runtime") or {}
         if rt.get("iters") is not None:
             how.setdefault(f"{rt.get('warmup', '?')} warm-up + {rt['iters']} timed frames, memory = "
-                           f"{rt.get('memory_kind', 'peak')}", []).append(r.label)
+                           f"{MEMORY_KINDS.get(rt.get('memory_kind'), rt.get('memory_kind', 'peak'))}", []).append(r.label)
     cols = ["Memory (GB)", "Latency (ms)", "GFLOPs", "Params (M)", "FPS", "Device", "Precision"]
     df = finish(rows, ["Method", "Backbone"] + cols, title="Table X: runtime and memory",
                 caption="Batch size 1, six images = one frame; peak memory ↓, latency ↓, FPS ↑.",

@@ -77,3 +77,27 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
         atomic_write_json(staging / "metrics.json", metrics)
     return metrics
 
+
+
+def run_bench_fresh(checkpoint: str | Path, out: str | Path, *, iters: int, device: str = "auto",
+                    overrides: dict | None = None, overwrite: bool = False) -> dict:
+    """`run_bench` in a fresh `python -m rctad bench` process, so that Table X's CPU peak memory (the
+    process's peak RSS) is the model's with its inputs and the runtime, not a caller's caches (the
+    demo's grids hold several GB of decoded images and encoder outputs)."""
+    import json
+    import subprocess
+    import sys
+
+    from rctad.errors import UserError
+
+    cmd = [sys.executable, "-m", "rctad", "bench", "--checkpoint", str(checkpoint), "--out", str(out),
+           "--iters", str(iters), "--device", device]
+    for key, value in (overrides or {}).items():
+        cmd += ["--set", f"{key}={value}"]
+    if overwrite:
+        cmd.append("--overwrite")
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
+        raise UserError(f"rctad bench (a fresh process) failed with exit status {done.returncode}: {tail[0]}")
+    return json.loads((Path(out) / "metrics.json").read_text())
