@@ -48,6 +48,7 @@ def planner_inputs(model, cfg, dataroot, split: str) -> list[dict]:
             _, state = model(batch, state)
             frames.append(dict(seen, is_first=bool(batch["is_first"][0]), valid=bool(batch["valid"][0]),
                                command=int(batch["command"][0]), future=batch["ego_future"][0].float(),
+                               token=batch["sample_token"][0], scene=batch["scene_name"][0],
                                future_mask=batch["ego_future_mask"][0].bool()))
     model.planner.forward = forward
     return frames
