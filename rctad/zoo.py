@@ -27,6 +27,8 @@ WEIGHTS_DIR = Path(__file__).parent / "weights"
 WEIGHTS_DIR_ENV = "RCTAD_WEIGHTS_DIR"   # another folder of shipped models (a site-wide one, or a test's)
 DEFAULT_TRAIN_CHECKPOINT = Path("runs") / "train" / "final.pt"   # where `rctad train` writes by default
 DEFAULT_SHIPPED = "tiny-synth"
+# Models that shipped once and were replaced: old name -> (its successor, why); refused by name with one line.
+RETIRED: dict[str, tuple[str, str]] = {}
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,10 @@ def shipped_names(weights_dir: Path | None = None) -> list[str]:
 def read_card(name: str, weights_dir: Path | None = None) -> ModelCard:
     weights_dir = shipped_dir(weights_dir)
     path = weights_dir / f"{name}.json"
+    if not path.is_file() and name in RETIRED:
+        successor, why = RETIRED[name]
+        raise UserError(f"shipped model '{name}' was replaced by '{successor}' ({why}); "
+                        f"use --checkpoint {successor}, or check out an older rctad for '{name}'")
     if not path.is_file():
         known = ", ".join(shipped_names(weights_dir)) or "none"
         raise UserError(f"no shipped model named '{name}' (shipped: {known}; `rctad models` lists them); "

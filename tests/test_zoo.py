@@ -222,3 +222,9 @@ def test_checkpoint_help_of_eval_ablate_and_bench_names_every_form_it_takes():
         (option,) = [p for p in commands[name].params if p.name == "checkpoint"]
         assert "final.pt" in option.help and "shipped model's name" in option.help, name
         assert str(zoo.DEFAULT_TRAIN_CHECKPOINT) in option.help and zoo.DEFAULT_SHIPPED in option.help, name
+
+
+def test_a_replaced_model_is_refused_by_name_with_its_successor(carded, monkeypatch):
+    monkeypatch.setitem(zoo.RETIRED, "old-model", ("tiny-synth-2", "trained on the reacting world"))
+    with pytest.raises(UserError, match=r"'old-model' was replaced by 'tiny-synth-2' \(trained on the reacting world\)"):
+        zoo.resolve_checkpoint("old-model", carded[0])
