@@ -6,10 +6,10 @@ import dataclasses
 from pathlib import Path
 
 from rctad.ablation.variants import Variant
+from rctad.evaluation.conditions import Condition, run_conditions
 from rctad.evaluation.results import RunMetrics
 from rctad.evaluation.request import EvalRequest
 from rctad.evaluation.runner import evaluate_later
-from rctad.utils.io import atomic_write_json
 
 
 def _copy_run(src: Path, dst: Path) -> dict:
@@ -40,38 +40,39 @@ def run_ablation(base: EvalRequest, variants: list[Variant], *, retrain: bool = 
 def _run_ablation(base: EvalRequest, variants: list[Variant], retrain: bool, train_fn, on_variant,
                   reuse: dict[str, Path] | None, is_main: bool) -> dict:
     from rctad.evaluation.runner import check_request
-    from rctad.utils.rundir import run_directory
 
     check_request(base)
-    with run_directory(Path(base.out), base.overwrite, enabled=is_main) as staged:   # the ablation is one unit
-        pending = [_variant_row(base, v, staged, retrain, train_fn, on_variant, reuse, is_main) for v in variants]
-        rows = [row(metrics.result()) for row, metrics in pending]   # scorings queued in an overlapped_scoring() block
-        summary = {"checkpoint": str(base.checkpoint), "variants": rows}
-        if is_main:
-            atomic_write_json(staged / "ablation.json", summary)
-    return summary
+    parts = [(v, *_variant(base, v, retrain, train_fn, reuse, is_main)) for v in variants]
+    by_name = {v.name: v for v in variants}
+
+    def summaries(metrics: dict) -> dict:   # scorings queued in an overlapped_scoring() block
+        return {"ablation.json": {"checkpoint": str(base.checkpoint),
+                                  "variants": [row(metrics[v.name]) for v, _, row in parts]}}
+
+    return run_conditions(Path(base.out), [Condition(v.name, run) for v, run, _ in parts], summaries,
+                          overwrite=base.overwrite, is_main=is_main,
+                          on_condition=None if on_variant is None else lambda name: on_variant(by_name[name])
+                          )["ablation.json"]   # the ablation is one unit
 
 
-def _variant_row(base: EvalRequest, v: Variant, out: Path, retrain: bool, train_fn, on_variant,
-                 reuse: dict[str, Path] | None, is_main: bool):
-    """Evaluate (or retrain, or reuse) one variant into out / v.name: (its row of ablation.json as a
-    function of the metrics, the future of those metrics)."""
-    from rctad.evaluation.overlap import done
-    if on_variant is not None and is_main:
-        on_variant(v)
-    checkpoint, how = base.checkpoint, "inference-time switch"
+def _variant(base: EvalRequest, v: Variant, retrain: bool, train_fn, reuse: dict[str, Path] | None, is_main: bool):
+    """How one variant is run into its folder (retrained, reused or evaluated): (run(folder) -> the metrics
+    or their future, its row of ablation.json as a function of the metrics)."""
+    how = "inference-time switch"
     if v.learned:
-        if retrain and train_fn is not None:
-            checkpoint, how = train_fn(dict(v.overrides), out / v.name / "train"), "retrained"
-        else:
-            how = "inference-time removal (not retrained)"
-    req = dataclasses.replace(base, checkpoint=checkpoint, out=out / v.name, name=f"{Path(base.out).name}/{v.name}",
-                              overrides={**base.overrides, **v.overrides})
+        how = "retrained" if retrain and train_fn is not None else "inference-time removal (not retrained)"
     if reuse and v.name in reuse:
-        metrics = done(_copy_run(Path(reuse[v.name]), out / v.name) if is_main else {})
         how = f"{how}; reused {reuse[v.name]}"
-    else:
-        metrics = evaluate_later(req)
+
+    def run(folder: Path):
+        checkpoint = base.checkpoint
+        if v.learned and retrain and train_fn is not None:
+            checkpoint = train_fn(dict(v.overrides), folder / "train")
+        if reuse and v.name in reuse:
+            return _copy_run(Path(reuse[v.name]), folder) if is_main else {}
+        return evaluate_later(dataclasses.replace(base, checkpoint=checkpoint, out=folder,
+                                                  name=f"{Path(base.out).name}/{v.name}",
+                                                  overrides={**base.overrides, **v.overrides}))
 
     def row(values: dict) -> dict:
         record = RunMetrics.from_dict(values)
@@ -79,7 +80,7 @@ def _variant_row(base: EvalRequest, v: Variant, out: Path, retrain: bool, train_
                 "overrides": {k: list(x) if isinstance(x, tuple) else x for k, x in v.overrides.items()},
                 "dir": v.name,
                 "NDS": record.nds, "mAP": record.map}
-    return row, metrics
+    return run, row
 
 
 def format_summary(summary: dict) -> str:

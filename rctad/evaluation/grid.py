@@ -14,12 +14,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from rctad.evaluation.conditions import Condition, run_conditions
 from rctad.evaluation.grid_spec import GridSpec, condition_tag
 from rctad.evaluation.grid_summary import against_published, load_baseline, summarise
 from rctad.evaluation.request import EvalRequest
 from rctad.evaluation.runner import evaluate_later
-from rctad.utils.io import atomic_write_json
-from rctad.utils.rundir import run_directory
 
 
 def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
@@ -37,26 +36,26 @@ def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = Tr
 def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_condition, is_main: bool) -> dict:
     from rctad.evaluation.runner import check_request
     out = Path(base.out)
-    runs: dict[str, dict] = {}
     # every schedule, the baseline and the request are checked before the first condition runs
     todo = ([("clean", None)] if include_clean else []) + [(condition_tag(n, s), spec.schedule(n, s, base.seed))
                                                            for n, s in spec.conditions()]
     if spec.baseline:
         load_baseline(spec.baseline)
     check_request(base)
-    with run_directory(out, base.overwrite, enabled=is_main) as staged:   # the grid is one unit
-        for tag, schedule in todo:   # in an overlapped_scoring() block, scoring runs beside the next condition
-            if on_condition is not None and is_main:
-                on_condition(tag)
-            req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}", corruption=schedule)
-            runs[tag] = {"dir": tag, "metrics": evaluate_later(req), "corruption": None if schedule is None else schedule.record()}
-        for run in runs.values():
-            run["metrics"] = run["metrics"].result()
+    records = {tag: None if schedule is None else schedule.record() for tag, schedule in todo}
+
+    def condition(tag: str, schedule) -> Condition:
+        # in an overlapped_scoring() block, scoring runs beside the next condition's inference
+        return Condition(tag, lambda folder: evaluate_later(dataclasses.replace(
+            base, out=folder, name=f"{base.name or out.name}/{tag}", corruption=schedule)))
+
+    def summaries(metrics: dict) -> dict:
+        runs = {t: {"dir": t, "metrics": m, "corruption": records[t]} for t, m in metrics.items()}
         grid = {"spec": dataclasses.asdict(spec), "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}}
         robustness = summarise(runs, spec.baseline)
         if any(isinstance(s, str) for _, s in spec.conditions()):   # nuScenes-C levels: mCE against DETR3D
             robustness["published_baseline"] = against_published(runs)
-        if is_main:
-            atomic_write_json(staged / "grid.json", grid)
-            atomic_write_json(staged / "robustness.json", robustness)
-    return robustness
+        return {"grid.json": grid, "robustness.json": robustness}
+
+    return run_conditions(out, [condition(t, s) for t, s in todo], summaries, overwrite=base.overwrite,
+                          is_main=is_main, on_condition=on_condition)["robustness.json"]   # the grid is one unit

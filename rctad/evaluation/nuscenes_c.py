@@ -19,10 +19,11 @@ import dataclasses
 from pathlib import Path
 
 from rctad.errors import UserError
+from rctad.evaluation.conditions import Condition, run_conditions
 from rctad.evaluation.grid_summary import against_published, summarise
 from rctad.evaluation.request import EvalRequest
 from rctad.evaluation.runner import evaluate
-from rctad.utils.io import atomic_write_json
+
 
 def evaluate_images_from(base: EvalRequest, folder, baseline: str | None = None, on_condition=None) -> dict:
     """One run (a level folder) or a grid (a root of level folders); returns metrics or robustness."""
@@ -40,24 +41,31 @@ def evaluate_images_from(base: EvalRequest, folder, baseline: str | None = None,
 
 def _grid(base: EvalRequest, levels, baseline, on_condition) -> dict:
     from rctad.evaluation.runner import corruption_record
-    from rctad.utils.rundir import run_directory
+    from rctad.runtime.distributed import launched_as_main
     out = Path(base.out)
     todo = [("clean", None)] + [(f"{t}-{lv}", path) for t, lv, path in levels]
-    runs = {}
-    with run_directory(out, base.overwrite) as staged:   # the grid is one unit
-        for tag, folder in todo:
-            if on_condition is not None:
-                on_condition(tag)
-            req = dataclasses.replace(base, out=staged / tag, name=f"{base.name or out.name}/{tag}", corruption=None,
+    records: dict[str, dict | None] = {}
+
+    def condition(tag: str, folder) -> Condition:
+        def run(run_dir: Path) -> dict:
+            req = dataclasses.replace(base, out=run_dir, name=f"{base.name or out.name}/{tag}", corruption=None,
                                       images_from=folder)
-            runs[tag] = {"dir": tag, "metrics": evaluate(req), "corruption": corruption_record(req)}
-        atomic_write_json(staged / "grid.json", {"spec": {"images_from": str(Path(levels[0][2]).parent.parent)},
-                                                 "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]}
-                                                                for t, r in runs.items()}})
+            metrics = evaluate(req)
+            records[tag] = corruption_record(req)
+            return metrics
+        return Condition(tag, run)
+
+    def summaries(metrics: dict) -> dict:
+        runs = {t: {"dir": t, "metrics": m, "corruption": records[t]} for t, m in metrics.items()}
         robustness = summarise(runs, baseline)
         robustness["published_baseline"] = against_published(runs)
-        atomic_write_json(staged / "robustness.json", robustness)
-    return robustness
+        return {"grid.json": {"spec": {"images_from": str(Path(levels[0][2]).parent.parent)},
+                              "conditions": {t: {"dir": r["dir"], "corruption": r["corruption"]} for t, r in runs.items()}},
+                "robustness.json": robustness}
+
+    # the grid is one unit; under torchrun rank 0 alone writes it (each evaluate shares its metrics)
+    return run_conditions(out, [condition(t, f) for t, f in todo], summaries, overwrite=base.overwrite,
+                          is_main=launched_as_main(), on_condition=on_condition)["robustness.json"]
 
 
 def format_published(block: dict) -> str:
