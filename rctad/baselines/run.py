@@ -1,12 +1,14 @@
 """`rctad baseline ego-mlp`: fit the ego-status MLP on the train split, write its plans for the eval
-split as a run directory (predictions/planning.jsonl, metrics.json) that `rctad report` reads."""
+split as a run directory (predictions/planning.jsonl, metrics.json) that `rctad report` reads. The run
+is one unit, as an eval's: a set of one condition written into `out` itself
+(`rctad.evaluation.conditions`: staged, locked, an existing run refused unless `overwrite`)."""
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rctad.utils.io import atomic_write_json
+from rctad.evaluation.conditions import Condition, run_conditions
 
 
 @dataclass
@@ -20,18 +22,20 @@ class BaselineRequest:
     steps: int = 2000
     protocols: tuple = ("vad",)
     subset: str | None = None        # planning also on a frame subset (rctad.evaluation.subsets)
+    overwrite: bool = False          # replace an existing run at `out` as a whole (else it is refused)
 
 
 def run_ego_mlp(req: BaselineRequest) -> dict:
-    """Fit, plan and score under `req.out`'s lock (taken before any work; rctad.utils.rundir)."""
+    """Fit, plan and score into `req.out`, staged under its lock; the folder is checked before any work
+    (a file, another live writer, an existing run without `req.overwrite`; rctad.utils.rundir)."""
     from rctad.utils.io import check_writable_dir
-    from rctad.utils.rundir import exclusive_writer
     check_writable_dir(Path(req.out), "--out")
-    with exclusive_writer(Path(req.out)):
-        return _run_ego_mlp(req)
+    return run_conditions(req.out, [Condition("ego-mlp", lambda folder: _run_ego_mlp(req, folder), dir="")],
+                          lambda metrics: {"metrics.json": metrics["ego-mlp"]}, overwrite=req.overwrite)["metrics.json"]
 
 
-def _run_ego_mlp(req: BaselineRequest) -> dict:
+def _run_ego_mlp(req: BaselineRequest, folder: Path) -> dict:
+    """The run into `folder` (the staging folder of `req.out`): predictions/ written, the metrics returned."""
     import torch
     from rctad.baselines import ego_mlp
     from rctad.config import build_config
@@ -48,14 +52,13 @@ def _run_ego_mlp(req: BaselineRequest) -> dict:
     net = ego_mlp.fit(split_records(cfg, root, train_split), steps=req.steps, seed=req.seed)
     records = split_records(cfg, root, split)
     out = Path(req.out)
-    (out / "predictions").mkdir(parents=True, exist_ok=True)
-    ego_mlp.write_plans(out / "predictions" / "planning.jsonl", ego_mlp.predict(net, records), records)
-    metrics = RunMetrics.from_dict(score_predictions(out / "predictions", records, root, cfg.data.version, split,
+    (folder / "predictions").mkdir(parents=True, exist_ok=True)
+    ego_mlp.write_plans(folder / "predictions" / "planning.jsonl", ego_mlp.predict(net, records), records)
+    metrics = RunMetrics.from_dict(score_predictions(folder / "predictions", records, root, cfg.data.version, split,
                                                      ego_status_input=True, protocols=req.protocols,
                                                      subset=req.subset))
     metrics.planning["planner_inputs"] = ego_mlp.INPUTS
     metrics.run = {"name": out.name, "preset": "ego-mlp", "backbone": "none (no images)",
                       "version": cfg.data.version, "split": split, "train_split": train_split, "seed": req.seed,
                       "steps": req.steps, "dataroot": str(Path(root).resolve()), "wall_s": round(time.monotonic() - t0, 2)}
-    atomic_write_json(out / "metrics.json", metrics.to_dict())
     return metrics.to_dict()

@@ -1,6 +1,6 @@
-"""The name of a run directory when none is given: `rctad eval` and `rctad ablate` without `--out`
-never write into an existing run; each takes the first free name of runs/KIND[-CORRUPTION], -2, -3,
-... and says which. (How a run directory is written, staged and locked: `rundir.py`.)"""
+"""The name of a run directory when none is given: `rctad eval`, `rctad ablate` and `rctad baseline`
+without `--out` never write into an existing run; each takes the first free name of
+runs/KIND[-CORRUPTION], -2, -3, ... and says which. (How a run directory is written, staged and locked: `rundir.py`.)"""
 from __future__ import annotations
 
 import re
