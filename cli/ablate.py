@@ -26,7 +26,7 @@ def ablate(
     version: Optional[str] = options.VERSION,
     split: Optional[str] = typer.Option(None, "--split"),
     corrupt: Optional[str] = typer.Option(None, "--corrupt", help="Evaluate every variant under this corruption type."),
-    severity: int = typer.Option(3, "--severity"),
+    severity: str = typer.Option("3", "--severity", help="The one level 1..5 of --corrupt (default 3), read as `rctad eval --severity` reads a level."),
     frames: str = typer.Option("all", "--frames"),
     cameras: str = typer.Option("all", "--cameras"),
     overrides: Optional[list[str]] = options.SET,

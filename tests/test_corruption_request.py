@@ -67,3 +67,30 @@ def test_a_nuscenes_c_level_checks_itself():
                          (("Fog", "mid", -1), "seed must be")):
         with pytest.raises(UserError, match=needle):
             NuScenesCLevel(*args)
+
+
+def test_ablate_reads_its_one_level_with_the_same_parser():
+    """`rctad ablate --severity` is a string read by the reader of `rctad eval --severity`; one level only."""
+    from rctad.ablation.request import corruption_for
+    from rctad.corruptions.request import parse_severity
+    assert parse_severity("3") == 3 and parse_severity(" 5 ") == 5 and parse_severity("1,") == 1
+    for bad in ("1,3", "all", "0", "6", "x", "", "ramp:1:5"):
+        with pytest.raises(UserError, match=r"--severity must be one level 1\.\.5 here; got"):
+            parse_severity(bad)
+    schedule = corruption_for("motion_blur", "4", "bursts:2:4", "all", seed=7)
+    assert schedule.record() == {"type": "motion_blur", "severity": 4, "frames": "bursts:2:4", "cameras": "all", "seed": 7}
+    assert corruption_for(None, "3", "all", "all") is None
+    with pytest.raises(UserError, match="--severity must be one level"):   # refused even without --corrupt
+        corruption_for(None, "9", "all", "all")
+
+
+def test_ablate_cli_refuses_a_severity_list_in_one_line(tmp_path, monkeypatch, capsys):
+    import sys
+    from rctad.cli import app as cli_app
+    monkeypatch.setattr(sys, "argv", ["rctad", "ablate", "--no-filo", "--corrupt", "motion_blur", "--severity", "1,3",
+                                      "--out", str(tmp_path / "a"), "-c", str(tmp_path / "none.pt")])
+    with pytest.raises(SystemExit) as stop:
+        cli_app.main()
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.strip().count("\n") == 0 and "--severity must be one level 1..5" in err
+    assert not (tmp_path / "a").exists()

@@ -30,15 +30,16 @@ def build_variants(*, no_filo: bool, no_rca: bool, tau: str | None, alpha_sweep:
     return variants
 
 
-def corruption_for(corrupt: str | None, severity: int, frames: str, cameras: str, seed: int = 0) -> "Schedule | None":
-    """The schedule every variant is evaluated under (None: clean); `severity` (`--severity`, an int)
-    is validated here, once, against corruptions.SEVERITIES."""
+def corruption_for(corrupt: str | None, severity: str, frames: str, cameras: str, seed: int = 0) -> "Schedule | None":
+    """The schedule every variant is evaluated under (None: clean); `severity` (`--severity`, one level
+    such as '3') is parsed here, once, by `corruptions.request.parse_severity` (the parser of `rctad
+    eval --severity`), and refused even without `corrupt`."""
+    from rctad.corruptions.request import parse_severity
+    level = parse_severity(severity)
     if corrupt is None:
         return None
-    from rctad.corruptions import check_severity
     from rctad.corruptions.schedule import Schedule, SeverityRule
-    return Schedule.parse(type=corrupt, severity=SeverityRule(check_severity(severity)), frames=frames,
-                          cameras=cameras, seed=seed)
+    return Schedule.parse(type=corrupt, severity=SeverityRule(level), frames=frames, cameras=cameras, seed=seed)
 
 
 def train_variant(checkpoint: str | None, device: str):
