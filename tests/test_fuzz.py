@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rctad.corruptions import TYPES, Schedule, corrupt
-from rctad.corruptions.request import parse_severities
+from rctad.corruptions.request import parse_severities, parse_severity
 from rctad.config import build_config, parse_sets
 from rctad.errors import UserError
 
@@ -76,8 +76,14 @@ def test_severity_list_parser_raises_only_the_projects_error(text):
     try:
         levels = parse_severities(text)
     except UserError:
+        levels = None
+    assert levels is None or (levels and all(level in range(1, 6) for level in levels))
+    try:   # `rctad ablate --severity`: the same reader, one level only
+        level = parse_severity(text)
+    except UserError:
+        assert levels is None or len(levels) != 1
         return
-    assert levels and all(level in range(1, 6) for level in levels)
+    assert (level,) == levels
 
 
 KEYS = st.sampled_from(["rca.tau", "train.lr", "data.bev_hw", "data.image_hw", "model.embed", "train.stage",
