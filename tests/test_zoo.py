@@ -222,3 +222,8 @@ def test_checkpoint_help_of_eval_ablate_and_bench_names_every_form_it_takes():
         (option,) = [p for p in commands[name].params if p.name == "checkpoint"]
         assert "final.pt" in option.help and "shipped model's name" in option.help, name
         assert str(zoo.DEFAULT_TRAIN_CHECKPOINT) in option.help and zoo.DEFAULT_SHIPPED in option.help, name
+    for name, param in (("drive", "checkpoint"), ("demo", "model")):   # the other options that take a checkpoint
+        (option,) = [p for p in commands[name].params if p.name == param]
+        assert "final.pt" in option.help and "shipped model's name" in option.help, name
+    (model,) = [p for p in commands["demo"].params if p.name == "model"]
+    assert zoo.DEFAULT_SHIPPED in model.help and "--quick" in model.help   # --quick evaluates the short run
