@@ -61,7 +61,7 @@ def run_conditions(out: str | Path, conditions: list[Condition],
             for c in conditions:
                 if on_condition is not None and is_main:
                     on_condition(c.tag)
-                pending.append((c.tag, _as_future(c.run(staged / c.folder if c.folder else staged))))
+                pending.append((c.tag, _as_future(c.run(staged / c.folder))))   # folder "": staged itself
             summaries = summarise({tag: fut.result() for tag, fut in pending})
             if is_main:
                 for name, value in summaries.items():
