@@ -212,6 +212,20 @@ def test_a_calibration_adds_its_inference_keys_beside_those_on_the_card(tmp_path
     assert card["seg_threshold_calibration"] == {"split": "mini_train"} and card["name"] == "m"
 
 
+def test_the_other_options_that_take_a_checkpoint_name_both_forms():
+    """rctad drive --checkpoint (no default: one of --checkpoint / --expert / --baseline) and rctad demo --model."""
+    import typer.main
+
+    from rctad.cli.app import _register, app
+    _register()
+    commands = typer.main.get_command(app).commands
+    for name, param in (("drive", "checkpoint"), ("demo", "model")):
+        (option,) = [p for p in commands[name].params if p.name == param]
+        assert "final.pt" in option.help and "shipped model's name" in option.help, name
+    (model,) = [p for p in commands["demo"].params if p.name == "model"]
+    assert zoo.DEFAULT_SHIPPED in model.help and "--quick" in model.help   # --quick evaluates the short run
+
+
 def test_checkpoint_help_of_eval_ablate_and_bench_names_every_form_it_takes():
     import typer.main
 
@@ -222,8 +236,3 @@ def test_checkpoint_help_of_eval_ablate_and_bench_names_every_form_it_takes():
         (option,) = [p for p in commands[name].params if p.name == "checkpoint"]
         assert "final.pt" in option.help and "shipped model's name" in option.help, name
         assert str(zoo.DEFAULT_TRAIN_CHECKPOINT) in option.help and zoo.DEFAULT_SHIPPED in option.help, name
-    for name, param in (("drive", "checkpoint"), ("demo", "model")):   # the other options that take a checkpoint
-        (option,) = [p for p in commands[name].params if p.name == param]
-        assert "final.pt" in option.help and "shipped model's name" in option.help, name
-    (model,) = [p for p in commands["demo"].params if p.name == "model"]
-    assert zoo.DEFAULT_SHIPPED in model.help and "--quick" in model.help   # --quick evaluates the short run
