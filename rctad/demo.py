@@ -4,7 +4,7 @@ Writes the synthetic nuScenes-format set if absent, then:
   1-2 evaluates the shipped model (rctad/zoo.py, `tiny-synth`) clean and over a corruption grid of
       sensor faults and image degradations in bursts, with RCA on and off, and once more clean with
       the pdm-open and curb protocols and the planning probe (blind cameras, no ego status), its
-      planning also on the hard frames;
+      planning also on the hard frames, and the ego-status MLP baseline (no images) beside it;
   3   runs the no-FILO / no-RCA / tau / alpha ablations on it under the grid's strongest condition;
   4   trains the tiny preset from scratch for a short budget and evaluates it clean, to show that
       training works (the report labels it a short training run and draws its loss curve);
@@ -42,6 +42,7 @@ class DemoPlan:
     frames: str               # schedule of the grid: intermittent degradation, as RCA's claim needs
     bench_iters: int
     settle_frames: tuple[int, int]   # the short run's `train.bn_frames` / `train.calibration_frames` (a --set wins)
+    ego_mlp_steps: int = 2000        # the ego-status MLP baseline's training steps (`rctad baseline`'s default)
 
 
 FULL = DemoPlan(stage1_steps=30, stage2_steps=30, time_budget_s=90.0, settle_frames=(16, 16),   # stage 1 ends by its
@@ -51,7 +52,8 @@ FULL = DemoPlan(stage1_steps=30, stage2_steps=30, time_budget_s=90.0, settle_fra
                 bench_iters=10)   # the alpha sweep (Table IX, 10 evaluations) is `rctad ablate --alphas`'s
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, settle_frames=(8, 8), corruptions="motion_blur", severities=(2, 4),
-                 taus=(0.0, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2)
+                 taus=(0.0, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2,
+                 ego_mlp_steps=50)
 
 
 PROBE_PROTOCOLS = ("vad", "pdm-open", "bev-planner-curb")   # the clean planning run's protocols
@@ -106,6 +108,7 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         probe = evaluate_later(dataclasses.replace(base, out=out / "planning_probe", name=f"{label} (planning probe)",
                                                    protocols=PROBE_PROTOCOLS, planning_probe=True, subset="hard"))
         runs.append(out / "planning_probe")
+        runs.append(_ego_mlp(out, data_sets, plan, log))
         _ablations(base, plan, out, log)
         probe.result()
         if short_run is not None:
@@ -129,6 +132,21 @@ def _grids(base, plan: DemoPlan, label: str, out: Path, log) -> list[Path]:
                                       overrides={**base.overrides, "rca.tau": 0.0}),
                   spec, on_condition=lambda t: log(f"      {t}"))
     return [out / "grid_rca", out / ROUTING_OFF]
+
+
+def _ego_mlp(out: Path, data_sets: dict, plan: DemoPlan, log) -> Path:
+    """The ego-status MLP baseline (no images) on the same frames, with the clean run's protocols and
+    the hard frames: the planning rows the model must beat (docs/protocols.md)."""
+    import torch
+    from rctad.baselines.run import BaselineRequest, run_ego_mlp
+    log("      ego-status MLP baseline (no images): planning on the same frames")
+    threads = torch.get_num_threads()   # the baseline fits on one thread; the demo's evaluations go on with all
+    run_ego_mlp(BaselineRequest(out=out / "ego_mlp", dataroot=data_sets.get("data.dataroot"),
+                                version=data_sets.get("data.version"), train_split=data_sets.get("data.train_split"),
+                                split=data_sets.get("data.val_split"), steps=plan.ego_mlp_steps,
+                                protocols=PROBE_PROTOCOLS, subset="hard", overwrite=True))
+    torch.set_num_threads(threads)
+    return out / "ego_mlp"
 
 
 def _ablations(base, plan: DemoPlan, out: Path, log) -> None:

@@ -26,7 +26,7 @@ def test_demo_quick_runs_end_to_end(small_dataroot, tmp_path):
         assert title in text, title
     assert "reported in the paper" in text
     for d in ("train/final.pt", "grid_rca/grid.json", "grid_rca/robustness.json", "grid_routing_off/robustness.json",
-              "ablate/ablation.json", "bench/metrics.json"):
+              "ablate/ablation.json", "bench/metrics.json", "ego_mlp/metrics.json"):
         assert (out / d).is_file(), d
     assert "routing off (τ = 0)" in text                                  # the second grid: tau 0
     figures = list((out / "report_figures").glob("*.png"))
