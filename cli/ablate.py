@@ -41,13 +41,14 @@ def ablate(
 
     out = out or str(default_out("ablate", corrupt))
     hold_run_lock(out)   # before torch and the model: a second writer is refused at once
-    from rctad.ablation.request import build_variants, corruption_for, train_variant
+    from rctad.ablation.request import around_checkpoint_alphas, build_variants, corruption_for, train_variant
     variants = build_variants(no_filo=no_filo, no_rca=no_rca, tau=tau, alpha_sweep=alpha_sweep, components=components)
     schedule = corruption_for(corrupt, severity, frames, cameras, seed)   # before torch: a typo is refused at once
     from rctad.ablation.run import format_summary, run_ablation
     from rctad.evaluation.request import EvalRequest, check_checkpoint_arg
     base = EvalRequest(checkpoint=check_checkpoint_arg(checkpoint), out=Path(out), overwrite=overwrite, dataroot=dataroot, version=version,
                        split=split, overrides=parse_sets(overrides), seed=seed, device=device, corruption=schedule)
+    variants = around_checkpoint_alphas(variants, base.checkpoint)
     summary = run_ablation(base, variants, retrain=retrain, train_fn=train_variant(str(base.checkpoint), device),
                            on_variant=lambda v: typer.echo(f"variant {v.name}: {v.description}"))
     typer.echo(format_summary(summary))

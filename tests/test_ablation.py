@@ -30,3 +30,16 @@ def test_tau_and_switch_variants():
         tau_sweep([1.5])
     assert no_filo().overrides == {"rca.filo": False}
     assert no_rca().overrides == {"rca.enabled": False}
+
+
+def test_the_alpha_sweep_moves_around_the_checkpoints_fitted_weights(small_checkpoint, tmp_path):
+    from rctad.ablation.request import around_checkpoint_alphas
+    from rctad.runtime.checkpoint import atomic_save, load_checkpoint
+    ckpt = load_checkpoint(small_checkpoint)
+    ckpt["config"]["rca"]["alphas"] = [0.0, 0.0, 0.55, 0.0, 0.45]
+    path = atomic_save(ckpt, tmp_path / "fitted.pt")
+    rows = around_checkpoint_alphas([no_filo(), *alpha_sweep()], path)
+    names = [v.name for v in rows]
+    assert names == ["no_filo", "alpha1_plus", "alpha2_plus", "alpha_default"]   # -0.10 from 0 is left out
+    assert rows[-1].overrides["rca.alphas"] == (0.0, 0.0, 0.55, 0.0, 0.45)
+    assert sum(rows[1].overrides["rca.alphas"]) == pytest.approx(1.0)

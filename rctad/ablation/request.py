@@ -30,6 +30,17 @@ def build_variants(*, no_filo: bool, no_rca: bool, tau: str | None, alpha_sweep:
     return variants
 
 
+def around_checkpoint_alphas(variants: list, checkpoint: Path) -> list:
+    """Table IX's rows moved around the checkpoint's own Eq. 2 weights (`rca.alphas` of its config: the
+    fit of rctad/train/calibrate.py, or the paper's) rather than the paper's defaults."""
+    if not any(v.table == "IX" for v in variants):
+        return variants
+    from rctad.runtime.checkpoint import load_checkpoint
+    alphas = tuple(float(a) for a in load_checkpoint(checkpoint)["config"]["rca"]["alphas"])
+    others = [v for v in variants if v.table != "IX"]
+    return others + ablation.alpha_sweep(alphas)
+
+
 def corruption_for(corrupt: str | None, severity: str, frames: str, cameras: str, seed: int = 0) -> "Schedule | None":
     """The schedule every variant is evaluated under (None: clean); `severity` (`--severity`, one level
     such as '3') is parsed here, once, by `corruptions.request.parse_severity` (the parser of `rctad

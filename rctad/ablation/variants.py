@@ -68,14 +68,18 @@ def perturb_alphas(alphas: tuple[float, ...], index: int, delta: float) -> tuple
 
 
 def alpha_sweep(alphas: tuple[float, ...] = DEFAULT_ALPHAS, delta: float = 0.10) -> list[Variant]:
-    """Table IX: -alpha_1, +alpha_1, -alpha_2, +alpha_2, and the selected default."""
+    """Table IX: -alpha_1, +alpha_1, -alpha_2, +alpha_2 around `alphas` (a checkpoint's, by default the
+    paper's), and those weights themselves; a move that would leave (0, 1) is left out."""
     out = []
     for index in (0, 1):
         for sign, tag in ((-1, "minus"), (1, "plus")):
+            if not 0.0 < alphas[index] + sign * delta < 1.0 or alphas[index] >= 1.0:
+                continue
             new = perturb_alphas(alphas, index, sign * delta)
             out.append(Variant(f"alpha{index + 1}_{tag}", "IX", {"rca.alphas": new},
                                description=f"{'-' if sign < 0 else '+'}alpha_{index + 1} ({ALPHA_NAMES[index]})"))
-    out.append(Variant("alpha_default", "IX", {"rca.alphas": tuple(alphas)}, description="selected (default)"))
+    what = "selected (default)" if tuple(alphas) == tuple(DEFAULT_ALPHAS) else "the checkpoint's (fitted on training frames)"
+    out.append(Variant("alpha_default", "IX", {"rca.alphas": tuple(alphas)}, description=what))
     return out
 
 
