@@ -9,7 +9,7 @@ the devkit (rctad/evaluation/nms.py: `calibrate_radii`); (3) each class's radius
 highest AP of that class. Writes OUT/nms_calibration.json and prints the table. With --card NAME the
 radii go into that shipped model's card as `inference` keys (what `rctad eval --checkpoint NAME` then
 applies) with the calibration beside them; measure the card again afterwards
-(`benchmarks/ship_model.py --remeasure`). A set passed with `--set model.det_nms_radii=...` wins.
+(`benchmarks/ship_model.py --remeasure`). A set passed with `--set decode.det_nms_radii=...` wins.
 The 320 training frames of the embedded default take about 8 minutes of evaluation on 2 cores and
 about 30 s of devkit scoring per candidate.
 """
@@ -28,7 +28,7 @@ from rctad.shipping import set_inference_keys
 from rctad.utils.io import atomic_write_json
 from rctad.zoo import resolve_checkpoint, shipped_dir
 
-NO_NMS = {"model.det_nms_radii": ()}
+NO_NMS = {"decode.det_nms_radii": ()}
 
 
 def train_split_run(checkpoint: Path, out: Path) -> tuple[Path, str, str, str]:
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", required=True, help="a shipped model's name or a final.pt")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--run", default=None, help="an existing `rctad eval --split TRAIN --set model.det_nms_radii=` run")
+    ap.add_argument("--run", default=None, help="an existing `rctad eval --split TRAIN --set decode.det_nms_radii=` run")
     ap.add_argument("--candidates", default="0.5,1,1.5,2,3,4,6,8")
     ap.add_argument("--card", default=None, help="write the radii into this shipped model's card")
     args = ap.parse_args(argv)
@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     print("chosen  " + " ".join(f"{c}={r:g}" for c, r in zip(DETECTION_CLASSES, radii)))
     if args.card:
         path = shipped_dir() / f"{args.card}.json"
-        set_inference_keys(path, {"model.det_nms_radii": list(radii)}, "inference_calibration", {
+        set_inference_keys(path, {"decode.det_nms_radii": list(radii)}, "inference_calibration", {
             **{k: record[k] for k in ("split", "candidates", "radii")},
             "mAP_at_radius": {r: d["mAP"] for r, d in record["by_radius"].items()},
             "command": "python benchmarks/calibrate_nms.py " + " ".join(argv if argv is not None else sys.argv[1:])})

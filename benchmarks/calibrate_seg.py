@@ -9,7 +9,7 @@ class, the IoU of `probability > t` accumulated over the split as Table IV accum
 (rctad/evaluation/seg_threshold.py: `ThresholdSweep`); (3) each class's threshold: the candidate with the
 highest IoU (`choose_thresholds`; ties go to the one nearest 0.5). Writes OUT/seg_calibration.json and
 prints the table. With --card NAME the thresholds join that shipped model's card `inference` keys
-(`model.seg_thresholds`, beside any there) with the calibration recorded; measure the card again
+(`decode.seg_thresholds`, beside any there) with the calibration recorded; measure the card again
 afterwards (`benchmarks/ship_model.py --remeasure`). The 320 training frames of the embedded default take
 about 5 minutes on 2 cores.
 """
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from rctad.config import SEG_CLASSES
-from rctad.evaluation.runner import load_model_for_eval
+from rctad.runtime.model_io import load_model_for_eval
 from rctad.evaluation.seg_threshold import DEFAULT_THRESHOLD, ThresholdSweep, choose_thresholds
 from rctad.shipping import set_inference_keys
 from rctad.utils.io import atomic_write_json
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
           f"{record['mIoU_chosen']:.4f} (all at {DEFAULT_THRESHOLD:g}: {miou.get(f'{DEFAULT_THRESHOLD:g}', float('nan')):.4f})")
     if args.card:
         path = shipped_dir() / f"{args.card}.json"
-        set_inference_keys(path, {"model.seg_thresholds": list(chosen)}, "seg_threshold_calibration", {
+        set_inference_keys(path, {"decode.seg_thresholds": list(chosen)}, "seg_threshold_calibration", {
             **{k: record[k] for k in ("split", "samples", "candidates", "thresholds", "mIoU_at_threshold", "mIoU_chosen")},
             "command": "python benchmarks/calibrate_seg.py " + " ".join(argv if argv is not None else sys.argv[1:])})
         print(f"{path}: inference keys written; now run benchmarks/ship_model.py --remeasure")

@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from planner_probe import planner_inputs, play
-from rctad.evaluation.runner import load_model_for_eval
+from rctad.runtime.model_io import load_model_for_eval
 from rctad.evaluation.subsets import hard_frames
 from rctad.model.planner.planner import TemporalTrajectoryPlanner, constant_velocity_prior
 from rctad.pipeline import ensure_dataroot, split_records

@@ -36,7 +36,8 @@ def phase(name: str, rows: list):
 def main() -> None:
     from rctad.evaluation.grid_spec import GridSpec
     from rctad.evaluation.predictions import write_predictions
-    from rctad.evaluation.runner import _run_model, load_model_for_eval
+    from rctad.evaluation.runner import _run_model
+    from rctad.runtime.model_io import load_model_for_eval
     from rctad.model.params import grid_of
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
     from rctad.runtime.encoder_cache import shared_encoder_outputs

@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from rctad.config import COMMANDS, parse_sets
-from rctad.evaluation.runner import load_model_for_eval
+from rctad.runtime.model_io import load_model_for_eval
 from rctad.model.planner.planner import PlannerSlot, TemporalTrajectoryPlanner, constant_velocity_prior
 from rctad.model.planning_loss import planning_loss
 from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records

@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 from rctad.config import SEG_CLASSES, parse_sets
-from rctad.evaluation.runner import load_model_for_eval
+from rctad.runtime.model_io import load_model_for_eval
 from rctad.evaluation.segmentation import SegmentationAccumulator
 from rctad.model.det_head import segmentation_head
 from rctad.model.params import grid_of

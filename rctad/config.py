@@ -79,11 +79,17 @@ class ModelConfig:
     track_new_threshold: float = 0.3
     motion_modes: int = 6
     plan_modes: int = 6
-    det_nms_radii: tuple[float, ...] = ()  # class-wise circle NMS radii (m), 1 or 10 values; empty: none (rctad/evaluation/nms.py)
-    seg_thresholds: tuple[float, ...] = ()  # BEV mask: prob > t, 1 or 6 values in (0, 1); empty: 0.5 (evaluation/seg_threshold.py)
     det_seg_head: bool = True       # Table VI: Detection and Segmentation Head on/off (off: no det/seg/track/motion outputs)
     heads: int = 8
     activation_checkpointing: bool = False  # training: recompute backbone and BEV-encoder activations in backward (docs/memory.md)
+
+
+@dataclass
+class DecodeConfig:
+    """How predictions are read off the model's outputs at inference (no model module reads these; a
+    shipped model's card sets its calibrated values): rctad.evaluation.decode.DecodeSettings."""
+    det_nms_radii: tuple[float, ...] = ()  # class-wise circle NMS radii (m), 1 or 10 values; empty: none (rctad/evaluation/nms.py)
+    seg_thresholds: tuple[float, ...] = ()  # BEV mask: prob > t, 1 or 6 values in (0, 1); empty: 0.5 (evaluation/seg_threshold.py)
 
 
 @dataclass
@@ -177,6 +183,7 @@ class Config:
     preset: str = "tiny"
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
+    decode: DecodeConfig = field(default_factory=DecodeConfig)
     rca: RCAConfig = field(default_factory=RCAConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     loss: LossConfig = field(default_factory=LossConfig)
@@ -194,7 +201,12 @@ class Config:
         return cfg
 
 
+MOVED_KEYS = {"model.det_nms_radii": "decode.det_nms_radii", "model.seg_thresholds": "decode.seg_thresholds"}
+
+
 def _section_and_field(cfg: Config, key: str) -> tuple[Any, dataclasses.Field]:
+    if key in MOVED_KEYS:
+        raise ConfigError(f"config key '{key}' is now '{MOVED_KEYS[key]}'; use --set {MOVED_KEYS[key]}=...")
     parts = key.split(".")
     if len(parts) != 2:
         raise ConfigError(f"config key '{key}' must look like section.name (e.g. rca.tau)")
@@ -347,13 +359,13 @@ def validate(cfg: Config) -> None:
                               f"{','.join(str(v) for v in hw)}")
     if not (math.isfinite(cfg.train.frozen_encoder_cache_gib) and cfg.train.frozen_encoder_cache_gib >= 0):
         raise ConfigError(f"train.frozen_encoder_cache_gib must be a finite number >= 0, got {cfg.train.frozen_encoder_cache_gib}")
-    radii = cfg.model.det_nms_radii
+    radii = cfg.decode.det_nms_radii
     if len(radii) not in (0, 1, len(DETECTION_CLASSES)) or any(r < 0 for r in radii):
-        raise ConfigError(f"model.det_nms_radii takes 1 or {len(DETECTION_CLASSES)} radii >= 0 (metres, "
+        raise ConfigError(f"decode.det_nms_radii takes 1 or {len(DETECTION_CLASSES)} radii >= 0 (metres, "
                           f"{','.join(DETECTION_CLASSES)}), got {','.join(map(str, radii))}")
-    cuts = cfg.model.seg_thresholds
+    cuts = cfg.decode.seg_thresholds
     if len(cuts) not in (0, 1, len(SEG_CLASSES)) or not all(0.0 < t < 1.0 for t in cuts):
-        raise ConfigError(f"model.seg_thresholds takes 1 or {len(SEG_CLASSES)} values in (0, 1) ({','.join(SEG_CLASSES)}), "
+        raise ConfigError(f"decode.seg_thresholds takes 1 or {len(SEG_CLASSES)} values in (0, 1) ({','.join(SEG_CLASSES)}), "
                           f"got {','.join(map(str, cuts))}")
     for key in ("bn_frames", "calibration_frames"):
         if getattr(cfg.train, key) < 1:
@@ -418,7 +430,18 @@ def config_from_dict(data: dict[str, Any]) -> Config:
         section, name = key.split(".")
         if name not in data.get(section, {}):
             set_value(cfg, key, value)
-    apply_dict(cfg, {k: v for k, v in data.items() if k != "preset"})
+    apply_dict(cfg, _moved_to_their_sections(data))
     validate(cfg)
     return cfg
+
+
+def _moved_to_their_sections(data: dict[str, Any]) -> dict[str, Any]:
+    """A stored config with the keys of MOVED_KEYS under their new sections (checkpoints written before)."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items() if k != "preset"}
+    for old, new in MOVED_KEYS.items():
+        (old_section, old_name), (new_section, new_name) = old.split("."), new.split(".")
+        if old_name in out.get(old_section, {}):
+            value = out[old_section].pop(old_name)
+            out.setdefault(new_section, {}).setdefault(new_name, value)
+    return out
 

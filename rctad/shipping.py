@@ -17,7 +17,7 @@ from typing import Any
 import torch
 
 from rctad.errors import UserError
-from rctad.runtime.checkpoint import FORMAT_VERSION, atomic_save, load_checkpoint
+from rctad.runtime.checkpoint import atomic_save, load_checkpoint
 
 PROBE_FRAMES = 3
 PROBE_KEYS = ("intrinsics", "cam_to_ego", "ego_to_global", "is_first", "valid", "command",
@@ -31,6 +31,8 @@ def write_fp16_weights(checkpoint: Path, out: Path) -> Path:
     evaluates from any folder and writes the set where it is absent."""
     import copy
 
+    from rctad.runtime.model_io import weights_record
+
     from rctad.pipeline import DEFAULT_DATAROOT
 
     ckpt = load_checkpoint(checkpoint)
@@ -39,9 +41,7 @@ def write_fp16_weights(checkpoint: Path, out: Path) -> Path:
     root = config.get("data", {}).get("dataroot")
     if root and Path(root).expanduser().resolve() == DEFAULT_DATAROOT.resolve():
         config["data"]["dataroot"] = ""
-    slim = {"format_version": FORMAT_VERSION, "model": weights, "config": config,
-            "stage": ckpt.get("stage"), "step": ckpt.get("step")}
-    return atomic_save(slim, out)
+    return atomic_save(weights_record(weights, config, ckpt.get("stage"), ckpt.get("step")), out)
 
 
 def probe_inputs(dataset, frames: int = PROBE_FRAMES) -> dict[str, Any]:
@@ -125,7 +125,7 @@ CARD_METRICS = {   # card key -> path in metrics.json
 
 def verify_shipped(name: str, weights_dir: Path | None = None) -> str:
     """sha256 and code version (verified_weights), then the probe frames replayed against the card."""
-    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.runtime.model_io import load_model_for_eval
     from rctad.zoo import sha256_file, shipped_dir, shipped_names, verified_weights
 
     weights_dir = shipped_dir(weights_dir)
@@ -245,7 +245,8 @@ def _measure(weights: Path, out_dir: Path, name: str) -> dict:
     from rctad.data.fingerprint import dataroot_fingerprint
     from rctad.data.frames import FrameDataset
     from rctad.evaluation.request import EvalRequest
-    from rctad.evaluation.runner import evaluate, load_model_for_eval
+    from rctad.evaluation.runner import evaluate
+    from rctad.runtime.model_io import load_model_for_eval
     from rctad.pipeline import ensure_dataroot, split_records
     from rctad.zoo import sha256_file
 

@@ -148,7 +148,7 @@ def resolve_checkpoint(spec: str | None, weights_dir: Path | None = None) -> Res
 
 
 def format_inference(keys: dict[str, Any]) -> str:
-    """A card's `inference` keys as `--set` would spell them: "model.det_nms_radii=4,8,..."."""
+    """A card's `inference` keys as `--set` would spell them: "decode.det_nms_radii=4,8,..."."""
     return ", ".join(f"{k}={','.join(f'{x:g}' for x in v) if isinstance(v, list) else v}" for k, v in keys.items())
 
 

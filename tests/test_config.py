@@ -77,3 +77,13 @@ def test_key_value_strings_are_parsed_at_the_edge_only():
     assert parse_sets(["rca.tau=0.5", "rca.tau=0.6", "data.dataroot=/a=b"]) == {"rca.tau": "0.6", "data.dataroot": "/a=b"}
     with pytest.raises(TypeError, match="parse_sets"):
         build_config("tiny", overrides=["rca.tau=0.75"])
+
+
+def test_a_stored_config_with_the_decode_keys_under_model_loads_them_under_decode():
+    from rctad.config import Config, config_from_dict
+    old = Config().to_dict()
+    old.pop("decode")
+    old["model"]["det_nms_radii"] = [4.0]
+    old["model"]["seg_thresholds"] = [0.4]
+    cfg = config_from_dict(old)                       # a checkpoint written before the [decode] section
+    assert cfg.decode.det_nms_radii == (4.0,) and cfg.decode.seg_thresholds == (0.4,)

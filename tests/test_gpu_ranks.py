@@ -135,7 +135,7 @@ def test_ranks_stop_together_and_resume_each_with_its_own_state(small_dataroot, 
 # ---- items 8 and 9: more ranks than calibration scenes --------------------------------------------
 def _calibration_rank(rank, world, port, checkpoint, dataroot, result_dir):
     from rctad.config import parse_sets
-    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.runtime.model_io import load_model_for_eval
     from rctad.train.calibrate import calibrate_reliability
     from rctad.train.precise_bn import recompute_batchnorm_stats
 

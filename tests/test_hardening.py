@@ -73,7 +73,7 @@ def test_config_files_that_are_not_toml_text(tmp_path):
 
 
 def test_weights_of_other_sizes_name_the_tensor_not_a_dump(small_checkpoint):
-    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.runtime.model_io import load_model_for_eval
     with pytest.raises(UserError, match=r"trained with other model sizes .* drop the --set model"):
         load_model_for_eval(small_checkpoint, {"model.embed": 48, "model.heads": 4}, torch.device("cpu"))
 

@@ -11,6 +11,7 @@ import torch
 from rctad import __version__
 from rctad.config import DETECTION_CLASSES, ConfigError, build_config
 from rctad.evaluation.nms import choose_radii, circle_nms, nms_submission
+from rctad.evaluation.decode import DecodeSettings
 from rctad.evaluation.outputs import decode_sample
 
 R = [1.0] * len(DETECTION_CLASSES)
@@ -59,12 +60,12 @@ def test_choose_radii_takes_each_class_best_the_smallest_on_ties_and_zero_when_u
 
 
 def test_config_key_takes_none_one_or_ten_radii_at_least_zero():
-    assert build_config("tiny").model.det_nms_radii == ()
-    assert build_config("tiny", overrides={"model.det_nms_radii": "1.5"}).model.det_nms_radii == (1.5,)
-    assert len(build_config("tiny", overrides={"model.det_nms_radii": [1.0] * 10}).model.det_nms_radii) == 10
+    assert build_config("tiny").decode.det_nms_radii == ()
+    assert build_config("tiny", overrides={"decode.det_nms_radii": "1.5"}).decode.det_nms_radii == (1.5,)
+    assert len(build_config("tiny", overrides={"decode.det_nms_radii": [1.0] * 10}).decode.det_nms_radii) == 10
     for bad in ("1,2", "-1"):
-        with pytest.raises(ConfigError, match="model.det_nms_radii takes 1 or 10 radii >= 0"):
-            build_config("tiny", overrides={"model.det_nms_radii": bad})
+        with pytest.raises(ConfigError, match="decode.det_nms_radii takes 1 or 10 radii >= 0"):
+            build_config("tiny", overrides={"decode.det_nms_radii": bad})
 
 
 def _out(xy, scores, label):
@@ -81,28 +82,28 @@ def test_decoding_applies_the_radii_before_the_cap_and_carries_ids_along():
     batch = {"sample_token": ["s"], "scene_name": ["x"], "command": torch.tensor([2])}
     plain = decode_sample(out, batch, 0, 0)
     assert plain.track_ids.tolist() == [1, 0, 2]
-    nms = decode_sample(out, batch, 0, 0, nms_radii=(1.0,))
+    nms = decode_sample(out, batch, 0, 0, DecodeSettings(det_nms_radii=(1.0,)))
     assert nms.track_ids.tolist() == [1, 2] and np.allclose(nms.scores, [0.9, 0.5])
-    assert decode_sample(out, batch, 0, 0, max_boxes=1, nms_radii=(1.0,)).track_ids.tolist() == [1]
-    assert decode_sample(out, batch, 0, 0, nms_radii=(0.0,)).track_ids.tolist() == [1, 0, 2]   # =0: off
+    assert decode_sample(out, batch, 0, 0, DecodeSettings(det_nms_radii=(1.0,)), max_boxes=1).track_ids.tolist() == [1]
+    assert decode_sample(out, batch, 0, 0, DecodeSettings(det_nms_radii=(0.0,))).track_ids.tolist() == [1, 0, 2]   # =0: off
 
 
 def test_a_card_inference_key_reaches_the_evaluated_config_and_a_set_wins(small_checkpoint, tmp_path, monkeypatch):
     from rctad import zoo
-    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.runtime.model_io import load_model_for_eval
     from rctad.zoo import card_for_weights
     folder = tmp_path / "weights"
     folder.mkdir()
     shutil.copy(small_checkpoint, folder / "nms-test.pt")
     card = {"name": "nms-test", "weights": "nms-test.pt", "sha256": zoo.sha256_file(folder / "nms-test.pt"),
-            "code_version": __version__, "data": {}, "inference": {"model.det_nms_radii": [2.0] * 10}}
+            "code_version": __version__, "data": {}, "inference": {"decode.det_nms_radii": [2.0] * 10}}
     (folder / "nms-test.json").write_text(json.dumps(card))
     monkeypatch.setenv(zoo.WEIGHTS_DIR_ENV, str(folder))
     assert card_for_weights(folder / "nms-test.pt") is not None
-    assert "its card sets model.det_nms_radii=2,2,2,2,2,2,2,2,2,2 (a --set wins)" in zoo.resolve_checkpoint("nms-test").why
+    assert "its card sets decode.det_nms_radii=2,2,2,2,2,2,2,2,2,2 (a --set wins)" in zoo.resolve_checkpoint("nms-test").why
     _, cfg = load_model_for_eval(folder / "nms-test.pt", {}, torch.device("cpu"))
-    assert cfg.model.det_nms_radii == (2.0,) * 10
-    _, cfg = load_model_for_eval(folder / "nms-test.pt", {"model.det_nms_radii": ()}, torch.device("cpu"))
-    assert cfg.model.det_nms_radii == ()
+    assert cfg.decode.det_nms_radii == (2.0,) * 10
+    _, cfg = load_model_for_eval(folder / "nms-test.pt", {"decode.det_nms_radii": ()}, torch.device("cpu"))
+    assert cfg.decode.det_nms_radii == ()
     _, cfg = load_model_for_eval(small_checkpoint, {}, torch.device("cpu"))      # not a shipped file: none
-    assert cfg.model.det_nms_radii == ()
+    assert cfg.decode.det_nms_radii == ()

@@ -1,5 +1,5 @@
 """Per-class segmentation thresholds (rctad/evaluation/seg_threshold.py): the default is the 0.5 cut,
-the sweep accumulates over the split as Table IV does, the choice is per class, and `model.seg_thresholds`
+the sweep accumulates over the split as Table IV does, the choice is per class, and `decode.seg_thresholds`
 is checked and reaches the decoded masks."""
 import numpy as np
 import pytest
@@ -46,18 +46,21 @@ def test_each_class_takes_its_best_candidate_ties_nearest_one_half():
 
 
 def test_config_refuses_bad_thresholds_and_decoding_uses_them():
-    with pytest.raises(ConfigError, match="model.seg_thresholds"):
-        build_config("tiny", overrides=parse_sets(["model.seg_thresholds=0.5,0.5"]))
-    with pytest.raises(ConfigError, match="model.seg_thresholds"):
-        build_config("tiny", overrides=parse_sets(["model.seg_thresholds=1.0"]))
-    cfg = build_config("tiny", overrides=parse_sets(["model.seg_thresholds=0.2,0.3,0.4,0.5,0.6,0.7"]))
-    assert cfg.model.seg_thresholds == (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+    with pytest.raises(ConfigError, match="decode.seg_thresholds"):
+        build_config("tiny", overrides=parse_sets(["decode.seg_thresholds=0.5,0.5"]))
+    with pytest.raises(ConfigError, match="decode.seg_thresholds"):
+        build_config("tiny", overrides=parse_sets(["decode.seg_thresholds=1.0"]))
+    cfg = build_config("tiny", overrides=parse_sets(["decode.seg_thresholds=0.2,0.3,0.4,0.5,0.6,0.7"]))
+    assert cfg.decode.seg_thresholds == (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+    with pytest.raises(ConfigError, match="'model.seg_thresholds' is now 'decode.seg_thresholds'"):
+        build_config("tiny", overrides=parse_sets(["model.seg_thresholds=0.5"]))
 
     from rctad.evaluation.outputs import decode_sample
     logits = torch.logit(torch.full((1, len(SEG_CLASSES), 2, 2), 0.45))           # every cell at p = 0.45
     out = {"seg_logits": logits, "det_logits": None}
     batch = {"sample_token": ["t"], "scene_name": ["s"], "command": torch.tensor([0])}
     default = decode_sample(out, batch, 0, 0).seg
-    cut = decode_sample(out, batch, 0, 0, seg_thresholds=cfg.model.seg_thresholds).seg
+    from rctad.evaluation.decode import DecodeSettings
+    cut = decode_sample(out, batch, 0, 0, DecodeSettings.from_config(cfg)).seg
     assert default.sum() == 0
     assert [int(m.all()) for m in cut] == [1, 1, 1, 0, 0, 0]

@@ -205,10 +205,10 @@ def test_a_calibration_adds_its_inference_keys_beside_those_on_the_card(tmp_path
     """benchmarks/calibrate_seg.py after calibrate_nms.py (or the other way round): both keys stay."""
     from rctad.shipping import set_inference_keys
     path = tmp_path / "m.json"
-    path.write_text(json.dumps({"name": "m", "inference": {"model.det_nms_radii": [1.0]}}))
-    set_inference_keys(path, {"model.seg_thresholds": [0.4]}, "seg_threshold_calibration", {"split": "mini_train"})
+    path.write_text(json.dumps({"name": "m", "inference": {"decode.det_nms_radii": [1.0]}}))
+    set_inference_keys(path, {"decode.seg_thresholds": [0.4]}, "seg_threshold_calibration", {"split": "mini_train"})
     card = json.loads(path.read_text())
-    assert card["inference"] == {"model.det_nms_radii": [1.0], "model.seg_thresholds": [0.4]}
+    assert card["inference"] == {"decode.det_nms_radii": [1.0], "decode.seg_thresholds": [0.4]}
     assert card["seg_threshold_calibration"] == {"split": "mini_train"} and card["name"] == "m"
 
 

@@ -30,7 +30,7 @@ class CheckpointPlanner:
     needs_images = True
 
     def __init__(self, checkpoint: Path, overrides: dict | None = None):
-        from rctad.evaluation.runner import load_model_for_eval
+        from rctad.runtime.model_io import load_model_for_eval
         self.model, self.cfg = load_model_for_eval(Path(checkpoint), dict(overrides or {}), torch.device("cpu"))
         if not self.cfg.planner.enabled:
             from rctad.errors import UserError

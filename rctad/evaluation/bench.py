@@ -28,7 +28,7 @@ def run_bench(checkpoint: str | Path, out: str | Path, *, iters: int = 20, warmu
     """Time (and count the FLOPs of) one frame of inference; the run (config.toml, metrics.json) is
     written as one unit into `out` (rctad.utils.rundir), an existing run refused unless `overwrite`."""
     from rctad.evaluation.results import RunMetrics
-    from rctad.evaluation.runner import load_model_for_eval
+    from rctad.runtime.model_io import load_model_for_eval
     from rctad.evaluation.runtime import count_flops, profile
     from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
     from rctad.errors import UserError

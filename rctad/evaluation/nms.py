@@ -5,7 +5,7 @@ names no post-processing. Ours seeds its queries from the dense heatmap's top-k 
 previous frame's track queries, so one object can come out of several queries. Circle NMS is the
 post-processing of CenterPoint (Yin et al., CVPR 2021, "greedy NMS with a distance threshold in the
 BEV plane", one radius per class): walk the boxes of one class by falling score and drop every box
-whose BEV centre lies within that class's radius of a box already kept. `model.det_nms_radii`
+whose BEV centre lies within that class's radius of a box already kept. `decode.det_nms_radii`
 (metres per class in DETECTION_CLASSES order; empty, the default: no NMS, the paper's set output).
 
 `choose_radii` picks each class's radius from candidates by that class's devkit AP on a training

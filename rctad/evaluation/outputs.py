@@ -4,11 +4,11 @@ One `SamplePrediction` per evaluated key frame; the writers in `predictions.py` 
 into the files `rctad score` reads. Decoding rules:
 - detection: sigmoid class scores, the best class per query, the top `max_boxes` queries by score
   (devkit protocol: up to 300 per sample for detection, no score threshold), after a class-wise
-  circle NMS where `model.det_nms_radii` asks for one (not in the paper; rctad/evaluation/nms.py);
+  circle NMS where `decode.det_nms_radii` asks for one (not in the paper; rctad/evaluation/nms.py);
 - tracking: the same boxes with the instance id the model's instance memory carries (-1: none);
 - motion: each detected agent's 6 modes, offsets added to the box centre (absolute ego positions);
 - planning: the plan of the sample's command, plus the three per-command plans;
-- segmentation: sigmoid > 0.5 per class (or `model.seg_thresholds`); mapping: softmax-free sigmoid scores, best class.
+- segmentation: sigmoid > 0.5 per class (or `decode.seg_thresholds`); mapping: softmax-free sigmoid scores, best class.
 """
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from rctad.evaluation.decode import DecodeSettings
 from rctad.evaluation.nms import circle_nms
 from rctad.evaluation.seg_threshold import threshold_masks
 
@@ -47,19 +48,19 @@ def _np(x: torch.Tensor) -> np.ndarray:
     return x.detach().float().cpu().numpy()
 
 
-def decode_sample(out: dict, batch: dict, b: int, frame_index: int, max_boxes: int = 300,
-                  nms_radii: tuple[float, ...] = (), seg_thresholds: tuple[float, ...] = ()) -> SamplePrediction:
-    """Predictions of batch slot b; `nms_radii` (`model.det_nms_radii`): class-wise circle NMS before
-    the `max_boxes` cap (rctad/evaluation/nms.py), none when empty; `seg_thresholds`
-    (`model.seg_thresholds`): the BEV masks' cuts (rctad/evaluation/seg_threshold.py), 0.5 when empty."""
-    boxes, scores, labels, track_ids, motion, motion_scores = _detections(out, b, max_boxes, nms_radii)
+def decode_sample(out: dict, batch: dict, b: int, frame_index: int, decode: DecodeSettings = DecodeSettings(),
+                  max_boxes: int = 300) -> SamplePrediction:
+    """Predictions of batch slot b under `decode` (rctad/evaluation/decode.py): its `det_nms_radii`, the
+    class-wise circle NMS before the `max_boxes` cap (rctad/evaluation/nms.py), none when empty; its
+    `seg_thresholds`, the BEV masks' cuts (rctad/evaluation/seg_threshold.py), 0.5 when empty."""
+    boxes, scores, labels, track_ids, motion, motion_scores = _detections(out, b, max_boxes, decode.det_nms_radii)
     plan, plans = _plans(out, batch, b)
     return SamplePrediction(
         sample_token=batch["sample_token"][b], scene_name=batch["scene_name"][b], frame_index=frame_index,
         boxes=boxes, scores=scores, labels=labels, track_ids=track_ids,
         motion=motion, motion_scores=motion_scores,
         command=int(batch["command"][b]), plan=plan, plans_per_command=plans,
-        seg=threshold_masks(_np(out["seg_logits"][b].sigmoid()), seg_thresholds)
+        seg=threshold_masks(_np(out["seg_logits"][b].sigmoid()), decode.seg_thresholds)
         if out.get("seg_logits") is not None else None,
         **_map(out, b),
         reliability=dict(out["reliability"][b]) if out.get("reliability") else {},

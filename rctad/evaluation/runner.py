@@ -26,9 +26,11 @@ import torch
 
 from rctad.config import Config, config_from_dict, to_toml
 from rctad.errors import UserError
+from rctad.evaluation.decode import DecodeSettings
 from rctad.evaluation.outputs import SamplePrediction, decode_sample
 from rctad.evaluation.request import EvalRequest, check_probe_arg
 from rctad.evaluation.results import RunMetrics
+from rctad.runtime.model_io import load_model_for_eval
 from rctad.runtime.distributed import gather_to_main, launched_as_main, session, share_from_main, to_device
 from rctad.utils.io import atomic_write_json, atomic_write_text
 
@@ -52,41 +54,6 @@ def planner_inputs(cfg) -> str:
 
 RELIABILITY_COLUMNS = ("scene", "frame", "timestamp", "sample_token", "iou", "conf", "entropy", "stability", "clarity",
                        "R", "route", "iters", "corruption", "corrupted")
-
-
-def load_model_for_eval(checkpoint: Path, overrides: dict[str, Any], device: torch.device):
-    """Checkpoint -> (model in eval mode, its config with the inference-time overrides applied: a shipped
-    model card's `inference` keys first, then `overrides`)."""
-    from rctad.model import build_model
-    from rctad.runtime.checkpoint import load_checkpoint
-    from rctad.zoo import inference_settings
-
-    ckpt = load_checkpoint(checkpoint)
-    trained = config_from_dict(ckpt["config"])
-    cfg = trained.with_overrides({**inference_settings(checkpoint), **overrides})
-    model = build_model(cfg)
-    load_weights_for_variant(model, ckpt["model"], checkpoint)
-    return model.to(device).eval(), cfg
-
-
-def load_weights_for_variant(model, weights: dict, checkpoint: Path) -> None:
-    """Load trained weights into a model whose inference-time switches may have removed modules
-    (RCA off, Det&Seg head off, and with it the training-only perspective head): the removed modules' weights are the only keys allowed to be left
-    over, and every weight the variant needs must be in the checkpoint."""
-    own = model.state_dict()
-    resized = [k for k, v in weights.items() if k in own and tuple(own[k].shape) != tuple(v.shape)]
-    if resized:
-        k = resized[0]
-        raise UserError(f"checkpoint '{checkpoint}' was trained with other model sizes ({len(resized)} tensors differ, "
-                        f"e.g. {k}: {tuple(weights[k].shape)} in the checkpoint, {tuple(own[k].shape)} here); "
-                        f"drop the --set model.* / data.*_hw overrides that change the network")
-    missing, unexpected = model.load_state_dict(weights, strict=False)
-    removed = [name for name in ("rca", "det_seg", "perspective") if getattr(model, name, 0) is None]
-    stray = [k for k in unexpected if k.split(".", 1)[0] not in removed]
-    if missing or stray:
-        what = f"missing {missing[:3]}" if missing else f"unexpected {stray[:3]}"
-        raise UserError(f"checkpoint '{checkpoint}' does not fit this model variant ({what}); "
-                        f"a switch that adds a module needs a checkpoint trained with it (`rctad ablate --retrain`)")
 
 
 def evaluate(req: EvalRequest) -> dict:
@@ -172,7 +139,7 @@ def _infer(req: EvalRequest, info) -> PendingEvaluation | None:
     stream = build_eval_stream(cfg, dataroot, records, batch_size=req.batch_size, corruption=req.corruption,
                                seed=req.seed, rank=info.rank, world=info.world, hook=hook)
     t0 = time.monotonic()
-    predictions = _run_model(model, stream, info.device, cfg.model.det_nms_radii, cfg.model.seg_thresholds)
+    predictions = _run_model(model, stream, info.device, DecodeSettings.from_config(cfg))
     predictions = _gather(predictions, info)
     probes = _probe_plans(req, model, cfg, dataroot, records, hook, info) if req.planning_probe else None
     if not info.is_main:
@@ -191,7 +158,7 @@ def _probe_plans(req: EvalRequest, model, cfg: Config, dataroot: Path, records, 
     for name, (recs, schedule) in runs.items():
         stream = build_eval_stream(cfg, dataroot, recs, batch_size=req.batch_size, corruption=schedule,
                                    seed=req.seed, rank=info.rank, world=info.world)
-        preds = _gather(_run_model(model, stream, info.device, cfg.model.det_nms_radii, cfg.model.seg_thresholds), info)
+        preds = _gather(_run_model(model, stream, info.device, DecodeSettings.from_config(cfg)), info)
         out[name] = {p.sample_token: p.plan for p in preds if p.plan is not None}
     return out
 
@@ -261,15 +228,14 @@ def _data_overrides(req: EvalRequest) -> dict[str, Any]:
     return extra
 
 
-def _run_model(model, stream, device: torch.device, nms_radii: tuple[float, ...] = (),
-               seg_thresholds: tuple[float, ...] = ()) -> list[SamplePrediction]:
+def _run_model(model, stream, device: torch.device, decode: DecodeSettings = DecodeSettings()) -> list[SamplePrediction]:
     """Inference over the stream; encoder outputs come from the active shared cache, if any."""
     from rctad.runtime.encoder_cache import active_cache
 
     cache = active_cache()
     model.encoder_cache = cache
     try:
-        return _predict(model, stream, device, nms_radii, seg_thresholds)
+        return _predict(model, stream, device, decode)
     finally:
         model.encoder_cache = None
         if cache is not None:
@@ -277,8 +243,7 @@ def _run_model(model, stream, device: torch.device, nms_radii: tuple[float, ...]
 
 
 @torch.no_grad()
-def _predict(model, stream, device: torch.device, nms_radii: tuple[float, ...] = (),
-             seg_thresholds: tuple[float, ...] = ()) -> list[SamplePrediction]:
+def _predict(model, stream, device: torch.device, decode: DecodeSettings) -> list[SamplePrediction]:
     state = model.init_state(stream.batch_size)
     preds: list[SamplePrediction] = []
     frame_of: dict[int, int] = {}
@@ -289,7 +254,7 @@ def _predict(model, stream, device: torch.device, nms_radii: tuple[float, ...] =
             if not bool(batch["valid"][b]):
                 continue
             frame_of[b] = 0 if bool(batch["is_first"][b]) else frame_of.get(b, 0) + 1
-            preds.append(decode_sample(out, batch, b, frame_of[b], nms_radii=nms_radii, seg_thresholds=seg_thresholds))
+            preds.append(decode_sample(out, batch, b, frame_of[b], decode))
     return preds
 
 

@@ -2,7 +2,7 @@
 
 The Detection & Segmentation Head gives a probability per class and BEV cell (sigmoid of Eq. 14's
 logits); a mask is the cells whose probability exceeds a threshold, 0.5 by default for every class.
-`model.seg_thresholds` sets one threshold for all classes or one per `SEG_CLASSES` (empty: 0.5), so a
+`decode.seg_thresholds` sets one threshold for all classes or one per `SEG_CLASSES` (empty: 0.5), so a
 class trained with a large positive weight (the pedestrian cells of `loss.seg_pos_weight`), whose
 probabilities run high, can be cut where its IoU is best.
 
@@ -20,11 +20,11 @@ import numpy as np
 
 from rctad.config import SEG_CLASSES
 
-DEFAULT_THRESHOLD = 0.5   # a mask is probability > 0.5 unless model.seg_thresholds says otherwise
+DEFAULT_THRESHOLD = 0.5   # a mask is probability > 0.5 unless decode.seg_thresholds says otherwise
 
 
 def class_thresholds(thresholds: tuple[float, ...], num_classes: int = len(SEG_CLASSES)) -> np.ndarray:
-    """`model.seg_thresholds` as one threshold per class, (C,): empty -> 0.5 each, one value -> that value each."""
+    """`decode.seg_thresholds` as one threshold per class, (C,): empty -> 0.5 each, one value -> that value each."""
     if len(thresholds) == 0:
         return np.full(num_classes, DEFAULT_THRESHOLD)
     if len(thresholds) == 1:

@@ -25,6 +25,7 @@ from torch.nn.parallel import DistributedDataParallel
 from rctad.config import Config, to_toml
 from rctad.errors import UserError
 from rctad.runtime import checkpoint as ckpt_io
+from rctad.runtime.model_io import weights_record
 from rctad.runtime.distributed import (DistInfo, all_reduce_mean, any_rank, barrier, gather_to_main,
                                       launched_as_main, session, to_device)
 from rctad.runtime.precision import autocast_dtype
@@ -327,16 +328,8 @@ def snapshot_path(run_dir: Path, stage: int, step: int) -> Path:
 
 def _save(path: Path, model, optimizer, scheduler, scaler, stream, cfg: Config, status: StageStatus, state=None,
           ranks: list | None = None) -> Path:
-    payload = {
-        "format_version": ckpt_io.FORMAT_VERSION,
-        "config": cfg.to_dict(),
-        "model": model.state_dict(),
-        "stage": status.stage,
-        "step": status.step,
-        "total": status.total,
-        "sampler": stream.state_dict(),
-        "rng": ckpt_io.rng_state(),
-    }
+    payload = weights_record(model.state_dict(), cfg.to_dict(), status.stage, status.step, total=status.total,
+                             sampler=stream.state_dict(), rng=ckpt_io.rng_state())
     if optimizer is not None:
         payload.update(optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), scaler=scaler.state_dict())
     if state is not None:
