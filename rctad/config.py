@@ -267,7 +267,7 @@ def build_config(preset: str = "tiny", toml_path: str | Path | None = None,
     for key, value in PRESET_VALUES[preset].items():
         set_value(cfg, key, value)
     if toml_path:
-        apply_dict(cfg, load_toml(toml_path))
+        apply_dict(cfg, _moved_to_their_sections(load_toml(toml_path)))   # a config.toml of an older run loads
     if overrides is not None and not isinstance(overrides, Mapping):
         raise TypeError("build_config(overrides=...) takes a {'section.key': value} mapping; parse --set strings "
                         "with rctad.config.parse_sets")
@@ -430,14 +430,14 @@ def config_from_dict(data: dict[str, Any]) -> Config:
         section, name = key.split(".")
         if name not in data.get(section, {}):
             set_value(cfg, key, value)
-    apply_dict(cfg, _moved_to_their_sections(data))
+    apply_dict(cfg, {k: v for k, v in _moved_to_their_sections(data).items() if k != "preset"})
     validate(cfg)
     return cfg
 
 
 def _moved_to_their_sections(data: dict[str, Any]) -> dict[str, Any]:
     """A stored config with the keys of MOVED_KEYS under their new sections (checkpoints written before)."""
-    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items() if k != "preset"}
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
     for old, new in MOVED_KEYS.items():
         (old_section, old_name), (new_section, new_name) = old.split("."), new.split(".")
         if old_name in out.get(old_section, {}):

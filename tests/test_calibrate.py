@@ -78,5 +78,6 @@ def test_end_of_stage_passes_scale_with_the_run(monkeypatch):
     settle.settle_statistics(None, cfg, Path("."), steps=3)
     settle.settle_statistics(None, cfg, Path("."), steps=5000)
     assert calls == [("bn", 64), ("cues", 48), ("bn", 16), ("cues", 16), ("bn", 64), ("cues", 48)]
-    line = settle.pass_lines(cfg, {1: 3, 2: 3000})[0]
+    capped, line = settle.pass_lines(cfg, {1: 3, 2: 160})
+    assert capped == "plan: --max-steps caps stage 1 at 3 of its 320 steps"
     assert "stage 1: 16 BatchNorm + 80 RCA calibration frames" in line and "stage 2: 64 BatchNorm + 240" in line

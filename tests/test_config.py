@@ -87,3 +87,10 @@ def test_a_stored_config_with_the_decode_keys_under_model_loads_them_under_decod
     old["model"]["seg_thresholds"] = [0.4]
     cfg = config_from_dict(old)                       # a checkpoint written before the [decode] section
     assert cfg.decode.det_nms_radii == (4.0,) and cfg.decode.seg_thresholds == (0.4,)
+
+
+def test_a_config_toml_of_an_older_run_loads_its_decode_keys(tmp_path):
+    from rctad.config import build_config
+    path = tmp_path / "config.toml"
+    path.write_text('preset = "tiny"\n[model]\ndet_nms_radii = [2.0]\n')
+    assert build_config("tiny", toml_path=path).decode.det_nms_radii == (2.0,)

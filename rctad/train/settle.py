@@ -24,13 +24,16 @@ def pass_frames(configured: int, steps: int | None) -> int:
 
 
 def pass_lines(cfg: Config, planned: dict[int, int]) -> list[str]:
-    """The plan's line about the end-of-stage passes (frames played after each stage)."""
-    parts = []
+    """The plan's lines about a `--max-steps` cap and the end-of-stage passes (frames played after each stage)."""
+    parts, lines = [], []
     for stage, steps in planned.items():
+        configured = cfg.train.stage1_steps if stage == 1 else cfg.train.stage2_steps
+        if steps < configured:
+            lines.append(f"plan: --max-steps caps stage {stage} at {steps} of its {configured} steps")
         bn = pass_frames(cfg.train.bn_frames, steps) if cfg.train.precise_bn else 0
         cal = pass_frames(cfg.train.calibration_frames, steps) * (1 + len(CALIBRATION_FAULTS))
         parts.append(f"stage {stage}: {bn} BatchNorm + {cal} RCA calibration frames")
-    return ["plan: after each stage, evaluation passes over training frames (" + "; ".join(parts) + ")"]
+    return lines + ["plan: after each stage, evaluation passes over training frames (" + "; ".join(parts) + ")"]
 
 
 def settle_statistics(model, cfg: Config, dataroot, *, steps: int | None = None, rank: int = 0,
