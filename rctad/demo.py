@@ -45,7 +45,7 @@ class DemoPlan:
     ego_mlp_steps: int = 2000        # the ego-status MLP baseline's training steps (`rctad baseline`'s default)
 
 
-FULL = DemoPlan(stage1_steps=30, stage2_steps=30, time_budget_s=90.0, settle_frames=(16, 16),   # stage 1 ends by its
+FULL = DemoPlan(stage1_steps=30, stage2_steps=30, time_budget_s=90.0, settle_frames=(16, 8),   # stage 1 ends by its
                 # steps: the BatchNorm and calibration pass after it would otherwise eat stage 2's share
                 corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(4,),
                 taus=(0.0, 0.65, 0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:4:10",
