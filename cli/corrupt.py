@@ -67,9 +67,8 @@ def register(app: typer.Typer) -> None:
         else:
             result = corruptions.corrupt(img, type_, severity, seed=seed, previous=prev)
         print(f"wrote {write_image(out, result)}")
-        from rctad.corruptions.alignment import SINGLE_IMAGE_NOTE
-        if not sheet and type_ in SINGLE_IMAGE_NOTE:
-            print(SINGLE_IMAGE_NOTE[type_])
+        if not sheet and corruptions.REGISTRY[type_].note:   # a record fault: what one image can show of it
+            print(corruptions.REGISTRY[type_].note)
 
 
 def _print_table(rows) -> None:

@@ -28,9 +28,12 @@ Ours, per camera and in schedules like every type (the schedule picks the frames
   One draw per (seed, scene, frame, camera) (the schedule's pixel seed), the same six normals at
   every severity, so a higher severity perturbs along the same direction, further.
 
-Neither changes pixels: they act on which file a camera delivers and on the calibration, so they
-are applied to the frame records (`rctad.data.record_faults`) and the export's links and tables
-(`rctad.corruptions.export`), never by `apply_schedule`, which leaves those cameras alone.
+Neither changes pixels: they act on which file a camera delivers and on the calibration. Each row
+says so (`acts_on` "timing" / "calibration") and carries its record stage (`lag_records`,
+`extrinsic_records`: the camera's source frame, its calibration offset), which `faults.apply_to_frame`
+runs on the frame records; the stream (`rctad.data.record_faults`) and the export's links and tables
+(`rctad.corruptions.export`) read what it hands back, and `apply_schedule` (pixels) leaves those
+cameras alone.
 `corrupt(image, "lag" | "extrinsic", s)` serves single images and the contact sheet: lag shows
 `previous` (standing for the frame k ago) or the image itself; extrinsic shows the image as the
 perturbed rotation makes the model see it (a homography with a nominal nuScenes-like focal length,
@@ -38,9 +41,8 @@ shift left out because its effect depends on depth), an illustration only.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Optional
 
 import cv2
 import numpy as np
@@ -56,23 +58,12 @@ ROTATION_SIGMA_DEG = tuple(math.degrees(c / math.sqrt(2.0)) for c in REFERENCE_C
 SHIFT_SIGMA_M = REFERENCE_CT
 EXTRINSIC_PARAMS = tuple(zip(ROTATION_SIGMA_DEG, SHIFT_SIGMA_M))  # (rotation sigma deg, shift sigma m) per axis
 NOMINAL_FOCAL = 0.79  # focal length / image width of nuScenes' front camera (1266 px at 1600 px), for the view only
-RECORD_TYPES = ("lag", "extrinsic")
 SINGLE_IMAGE_NOTE = {   # printed by `rctad corrupt IMAGE --type lag|extrinsic`
     "lag": "lag on one image: the output is --previous (standing for the frame k key frames ago), or the image "
            "itself without one; in a stream use `rctad eval --corrupt lag` or `rctad corrupt export --type lag`",
     "extrinsic": "extrinsic on one image: an illustration of the perturbed rotation (nominal intrinsics); the fault "
                  "itself leaves the images true and changes the calibration (`rctad eval --corrupt extrinsic`)",
 }
-
-
-@dataclass(frozen=True)
-class CameraFault:
-    """What an alignment fault does to one camera of one frame."""
-
-    type: str                              # "lag" | "extrinsic"
-    severity: int
-    source_frame: Optional[int] = None     # lag: the key frame whose image is delivered
-    delta: Optional[np.ndarray] = None     # extrinsic: (4, 4) D, cam_to_ego' = cam_to_ego @ D
 
 
 def lag_source(frame: int, k: int) -> int:
@@ -98,7 +89,12 @@ def extrinsic_normals(seed) -> np.ndarray:
 
 def extrinsic_delta(severity: int, seed) -> np.ndarray:
     """D (4, 4): rotation by w = sr * z[:3] rad, shift t = ct * z[3:] m, z = `extrinsic_normals(seed)`."""
-    sigma_deg, sigma_m = EXTRINSIC_PARAMS[int(severity) - 1]
+    return _delta(EXTRINSIC_PARAMS[int(severity) - 1], seed)
+
+
+def _delta(param, seed) -> np.ndarray:
+    """`extrinsic_delta` at the parameter (rotation sigma deg, shift sigma m) of a severity. (4, 4)"""
+    sigma_deg, sigma_m = param
     z = extrinsic_normals(seed)
     d = np.eye(4)
     d[:3, :3] = rotation_from_vector(np.radians(sigma_deg) * z[:3])
@@ -106,27 +102,16 @@ def extrinsic_delta(severity: int, seed) -> np.ndarray:
     return d
 
 
-def perturb_cam_to_ego(cam_to_ego: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """cam_to_ego @ D: the camera believed moved by D in its own axes. (4, 4) float64"""
-    return np.asarray(cam_to_ego, dtype=np.float64) @ delta
+# --- the record stage (faults.apply_to_frame) ----------------------------------------------------
+
+def lag_records(camera, k: int, seed=None):
+    """The camera delivering the capture of key frame max(0, frame - k) (its scene's first at the start)."""
+    return dataclasses.replace(camera, source=lag_source(camera.frame, k))
 
 
-def record_faults(schedule, scene: str, frame: int, num_frames: int) -> list[Optional[CameraFault]]:
-    """Per camera (CAMERAS order): the alignment fault the schedule puts there, or None.
-
-    None also where the schedule picks a pixel type, leaves the camera clean, or picks `lag` at a
-    scene's first frame (nothing earlier to deliver)."""
-    faults: list[Optional[CameraFault]] = []
-    for cam in range(len(schedule.camera_names)):
-        level = schedule.decide(scene, frame, cam, num_frames)
-        name = None if level is None else schedule.type_for(scene, frame, cam)
-        if name == "lag" and lag_source(frame, LAG_FRAMES[level - 1]) != frame:
-            faults.append(CameraFault("lag", level, source_frame=lag_source(frame, LAG_FRAMES[level - 1])))
-        elif name == "extrinsic":
-            faults.append(CameraFault("extrinsic", level, delta=extrinsic_delta(level, schedule.pixel_seed(scene, frame, cam))))
-        else:
-            faults.append(None)
-    return faults
+def extrinsic_records(camera, param, seed):
+    """The camera's calibration offset by D, one draw per (seed, scene, frame, camera) (`extrinsic_delta`)."""
+    return dataclasses.replace(camera, delta=_delta(param, seed))
 
 
 # --- single-image views (registry functions) -----------------------------------------------------
@@ -154,7 +139,10 @@ def extrinsic_view(image: np.ndarray, param, rng: np.random.Generator, previous=
 
 SPECS = (
     CorruptionType("lag", "alignment", lag_view, LAG_FRAMES, "key frames k (delivers frame i - k)",
-                   "camera delivers the image of k key frames ago (3D_Corruptions_AD temporal misalignment)", random=False),
+                   "camera delivers the image of k key frames ago (3D_Corruptions_AD temporal misalignment)", random=False,
+                   acts_on="timing", on_records=lag_records, note=SINGLE_IMAGE_NOTE["lag"]),
     CorruptionType("extrinsic", "alignment", extrinsic_view, EXTRINSIC_PARAMS, "sigma rotation deg / shift m per axis",
-                   "calibration given to the model rotated / shifted, images true (3D_Corruptions_AD spatial misalignment)"),
+                   "calibration given to the model rotated / shifted, images true (3D_Corruptions_AD spatial misalignment)",
+                   acts_on="calibration", on_records=extrinsic_records, note=SINGLE_IMAGE_NOTE["extrinsic"]),
 )
+RECORD_TYPES = tuple(spec.name for spec in SPECS if spec.stage == "records")   # ("lag", "extrinsic")

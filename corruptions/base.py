@@ -13,6 +13,12 @@ size-free and are used as they are. Per-pixel sensor noise is per pixel at every
 Randomness: each type receives an explicit ``numpy.random.Generator`` and draws the same random
 numbers at every severity (severity only scales them), so for one seed the damage is nested: a
 higher severity covers, blurs or perturbs at least what a lower one did.
+
+What a type acts on (`CorruptionType.acts_on`): the pixels of one camera image (every type but two),
+the timing (which key frame's capture a camera delivers: `lag`) or the calibration (the camera-to-ego
+transform the model is given: `extrinsic`). The last two are record faults: their `on_records` stage
+moves a camera's source frame or calibration and `fn` only illustrates them on one image; where each
+stage runs is `faults.apply_to_frame`.
 """
 from __future__ import annotations
 
@@ -29,19 +35,28 @@ REFERENCE_SIZE = (704, 256)  # (W, H) of the image the tables are written for
 REFERENCE_DIAGONAL = math.hypot(*REFERENCE_SIZE)  # 749.1 px
 SEVERITIES = (1, 2, 3, 4, 5)
 FAMILY_ORDER = ("blur", "occlusion", "exposure", "noise", "sensor", "weather", "alignment")
+ACTS_ON = ("pixels", "timing", "calibration")   # what a type changes; timing and calibration: record faults
 
 # fn(image (H, W, 3) uint8, parameter of the severity, rng, previous frame or None) -> new image
 CorruptionFn = Callable[[np.ndarray, Any, np.random.Generator, Optional[np.ndarray]], np.ndarray]
+# on_records(camera (faults.Camera), parameter of the severity, seed) -> the camera with its source frame
+# (timing) or calibration offset (calibration) moved; never its pixels
+RecordFn = Callable[[Any, Any, np.random.SeedSequence], Any]
 
 
 @dataclass(frozen=True)
 class CorruptionType:
-    """One registered type: its function and the parameter it uses at each severity 1..5.
+    """One registered type (a registry row): its function and the parameter it uses at each severity 1..5.
 
     `params[s - 1]` is handed to `fn` at severity s. `unit` says what the parameter is and whether
     it is a reference-image length (scaled by `length_scale`). `random` is False for types whose
     output does not depend on the seed; `all_channels` is True where every one of the three
     channels is changed (noise types: independently per channel).
+
+    `acts_on` (ACTS_ON) is what the type changes in a stream: "pixels" (`fn` is the fault), or
+    "timing" / "calibration" (a record fault: `on_records` is the fault, applied to the frame
+    records before any image is read, and `fn` its single-image view for `corrupt` and the contact
+    sheet). `note` is printed beside a single image corrupted with the type (`rctad corrupt IMAGE`).
     """
 
     name: str
@@ -52,12 +67,31 @@ class CorruptionType:
     summary: str
     random: bool = True
     all_channels: bool = True
+    acts_on: str = "pixels"
+    on_records: Optional[RecordFn] = None
+    note: str = ""
 
     def __post_init__(self) -> None:
         if len(self.params) != len(SEVERITIES):
             raise ValueError(f"{self.name}: needs {len(SEVERITIES)} parameters, got {len(self.params)}")
         if self.family not in FAMILY_ORDER:
             raise ValueError(f"{self.name}: unknown family {self.family!r}")
+        if self.acts_on not in ACTS_ON:
+            raise ValueError(f"{self.name}: acts_on must be one of {ACTS_ON}, got {self.acts_on!r}")
+        if (self.acts_on == "pixels") != (self.on_records is None):
+            raise ValueError(f"{self.name}: a {self.acts_on} type needs on_records exactly when it is a record fault")
+
+    @property
+    def stage(self) -> str:
+        """The stage of a frame it acts in (`faults.apply_to_frame`): "pixels" or "records"."""
+        return "pixels" if self.acts_on == "pixels" else "records"
+
+    def on_image(self, image: np.ndarray, level: int, seed, previous: Optional[np.ndarray] = None) -> np.ndarray:
+        """`fn` at `level` on one image, its draws from `numpy.random.default_rng(seed)`. Checks nothing:
+        `registry.corrupt` checks a single image's request, a schedule its level where it is parsed."""
+        out = self.fn(np.ascontiguousarray(image), self.params[level - 1], np.random.default_rng(seed), previous)
+        assert out.shape == image.shape and out.dtype == np.uint8, (self.name, out.shape, out.dtype)
+        return out
 
 
 def length_scale(image: np.ndarray) -> float:

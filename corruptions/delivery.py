@@ -3,8 +3,8 @@
 Two kinds of target, both deterministic in (seed, scene, frame, camera):
 
 - `ScheduleTarget`: one of our types (or a family) at our severities 1..5 with our frame and
-  camera schedules (`schedule.Schedule`, applied by `apply_schedule` exactly as the loader's hook
-  does, but on the stored-size images). Folder `<type>/<severity>`.
+  camera schedules (`schedule.Schedule`, applied by `faults.apply_to_frame`, both stages, as the
+  loader applies them, but on the stored-size images). Folder `<type>/<severity>`.
 - `NuScenesCTarget`: one of RoboBEV's 8 types at easy / mid / hard with RoboBEV's parameters and
   camera / frame rules (`nuscenes_c`). Folder `<Type>/<level>`, as nuScenes-C.
 
@@ -18,7 +18,8 @@ from typing import Optional
 import numpy as np
 
 from . import nuscenes_c
-from .schedule import Schedule, apply_schedule, pixel_seed_of
+from .faults import STAGES, Frame, apply_to_frame, record_faults
+from .schedule import Schedule, pixel_seed_of
 
 
 class ScheduleTarget:
@@ -36,26 +37,22 @@ class ScheduleTarget:
 
     @property
     def perturbs_calibration(self) -> bool:
-        """True where the schedule can pick `extrinsic` (the export then writes tables)."""
-        return "extrinsic" in self.schedule.record_types()
+        """True where the schedule can pick a calibration fault (`extrinsic`; the export then writes tables)."""
+        return "calibration" in self.schedule.acts_on()
 
     def record_faults(self, scene: str, frame: int, num_frames: int) -> list:
-        """Per camera the alignment fault (lag / extrinsic) or None (`alignment.record_faults`)."""
-        from .alignment import record_faults
+        """Per camera the record fault (timing / calibration: lag, extrinsic) or None (`faults.record_faults`)."""
         if not self.schedule.has_record_faults():
             return [None] * len(self.schedule.camera_names)
         return record_faults(self.schedule, scene, frame, num_frames)
 
     def deliver(self, images: list, scene: str, frame: int, num_frames: int, previous: Optional[list]):
-        out, flags = apply_schedule(images, self.schedule, scene, frame, num_frames, previous)
-        applied = []
-        for cam, flag in enumerate(flags):
-            level = self.schedule.decide(scene, frame, cam, num_frames)
-            applied.append((self.schedule.type_for(scene, frame, cam), str(level)) if flag else None)
-        for cam, fault in enumerate(self.record_faults(scene, frame, num_frames)):
-            if fault is not None:   # the image is untouched here; the export links / tables carry the fault
-                flags[cam], applied[cam] = True, (fault.type, str(fault.severity))
-        return out, flags, applied
+        """Both stages on the frame: pixel faults change the images; a record fault's camera keeps its image
+        here (the export's links / tables carry it) and is flagged with it."""
+        start = Frame.of(scene, frame, num_frames, len(self.schedule.camera_names), images, previous)
+        done = apply_to_frame(start, self.schedule, STAGES)
+        applied = [None if a is None else (a[0], str(a[1])) for a in done.applied]
+        return done.images, done.corrupted, applied
 
 
 class NuScenesCTarget:

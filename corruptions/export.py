@@ -3,11 +3,11 @@
 Layout (RoboBEV `corruptions/tools/generate_dataset.py`): `<out>/<Type>/<level>/<CAM_X>/<file name>`,
 one file per camera key frame of the split. Only the corrupted images are rewritten (JPEG); every
 other one is a symbolic link to the dataroot's own file, and a camera that a schedule makes repeat
-an earlier frame (`stuck`, `lag`) links to that frame's file. Beside the cameras: `manifest.csv` (one row
+an earlier frame (`stuck`, or a timing fault such as `lag`) links to that frame's file. Beside the cameras: `manifest.csv` (one row
 per image: scene, frame, sample_token, camera, file, corrupted, type, severity; type and severity
 are those applied, empty where clean) and `export.json` (what was asked for). A schedule that can
-pick `extrinsic` also writes the perturbed calibration as nuScenes tables and makes the folder a
-dataroot of its own (`export_tables`).
+pick a calibration fault (`extrinsic`) also writes the perturbed calibration as nuScenes tables and
+makes the folder a dataroot of its own (`export_tables`).
 
 Atomic and resumable: everything is written under `<out>/.partial-<Type>-<level>/`, files by
 temp-file-and-rename and links by link-and-rename, scene by scene in time order; a scene is done
@@ -123,7 +123,7 @@ def _export_scene(target, scene, dataroot: Path, partial: Path) -> list[list]:
         else:
             images, previous, out, flags, applied = None, None, [None] * 6, [False] * 6, [None] * 6
         new = _Stream()
-        lagged = _lag_sources(target, scene, kf.index, n, dataroot) if images is not None else {}
+        lagged = _timing_sources(target, scene, kf.index, n, dataroot) if images is not None else {}
         for cam in range(6):
             source = lagged.get(cam) or _source_of(out[cam], images, cam, src, previous, stream)
             if source is not None:
@@ -138,11 +138,11 @@ def _export_scene(target, scene, dataroot: Path, partial: Path) -> list[list]:
     return rows
 
 
-def _lag_sources(target, scene, frame: int, n: int, dataroot: Path) -> dict[int, Path]:
-    """camera -> the earlier key frame's file a lagging camera delivers (alignment.record_faults)."""
+def _timing_sources(target, scene, frame: int, n: int, dataroot: Path) -> dict[int, Path]:
+    """camera -> the other key frame's file a camera with a timing fault (`lag`) delivers (faults.record_faults)."""
     faults = target.record_faults(scene.name, frame, n) if hasattr(target, "record_faults") else []
     return {cam: dataroot / scene.frames[f.source_frame].files[cam]
-            for cam, f in enumerate(faults) if f is not None and f.type == "lag"}
+            for cam, f in enumerate(faults) if f is not None and f.source_frame is not None}
 
 
 def _source_of(result, images, cam, src, previous, stream) -> Optional[Path]:

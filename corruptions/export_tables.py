@@ -1,13 +1,15 @@
-"""The perturbed calibration of an `extrinsic` export as nuScenes tables: the level folder becomes a
-dataroot of its own, so any model that reads nuScenes tables sees the wrong extrinsics.
+"""The perturbed calibration of an export with a calibration fault (`extrinsic`) as nuScenes tables:
+the level folder becomes a dataroot of its own, so any model that reads nuScenes tables sees the
+wrong extrinsics.
 
 Written into the level folder (inside the export's partial folder, so it appears atomically with
 the rest):
 
 - `<version>/calibrated_sensor.json`: every record of the dataroot, plus one new record per perturbed
   camera key frame: the original's sensor and intrinsics, its (rotation, translation) replaced by
-  T @ D (T the original sensor-to-ego transform, D the camera-frame motion of
-  `alignment.extrinsic_delta`), token md5("rctad-extrinsic/<sample_data token>/<original token>").
+  T @ D (T the original sensor-to-ego transform, D the camera's calibration offset from
+  `faults.record_faults`: `alignment.extrinsic_delta` for `extrinsic`), token
+  md5("rctad-extrinsic/<sample_data token>/<original token>").
 - `<version>/sample_data.json`: every row of the dataroot; the rows of perturbed camera key frames
   point at their new calibrated_sensor record. Every other table: a symbolic link to the dataroot's.
 - `samples/CAM_X` -> `../CAM_X` (relative: the level's own camera key frames, clean or not) and every
@@ -16,7 +18,7 @@ the rest):
 The dataroot's cam_to_ego chain is ego_pose @ T, so the new record gives cam_to_ego @ D, exactly
 what the in-loader fault hands the model (`rctad.data.record_faults`); `rctad eval --images-from`
 reads these tables back (`rctad.data.record_faults.calibration_from_export`). The export's
-manifest flags those cameras `extrinsic` with their severity.
+manifest flags those cameras with the fault's name (`extrinsic`) and severity.
 """
 from __future__ import annotations
 
@@ -43,7 +45,7 @@ def perturbed_records(target, scenes, sample_data: list, calibrated: list) -> tu
     for scene in scenes:
         for kf in scene.frames:
             for cam, fault in enumerate(target.record_faults(scene.name, kf.index, len(scene.frames))):
-                if fault is None or fault.type != "extrinsic":
+                if fault is None or fault.delta is None:   # no calibration fault on this camera
                     continue
                 sd = sd_by_file[kf.files[cam]]
                 cs = cs_by_token[sd["calibrated_sensor_token"]]

@@ -1,7 +1,12 @@
-"""The registry of corruption types, name and family lookup, and `corrupt`, the one entry point.
+"""The registry of corruption types, name and family lookup, and `corrupt`, the one single-image entry point.
 
 Families group types: blur, occlusion, exposure, noise, sensor, weather, alignment (lag and extrinsic:
 they act on frames and calibration, not pixels; `alignment`); `all` names every type.
+
+A type is one row, a `base.CorruptionType`: the built-in rows are the family modules' `SPECS`
+(one module per family, listed once in `_MODULES`); `register(row)` adds one more at run time. What
+a row does to a frame in a stream (its pixels, or its records: timing, calibration) is
+`faults.apply_to_frame`'s, from the row alone.
 """
 from __future__ import annotations
 
@@ -14,7 +19,8 @@ from rctad.errors import UserError
 from . import alignment, blur, exposure, noise, occlusion, sensor, weather
 from .base import FAMILY_ORDER, SEVERITIES, CorruptionType, check_image
 
-_ALL_SPECS = blur.SPECS + occlusion.SPECS + exposure.SPECS + noise.SPECS + sensor.SPECS + weather.SPECS + alignment.SPECS
+_MODULES = (blur, occlusion, exposure, noise, sensor, weather, alignment)   # each holds its family's rows (SPECS)
+_ALL_SPECS = tuple(spec for module in _MODULES for spec in module.SPECS)
 
 REGISTRY: dict[str, CorruptionType] = {
     spec.name: spec for fam in FAMILY_ORDER for spec in _ALL_SPECS if spec.family == fam
@@ -23,6 +29,26 @@ TYPES: dict[str, str] = {name: spec.family for name, spec in REGISTRY.items()}  
 FAMILIES: dict[str, tuple[str, ...]] = {
     fam: tuple(name for name, f in TYPES.items() if f == fam) for fam in FAMILY_ORDER
 }
+
+
+def register(row: CorruptionType) -> CorruptionType:
+    """Add one type (a row) to REGISTRY, TYPES and FAMILIES (its family must be one of FAMILY_ORDER's);
+    schedules, `rctad eval --corrupt`, the export and `corrupt` take it from there. Returns the row."""
+    if not isinstance(row, CorruptionType):
+        raise TypeError(f"a registry row is a CorruptionType, got {type(row).__name__}")
+    if row.name in REGISTRY or row.name in FAMILIES or row.name == "all" or "," in row.name or ":" in row.name:
+        raise ValueError(f"corruption type name {row.name!r} is taken or not a plain name")
+    REGISTRY[row.name] = row
+    TYPES[row.name] = row.family
+    FAMILIES[row.family] = FAMILIES[row.family] + (row.name,)
+    return row
+
+
+def unregister(name: str) -> None:
+    """Remove a type added by `register` (tests)."""
+    row = REGISTRY.pop(name)
+    del TYPES[name]
+    FAMILIES[row.family] = tuple(n for n in FAMILIES[row.family] if n != name)
 
 
 def _valid_names() -> str:
@@ -67,7 +93,9 @@ def corrupt(image: np.ndarray, name: str, severity: int, *, seed: Union[int, np.
 
     Returns a new array of the same shape and dtype; `image` is not modified. The result depends
     only on (image, name, severity, seed, previous). `previous` is the stream's previous frame as
-    delivered (used by `stuck`; ignored by the other types).
+    delivered (used by `stuck`; ignored by the other types). Everything is checked here, once per
+    call; a schedule's frames go through `faults.apply_to_frame`, whose levels were checked when the
+    schedule was made.
     """
     spec = get(name)
     level = check_severity(severity)
@@ -78,10 +106,7 @@ def corrupt(image: np.ndarray, name: str, severity: int, *, seed: Union[int, np.
         raise UserError(f"seed must be a non-negative integer, got {seed!r}")
     if not isinstance(seed, np.random.SeedSequence) and seed < 0:
         raise UserError(f"seed must be a non-negative integer, got {seed}")
-    rng = np.random.default_rng(seed)
-    out = spec.fn(np.ascontiguousarray(image), spec.params[level - 1], rng, previous)
-    assert out.shape == image.shape and out.dtype == np.uint8, (name, out.shape, out.dtype)
-    return out
+    return spec.on_image(image, level, seed, previous)
 
 
 def parameter_rows() -> list[tuple[str, str, str, list[str], str]]:

@@ -14,6 +14,10 @@ Every random choice comes from its own numpy Generator seeded with
 ``SeedSequence([purpose, seed, crc32(scene_name), frame, camera])`` (zlib.crc32, not Python's
 salted `hash`), so the images depend only on (seed, scene, frame, camera), never on worker count
 or call order.
+
+The severity is checked once, when its `SeverityRule` is made (by `parse` or in code), and the
+type once, when the `Schedule` is made; `Schedule.hit` then says what falls on one camera of one
+frame, and `faults.apply_to_frame` applies it without checking either again.
 """
 from __future__ import annotations
 
@@ -25,9 +29,9 @@ import numpy as np
 
 from rctad.errors import UserError
 
-from .alignment import RECORD_TYPES
-from .base import SEVERITIES, check_image
-from .registry import check_severity, corrupt, resolve
+from .base import SEVERITIES
+from .faults import Frame, Hit, apply_to_frame
+from .registry import check_severity, get, resolve
 
 # The nuScenes camera order (the same as rctad.config.CAMERAS; a test keeps them equal).
 NUSCENES_CAMERAS = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_FRONT_LEFT")
@@ -162,10 +166,16 @@ class CameraRule:
 
 @dataclass(frozen=True)
 class SeverityRule:
-    """A fixed severity (`end` None) or a linear ramp from `start` to `end` over the scene."""
+    """A fixed severity (`end` None) or a linear ramp from `start` to `end` over the scene; its levels
+    are checked here, on creation (UserError unless each is one of SEVERITIES), and nowhere after."""
 
     start: int = 3
     end: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", check_severity(self.start))
+        if self.end is not None:
+            object.__setattr__(self, "end", check_severity(self.end))
 
     @classmethod
     def parse(cls, text) -> "SeverityRule":
@@ -175,11 +185,12 @@ class SeverityRule:
             parts = text.split(":")[1:]
             if len(parts) != 2:
                 raise UserError(f"{forms}; got {text!r}")
-            return cls(check_severity(_int(parts[0], "ramp start")), check_severity(_int(parts[1], "ramp end")))
+            return cls(_int(parts[0], "ramp start"), _int(parts[1], "ramp end"))
         try:
-            return cls(check_severity(int(text)))
+            level = int(text)
         except ValueError:
             raise UserError(f"{forms}; got {text!r}") from None
+        return cls(level)
 
     def __str__(self) -> str:
         return str(self.start) if self.end is None else f"ramp:{self.start}:{self.end}"
@@ -201,11 +212,14 @@ class Schedule:
     cameras: CameraRule = field(default_factory=CameraRule)
     seed: int = 0
     camera_names: tuple = NUSCENES_CAMERAS
+    members: tuple = field(init=False, repr=False, compare=False, default=())   # the type names `type` means
 
     def __post_init__(self) -> None:
-        resolve(self.type)  # UserError listing the valid names on an unknown one
+        object.__setattr__(self, "members", tuple(resolve(self.type)))  # UserError listing the valid names on an unknown one
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise UserError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not isinstance(self.severity, SeverityRule):
+            raise TypeError(f"severity must be a SeverityRule (Schedule.parse reads the CLI's strings), got {self.severity!r}")
 
     @classmethod
     def parse(cls, type: str, severity="3", frames: str = "all", cameras: str = "all", seed: int = 0,
@@ -242,18 +256,32 @@ class Schedule:
 
     def type_for(self, scene_name: str, frame_index: int, camera_index: int) -> str:
         """The type applied there: the type itself, or a family member drawn uniformly."""
-        members = resolve(self.type)
+        members = self.members
         if len(members) == 1:
             return members[0]
         rng = _rng(_TYPE, self.seed, scene_name, frame_index, camera_index)
         return members[int(rng.integers(len(members)))]
 
+    def hit(self, scene_name: str, frame_index: int, camera_index: int, num_frames: int) -> Optional[Hit]:
+        """What falls on this camera of this frame (the fault, its level, its seed), or None where it stays
+        clean: the one question `faults.apply_to_frame` asks."""
+        level = self.decide(scene_name, frame_index, camera_index, num_frames)
+        if level is None:
+            return None
+        return Hit(get(self.type_for(scene_name, frame_index, camera_index)), level,
+                   self.pixel_seed(scene_name, frame_index, camera_index))
+
     def record_types(self) -> list[str]:
-        """The alignment types (lag / extrinsic) this schedule can pick: they act on the records, not pixels."""
-        return [name for name in resolve(self.type) if name in RECORD_TYPES]
+        """The record faults (timing / calibration: lag, extrinsic) this schedule can pick: they act on the
+        records, not pixels."""
+        return [name for name in self.members if get(name).stage == "records"]
 
     def has_record_faults(self) -> bool:
         return bool(self.record_types())
+
+    def acts_on(self) -> set[str]:
+        """What the types this schedule can pick change: a subset of base.ACTS_ON (pixels, timing, calibration)."""
+        return {get(name).acts_on for name in self.members}
 
     def pixel_seed(self, scene_name: str, frame_index: int, camera_index: int) -> np.random.SeedSequence:
         """The seed of the corruption's own random draws there."""
@@ -262,34 +290,16 @@ class Schedule:
 
 def apply_schedule(images: list, schedule: Schedule, scene_name: str, frame_index: int, num_frames: int,
                    previous: Optional[list] = None) -> tuple[list, list]:
-    """Corrupt one frame's camera images (CAMERAS order, uint8 BGR) as the schedule says.
+    """Corrupt one frame's camera images (CAMERAS order, uint8 BGR) as the schedule says: the pixel
+    stage of `faults.apply_to_frame`.
 
     `previous` is the list of this stream's images as delivered at the previous frame (None at a
     scene's first frame). Returns (images, corrupted): the delivered images (the input object where
     a camera stays clean) and, per camera, whether the delivered image differs from the input.
-    Cameras the schedule gives `lag` or `extrinsic` are left as they are and flagged False here:
-    those faults are applied to the records (`rctad.data.record_faults`) and the export, which
-    report their own flags (`alignment.record_faults`).
+    Cameras the schedule gives a record fault (`lag`, `extrinsic`) are left as they are and flagged
+    False here: those faults are applied to the records (`rctad.data.record_faults`) and the export,
+    which report their own flags (`faults.record_faults`).
     """
-    if len(images) != len(schedule.camera_names):
-        raise ValueError(f"expected {len(schedule.camera_names)} camera images, got {len(images)}")
-    if previous is not None and len(previous) != len(images):
-        raise ValueError(f"previous has {len(previous)} images, expected {len(images)}")
-    out, corrupted = [], []
-    for cam, image in enumerate(images):
-        check_image(image)
-        level = schedule.decide(scene_name, frame_index, cam, num_frames)
-        if level is None:
-            out.append(image)
-            corrupted.append(False)
-            continue
-        name = schedule.type_for(scene_name, frame_index, cam)
-        if name in RECORD_TYPES:   # lag / extrinsic act on the records and the export, not on pixels (alignment)
-            out.append(image)
-            corrupted.append(False)
-            continue
-        result = corrupt(image, name, level, seed=schedule.pixel_seed(scene_name, frame_index, cam),
-                         previous=None if previous is None else previous[cam])
-        out.append(result)
-        corrupted.append(not np.array_equal(result, image))
-    return out, corrupted
+    frame = Frame.of(scene_name, frame_index, num_frames, len(schedule.camera_names), images, previous)
+    done = apply_to_frame(frame, schedule, ("pixels",))
+    return done.images, done.corrupted

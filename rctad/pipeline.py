@@ -69,15 +69,13 @@ def build_eval_stream(cfg: Config, dataroot: Path, records, *, batch_size: int =
     makes the corrupted images; `seed` only names the stream order. A nuScenes-C level corrupts the
     stored images as the export does (`rctad.data.stored_corrupt`)."""
     from rctad.corruptions.nuscenes_c import NuScenesCLevel
-    from rctad.data.corrupt import ScheduleCorruption
+    from rctad.data.corrupt import schedule_stream
     from rctad.data.loader import SceneStreamLoader
-    from rctad.data.record_faults import apply_record_faults
     from rctad.data.stored_corrupt import StoredImageCorruption
     if hook is None and isinstance(corruption, NuScenesCLevel):
         hook = StoredImageCorruption(corruption, records, dataroot)
-    elif hook is None and corruption is not None:   # lag / extrinsic change the records first (alignment faults)
-        records, record_flags = apply_record_faults(corruption, records)
-        hook = ScheduleCorruption(corruption, records, record_flags)
+    elif hook is None and corruption is not None:   # record faults (lag, extrinsic) change the records first
+        records, hook = schedule_stream(corruption, records)
     loader = SceneStreamLoader(records, dataroot, tuple(cfg.data.image_hw), batch_size, shuffle=False, seed=seed,
                                rank=rank, world=world, num_workers=cfg.data.num_workers, corrupt=hook)
     return EvalStream(loader, batch_size)

@@ -6,6 +6,11 @@ record, its index in its scene, and the images this stream delivered for the pre
 same scene (None at a scene start, on a resumed epoch's first step and after padding); it returns six
 images of the same shape and six flags saying which cameras it changed. Hooks must be picklable
 (DataLoader workers) and deterministic given their arguments.
+
+A schedule's faults reach a stream through `schedule_stream(schedule, records)`: its record faults
+(timing, calibration) change the records before any image is read (`record_faults.py`), and its
+pixel faults run in the hook (`ScheduleCorruption`); both are stages of
+`rctad.corruptions.faults.apply_to_frame`, so no fault is named in the data layer.
 """
 from __future__ import annotations
 
@@ -22,12 +27,19 @@ if TYPE_CHECKING:
 CorruptFn = Callable[[list, SampleRecord, int, Optional[list]], tuple[list, list]]
 
 
+def schedule_stream(schedule: Schedule, records: list[SampleRecord]) -> tuple[list[SampleRecord], "ScheduleCorruption"]:
+    """(the records with the schedule's record faults applied, the hook applying its pixel faults)."""
+    from rctad.data.record_faults import apply_record_faults
+    records, record_flags = apply_record_faults(schedule, records)
+    return records, ScheduleCorruption(schedule, records, record_flags)
+
+
 class ScheduleCorruption:
-    """Adapter from `rctad.corruptions.schedule.apply_schedule` to the hook signature."""
+    """Adapter from `rctad.corruptions.schedule.apply_schedule` (the pixel stage) to the hook signature."""
 
     def __init__(self, schedule: Schedule, records: list[SampleRecord], record_flags: dict | None = None):
         self.schedule = schedule
-        self.record_flags = record_flags or {}   # token -> per-camera flags of lag / extrinsic (record_faults.py)
+        self.record_flags = record_flags or {}   # token -> per-camera flags of its record faults (record_faults.py)
         self.num_frames: dict[str, int] = {}  # frames per scene (its last index + 1)
         for r in records:
             self.num_frames[r.scene_name] = max(self.num_frames.get(r.scene_name, 0), r.index_in_scene + 1)

@@ -1,10 +1,12 @@
-"""Alignment faults on the frame records: a lagging camera reads an earlier key frame's file, a
-perturbed calibration changes the camera-to-ego transform the model is given.
+"""Record faults on the frame records: a camera with a timing fault (`lag`) reads another key
+frame's file, a calibration fault (`extrinsic`) changes the camera-to-ego transform the model is given.
 
 `apply_record_faults(schedule, records)` returns new records and, per sample token, which cameras
-it changed. Only a schedule that can pick `lag` or `extrinsic` (the type itself, `alignment`, `all`
-or a list holding one) changes anything; for every other schedule the records come back as they
-are. The stream then reads the lagged file exactly as the export links it (the same file, decoded
+it changed: the records stage of `rctad.corruptions.faults.apply_to_frame` (each camera's source
+frame and calibration offset) turned into camera paths and cam_to_ego; no fault is named here.
+Only a schedule that can pick a record fault (`lag` or `extrinsic`: the type itself, `alignment`,
+`all` or a list holding one) changes anything; for every other schedule the records come back as
+they are. The stream then reads the lagged file exactly as the export links it (the same file, decoded
 and resized by the same code) and hands the perturbed transform to the model; the labels, which the
 evaluation scores against, come from the unchanged records. Rules and magnitudes:
 `rctad.corruptions.alignment`.
@@ -21,7 +23,7 @@ from rctad.errors import UserError
 
 def apply_record_faults(schedule, records: list[SampleRecord]) -> tuple[list[SampleRecord], dict[str, list[bool]]]:
     """(records with the faults applied, {sample token: per-camera changed flags} for changed frames)."""
-    from rctad.corruptions.alignment import perturb_cam_to_ego, record_faults
+    from rctad.corruptions.faults import perturb_cam_to_ego, record_faults
     if schedule is None or not schedule.has_record_faults():
         return records, {}
     by_scene: dict[str, dict[int, SampleRecord]] = {}
@@ -38,12 +40,12 @@ def apply_record_faults(schedule, records: list[SampleRecord]) -> tuple[list[Sam
         for cam, fault in enumerate(faults):
             if fault is None:
                 continue
-            if fault.type == "lag":
+            if fault.source_frame is not None:   # timing: the capture of another key frame
                 if fault.source_frame not in frames:
-                    raise UserError(f"lag: scene {r.scene_name} lacks key frame {fault.source_frame} in this split; "
-                                    f"evaluate a split holding whole scenes")
+                    raise UserError(f"{fault.type}: scene {r.scene_name} lacks key frame {fault.source_frame} in this "
+                                    f"split; evaluate a split holding whole scenes")
                 paths[cam] = frames[fault.source_frame].cam_paths[cam]
-            else:
+            if fault.delta is not None:          # calibration: cam_to_ego @ D
                 c2e[cam] = perturb_cam_to_ego(c2e[cam], fault.delta)
         out.append(dataclasses.replace(r, cam_paths=paths, cam_to_ego=c2e))
         flags[r.token] = [f is not None for f in faults]
