@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rctad.corrupt_export import ExportRequest, run_export
-from rctad.corruptions import alignment, apply_schedule, contact_sheet, corrupt
+from rctad.corruptions import alignment, apply_schedule, contact_sheet, corrupt, faults
 from rctad.corruptions import export_tables
 from rctad.corruptions.schedule import Schedule
 from rctad.data.build import load_records
@@ -34,9 +34,9 @@ def _rows(folder):
 
 def test_lag_scene_start_rule_and_the_records_it_makes(records):
     schedule = Schedule.parse("lag", "3", cameras="CAM_FRONT")
-    sources = [f and f.source_frame for f in (alignment.record_faults(schedule, "s", i, 8)[0] for i in range(8))]
+    sources = [f and f.source_frame for f in (faults.record_faults(schedule, "s", i, 8)[0] for i in range(8))]
     assert sources == [None, 0, 0, 0, 1, 2, 3, 4]   # fewer than k earlier frames: the scene's first; frame 0 is no fault
-    assert all(alignment.record_faults(schedule, "s", i, 8)[1:] == [None] * 5 for i in range(8))
+    assert all(faults.record_faults(schedule, "s", i, 8)[1:] == [None] * 5 for i in range(8))
     lagged, flags = apply_record_faults(schedule, records)
     assert len(records) == 8 and [r.token for r in lagged] == [r.token for r in records]
     for i, (a, b) in enumerate(zip(records, lagged)):
@@ -79,10 +79,10 @@ def test_lag_export_links_the_earlier_frame_and_manifest_equals_the_schedule(sma
     lagged, _ = apply_record_faults(schedule, records)
     rows = _rows(folder)
     for i, rec in enumerate(lagged):
-        faults = alignment.record_faults(schedule, rec.scene_name, i, 8)
+        got = faults.record_faults(schedule, rec.scene_name, i, 8)
         mine = rows[6 * i:6 * i + 6]
-        assert [r["corrupted"] == "1" for r in mine] == [f is not None for f in faults]
-        assert [(r["type"], r["severity"]) for r in mine] == [("lag", "2") if f else ("", "") for f in faults]
+        assert [r["corrupted"] == "1" for r in mine] == [f is not None for f in got]
+        assert [(r["type"], r["severity"]) for r in mine] == [("lag", "2") if f else ("", "") for f in got]
         for cam, r in enumerate(mine):   # every file links to what the in-loader stream reads
             assert Path(os.readlink(folder / r["file"])) == (small_dataroot / rec.cam_paths[cam]).resolve()
     assert 0 < sum(r["corrupted"] == "1" for r in rows) < len(rows)

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from rctad.corruptions import alignment, corrupt
+from rctad.corruptions import alignment, corrupt, faults
 from rctad.corruptions.schedule import Schedule
 from rctad.errors import UserError
 
@@ -48,7 +48,7 @@ def test_extrinsic_delta_is_the_seeded_draw_in_degrees_and_metres():
     cam_to_ego = np.array([[0, 0, 1, 1.5], [-1, 0, 0, 0.2], [0, -1, 0, 1.6], [0, 0, 0, 1]], float)
     shift = np.eye(4)
     shift[:3, 3] = (0.1, 0.0, 0.0)  # 10 cm along the camera's own x (right) = ego -y
-    assert np.allclose(alignment.perturb_cam_to_ego(cam_to_ego, shift)[:3, 3], (1.5, 0.1, 1.6))
+    assert np.allclose(faults.perturb_cam_to_ego(cam_to_ego, shift)[:3, 3], (1.5, 0.1, 1.6))
 
 
 def test_which_schedules_carry_record_faults():
@@ -60,19 +60,19 @@ def test_which_schedules_carry_record_faults():
 
 def test_record_faults_per_camera():
     lag = Schedule.parse("lag", "2", cameras="1,4")
-    assert alignment.record_faults(lag, "s", 0, 6) == [None] * 6  # frame 0: nothing earlier, no fault
-    faults = alignment.record_faults(lag, "s", 3, 6)
-    assert [f and (f.type, f.severity, f.source_frame) for f in faults] == \
+    assert faults.record_faults(lag, "s", 0, 6) == [None] * 6  # frame 0: nothing earlier, no fault
+    got = faults.record_faults(lag, "s", 3, 6)
+    assert [f and (f.type, f.severity, f.source_frame) for f in got] == \
         [None, ("lag", 2, 1), None, None, ("lag", 2, 1), None]
-    first = alignment.record_faults(Schedule.parse("lag", "2", cameras="0"), "s", 1, 6)[0]
+    first = faults.record_faults(Schedule.parse("lag", "2", cameras="0"), "s", 1, 6)[0]
     assert (first.source_frame, first.delta) == (0, None)  # clamped to the first frame, still a fault
     ext = Schedule.parse("extrinsic", "4", cameras="2", seed=5)
-    fault = alignment.record_faults(ext, "scene-9", 2, 6)[2]
+    fault = faults.record_faults(ext, "scene-9", 2, 6)[2]
     assert fault.type == "extrinsic" and fault.severity == 4 and fault.source_frame is None
     assert np.array_equal(fault.delta, alignment.extrinsic_delta(4, ext.pixel_seed("scene-9", 2, 2)))
-    assert alignment.record_faults(Schedule.parse("fog", "4"), "s", 2, 6) == [None] * 6  # pixel types: none
+    assert faults.record_faults(Schedule.parse("fog", "4"), "s", 2, 6) == [None] * 6  # pixel types: none
     clean = Schedule.parse("lag", "1", frames="0")
-    assert alignment.record_faults(clean, "s", 3, 6) == [None] * 6  # no frame selected
+    assert faults.record_faults(clean, "s", 3, 6) == [None] * 6  # no frame selected
 
 
 def test_single_image_views():

@@ -8,7 +8,7 @@ import zlib
 
 import numpy as np
 
-from rctad.corruptions import alignment, nuscenes_c, robobev
+from rctad.corruptions import faults, nuscenes_c, robobev
 from rctad.corruptions.delivery import NuScenesCTarget, ScheduleTarget
 from rctad.corruptions.schedule import Schedule
 
@@ -42,7 +42,7 @@ def test_schedule_target_delivers_flags_and_labels():
     black = [np.zeros((6, 8, 3), np.uint8)] * 6
     assert crash.deliver(black, "s", 0, 2, None)[1:] == ([False] * 6, [None] * 6)  # unchanged: not flagged
     lag = ScheduleTarget(Schedule.parse("lag", "2", cameras="0"))
-    assert lag.record_faults("s", 3, 6) == alignment.record_faults(lag.schedule, "s", 3, 6)
+    assert lag.record_faults("s", 3, 6) == faults.record_faults(lag.schedule, "s", 3, 6)
     out, flags, applied = lag.deliver(images, "s", 3, 6, None)
     assert out[0] is images[0] and flags == [True] + [False] * 5 and applied == [("lag", "2")] + [None] * 5
     assert lag.deliver(images, "s", 0, 6, None)[1] == [False] * 6  # frame 0: nothing earlier
