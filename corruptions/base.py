@@ -93,6 +93,10 @@ class CorruptionType:
         assert out.shape == image.shape and out.dtype == np.uint8, (self.name, out.shape, out.dtype)
         return out
 
+    def on_camera(self, camera, level: int, seed):
+        """`on_records` at `level` on one camera of a frame (`faults.Camera`), a record fault's stage. Checks nothing."""
+        return self.on_records(camera, self.params[level - 1], seed)
+
 
 def length_scale(image: np.ndarray) -> float:
     """diagonal(image) / diagonal(704x256): the factor applied to every reference length."""

@@ -10,15 +10,18 @@ Two kinds of target, both deterministic in (seed, scene, frame, camera):
 
 `deliver(images, scene, frame, num_frames, previous)` returns (images, corrupted flags, applied)
 where `applied[cam]` is (type, severity label) for a corrupted camera and None for a clean one.
+Both apply their faults through `faults.apply_to_frame`: a target answers `hit(scene, frame, camera,
+num_frames)` (a `Schedule` for ours, `NuScenesCTarget.hit` for RoboBEV's rules).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
 from . import nuscenes_c
-from .faults import STAGES, Frame, apply_to_frame, record_faults
+from .faults import STAGES, Frame, Hit, apply_to_frame, record_faults
 from .schedule import Schedule, pixel_seed_of
 
 
@@ -61,6 +64,7 @@ class NuScenesCTarget:
         self.folder, self.level, self.seed = folder, level, int(seed)
         self.param = self.spec.param(level)
         self.crashed = nuscenes_c.crashed_cameras(folder, level, seed) if self.spec.rule == "crash" else None
+        self.fault = NuScenesCFault(self.spec, self.param)
 
     def describe(self) -> dict:
         d = {"kind": "nuscenes-c", "type": self.folder, "severity": self.level,
@@ -73,18 +77,32 @@ class NuScenesCTarget:
     def any_corrupted(self, scene: str, frame: int, num_frames: int) -> bool:
         return self.crashed is None or bool(self.crashed)
 
-    def _rng(self, scene: str, frame: int, cam: int) -> np.random.Generator:
-        return np.random.default_rng(pixel_seed_of(self.seed, scene, frame, cam))
+    def hit(self, scene: str, frame: int, camera: int, num_frames: int) -> Optional[Hit]:
+        """Every camera of every frame (Camera Crash: its cameras), the type at this level, the per-image seed."""
+        if self.crashed is not None and camera not in self.crashed:
+            return None
+        return Hit(self.fault, self.level, pixel_seed_of(self.seed, scene, frame, camera))
 
     def deliver(self, images: list, scene: str, frame: int, num_frames: int, previous: Optional[list]):
-        out, flags, applied = [], [], []
-        for cam, image in enumerate(images):
-            if self.crashed is not None and cam not in self.crashed:
-                result = image
-            else:
-                result = self.spec.fn(image, self.param, self._rng(scene, frame, cam), None)
-            changed = result is not image and not np.array_equal(result, image)
-            out.append(result if changed else image)
-            flags.append(changed)
-            applied.append((self.folder, self.level) if changed else None)
-        return out, flags, applied
+        """The pixel stage of `faults.apply_to_frame` (RoboBEV's types use no previous frame)."""
+        done = apply_to_frame(Frame.of(scene, frame, num_frames, nuscenes_c.NUM_CAMERAS, images), self, ("pixels",))
+        return done.images, done.corrupted, list(done.applied)
+
+
+@dataclass(frozen=True)
+class NuScenesCFault:
+    """One nuScenes-C type at one level as a pixel fault of `faults.apply_to_frame` (its `level` argument is
+    the level's name, the manifest's label; the parameter is RoboBEV's at that level)."""
+
+    spec: nuscenes_c.NuScenesCType
+    param: object
+    stage = "pixels"
+
+    @property
+    def name(self) -> str:
+        return self.spec.folder
+
+    def on_image(self, image: np.ndarray, level: str, seed, previous=None) -> np.ndarray:
+        out = self.spec.fn(image, self.param, np.random.default_rng(seed), None)
+        assert out.shape == image.shape and out.dtype == np.uint8, (self.name, out.shape, out.dtype)
+        return out

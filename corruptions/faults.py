@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Optional, Protocol, Sequence
 
 import numpy as np
 
-from .base import CorruptionType, check_image
+from .base import check_image
 
 STAGES = ("records", "pixels")   # the order a frame is faulted in where both run on it (the export)
 
@@ -78,11 +78,25 @@ class Frame:
         return [a is not None for a in self.applied]
 
 
+class Fault(Protocol):
+    """What `apply_to_frame` asks of a fault: a registry row (`base.CorruptionType`), or an export
+    target's own (`delivery.NuScenesCFault`)."""
+
+    name: str
+    stage: str   # "pixels" | "records"
+
+    def on_image(self, image: np.ndarray, level, seed, previous: Optional[np.ndarray]) -> np.ndarray:
+        """pixels: the new image (or the same object where nothing changes)."""
+
+    def on_camera(self, camera: Camera, level, seed) -> Camera:
+        """records: the camera with its source frame (timing) or calibration offset moved."""
+
+
 @dataclass(frozen=True)
 class Hit:
     """What a schedule puts on one camera of one frame: a fault at a level (1..5, already checked) with its seed."""
 
-    fault: CorruptionType
+    fault: Fault
     level: int
     seed: np.random.SeedSequence
 
@@ -106,18 +120,21 @@ def _apply(hit: Hit, cam: Camera) -> tuple[Camera, bool]:
     """(the camera after the hit's fault, whether the fault changed it)."""
     fault = hit.fault
     if fault.stage == "records":
-        out = fault.on_records(cam, fault.params[hit.level - 1], hit.seed)
+        out = fault.on_camera(cam, hit.level, hit.seed)
         return out, out.source != cam.source or out.delta is not None
     image = fault.on_image(cam.image, hit.level, hit.seed, cam.previous)
-    return dataclasses.replace(cam, image=image), not np.array_equal(image, cam.image)
+    if image is cam.image or np.array_equal(image, cam.image):
+        return cam, False              # left as it was: handed on as it came (the same image object)
+    return dataclasses.replace(cam, image=image), True
 
 
 def apply_to_frame(frame: Frame, schedule, stages: Sequence[str] = STAGES) -> Frame:
     """The frame with every fault the schedule puts on it whose stage is in `stages` (module docstring).
 
-    `schedule` answers `hit(scene, frame, camera, num_frames) -> Hit | None`. A camera the schedule
-    leaves clean, or hits with a fault of another stage, is handed on as it is (its image the same
-    object); a hit camera's image is the fault's new array even where it equals the old one."""
+    `schedule` answers `hit(scene, frame, camera, num_frames) -> Hit | None` (a `Schedule`, or an
+    export target with rules of its own: `delivery.NuScenesCTarget`). A camera the schedule leaves
+    clean, hits with a fault of another stage, or whose fault leaves it as it was, is handed on as it
+    came (its image the same object)."""
     cameras, applied = list(frame.cameras), list(frame.applied)
     for cam in range(len(cameras)):
         hit = schedule.hit(frame.scene, frame.index, cam, frame.num_frames)
