@@ -37,7 +37,8 @@ RULES = ["tests/test_rules_planning.py", "tests/test_rules_robustness.py", "test
          "tests/test_rules_rca.py", "tests/test_rules_checkpoint.py", "tests/test_rules_eval.py",
          "tests/test_rules_mapping.py", "tests/test_rules_motion.py", "tests/test_rules_detection.py",
          "tests/test_rules_protocols.py", "tests/test_rules_cues.py", "tests/test_rules_corruption_families.py",
-         "tests/test_rules_alignment.py", "tests/test_rules_delivery.py", "tests/test_rules_robobev.py"]
+         "tests/test_rules_alignment.py", "tests/test_rules_delivery.py", "tests/test_rules_robobev.py",
+         "tests/test_rules_faults.py"]
 
 # module -> the fast test files that cover it (the rule tests need no conftest: runs use --noconftest)
 MODULES = {
@@ -59,6 +60,8 @@ MODULES = {
     "corruptions/robobev.py": ["tests/test_rules_robobev.py", "tests/test_nuscenes_c.py"],
     "corruptions/nuscenes_c.py": ["tests/test_rules_robobev.py", "tests/test_nuscenes_c.py"],
     "corruptions/delivery.py": ["tests/test_rules_delivery.py"],
+    "corruptions/faults.py": ["tests/test_rules_faults.py", "tests/test_rules_alignment.py", "tests/test_rules_delivery.py",
+                              "tests/test_rules_corruptions.py"],
     "rctad/model/rca/score.py": ["tests/test_rules_rca.py"],
     "rctad/model/rca/cues.py": ["tests/test_rules_cues.py"],
     "rctad/model/rca/filo.py": ["tests/test_rules_rca.py"],
