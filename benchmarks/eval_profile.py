@@ -98,25 +98,15 @@ def main() -> None:
 
 
 def score(d: Path, records, cfg, root, rows: list) -> None:
-    from rctad.evaluation import detection, mapping, motion, planning, tracking
-    from rctad.evaluation.predictions import read_json, read_mapping, read_motion, read_plans
-    from rctad.evaluation.scoring import score_segmentation
+    from rctad.evaluation import tasks
     from rctad.evaluation.protocols.scoring import score_protocols
     r, v, s = str(root), cfg.data.version, cfg.data.val_split
     with phase("score: protocols (vad) + input checks", rows):
         score_protocols(d, records, r, v, ("vad",))
-    with phase("score: detection (devkit)", rows):
-        detection.evaluate_detection(read_json(d / "detection.json"), r, v, s)
-    with phase("score: tracking (devkit)", rows):
-        tracking.evaluate_tracking(read_json(d / "tracking.json"), r, v, s)
-    with phase("score: planning", rows):
-        planning.evaluate_planning(records, read_plans(d / "planning.jsonl"), planning.PROTOCOL_AVERAGED, False)
-    with phase("score: motion", rows):
-        motion.evaluate_motion(records, read_motion(d / "motion.jsonl"))
-    with phase("score: segmentation", rows):
-        score_segmentation(d / "segmentation.npz", records)
-    with phase("score: mapping", rows):
-        mapping.evaluate_mapping(records, read_mapping(d / "mapping.jsonl"))
+    ctx = tasks.ScoringContext(d, list(records), r, v, s)
+    for task in tasks.TASKS:   # each task of the table (rctad/evaluation/tasks.py): read its file, score it
+        with phase(f"score: {task.name}", rows):
+            task.score_folder(ctx)
     total(rows)
 
 

@@ -15,7 +15,7 @@ from rctad.reports.paper import paper_label, paper_table
 from rctad.reports.render import markdown_table
 from rctad.reports.robustness import robustness_tables
 from rctad.reports.runs import Run, RunSet, load_runs
-from rctad.reports.tables import EXTRA_TABLES, PAPER_TABLES, VARIANT_TABLES
+from rctad.reports.tables import EXTRA_TABLES, PAPER_TABLES, VARIANT_TABLES, task_table, task_tables
 from rctad.utils.io import atomic_write_text
 from rctad.utils.rundir import run_directory
 
@@ -138,6 +138,8 @@ def _tables_section(runset: RunSet, include_paper: bool) -> str:
         if extra is not None:
             lines += [""] + _table_block(extra)
         lines.append("")
+    for task in task_tables():   # a task of rctad/evaluation/tasks.py without a paper table of its own
+        lines += _table_block(task_table(task, runset.table_runs)) + [""]
     return "\n".join(lines)
 
 

@@ -18,7 +18,8 @@ from typing import Any
 
 from rctad.config import RCAConfig
 from rctad.errors import UserError
-from rctad.evaluation.results import TASKS, dig
+from rctad.evaluation import tasks
+from rctad.evaluation.results import dig
 from rctad.reports.training import TrainingRun, is_training_run, read_training_run
 
 DEFAULT_RCA = RCAConfig()   # the paper's tau and alphas: what Tables VII-IX call the default
@@ -138,7 +139,7 @@ class Run:
     @property
     def is_bench(self) -> bool:
         """A `rctad bench` directory: runtime numbers and no task metrics."""
-        return bool(self.metrics.get("runtime")) and not any(self.metrics.get(s) for s in TASKS)
+        return bool(self.metrics.get("runtime")) and not any(self.metrics.get(s) for s in tasks.names())
 
     @property
     def predictions(self) -> Path:
@@ -328,9 +329,10 @@ def check_report_path(path: Path) -> None:
         if metrics is None:
             raise UserError(f"'{path / 'metrics.json'}' is not a readable metrics file ({notes[0]}); "
                             f"re-run `rctad eval` or `rctad score` into '{path}'")
-        if not any(isinstance(metrics.get(k), dict) for k in (*TASKS, "runtime")):
+        sections = (*tasks.names(), "runtime")   # the task table's blocks (rctad/evaluation/tasks.py)
+        if not any(isinstance(metrics.get(k), dict) for k in sections):
             raise UserError(f"'{path / 'metrics.json'}' holds none of the sections rctad writes "
-                            f"({', '.join((*TASKS, 'runtime'))}); it is not an rctad run")
+                            f"({', '.join(sections)}); it is not an rctad run")
 
 
 def _load_into(out: RunSet, path: Path, top: bool, group: str | None = None) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import pandas as pd
 
 from rctad.config import DETECTION_CLASSES, SEG_CLASSES
+from rctad.evaluation import tasks
 from rctad.evaluation.results import dig
 from rctad.reports.cells import Missing, finish, grouped, head, tick
 from rctad.reports.runs import DEFAULT_RCA, Run
@@ -307,6 +308,27 @@ def runtime_table(runs: list[Run]) -> pd.DataFrame:
     if how:  # rctad bench records no protocol string: its warm-up, frame count and memory kind say how
         df.attrs["protocols"] = [f"runtime: batch size 1, {text}" for text in grouped(how)]
     return df
+
+
+def task_table(task, runs: list[Run]) -> pd.DataFrame:
+    """The generic table of a task-table row (rctad/evaluation/tasks.py) whose `report` names no paper
+    table: one column per value of its console line (`Task.summary`), as metrics.json holds them."""
+    notes: list[str] = []
+    runs = with_sections(runs, notes, task.name)
+    miss, rows = Missing(), []
+    for run in runs:
+        rows.append({**head(run), **{item.label: miss.value(run, task.name, *item.keys) for item in task.summary}})
+    cols = [item.label for item in task.summary]
+    return finish(rows, ["Method", "Backbone", *cols], title=f"Table {task.report}: {task.name}",
+                  caption=f"{task.name}: {', '.join(cols)}, as metrics.json's \"{task.name}\" block holds them.",
+                  formats={item.label: f".{item.digits}f" for item in task.summary if not item.raw}, runs=runs,
+                  sections=(task.name,), notes=notes + miss.notes())
+
+
+def task_tables() -> list:
+    """The rows of the task table whose report table is none of `PAPER_TABLES`: `task_table` shows each,
+    after Table X."""
+    return [t for t in tasks.TASKS if t.report is not None and t.report not in PAPER_TABLES]
 
 
 PAPER_TABLES = {"I": planning_table, "II": motion_table, "III": detection_table, "IV": segmentation_table,

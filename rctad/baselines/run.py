@@ -57,7 +57,7 @@ def _run_ego_mlp(req: BaselineRequest, folder: Path) -> dict:
     metrics = RunMetrics.from_dict(score_predictions(folder / "predictions", records, root, cfg.data.version, split,
                                                      ego_status_input=True, protocols=req.protocols,
                                                      subset=req.subset))
-    metrics.planning["planner_inputs"] = ego_mlp.INPUTS
+    metrics.planning.planner_inputs = ego_mlp.INPUTS
     metrics.run = {"name": out.name, "preset": "ego-mlp", "backbone": "none (no images)",
                       "version": cfg.data.version, "split": split, "train_split": train_split, "seed": req.seed,
                       "steps": req.steps, "dataroot": str(Path(root).resolve()), "wall_s": round(time.monotonic() - t0, 2)}

@@ -25,6 +25,7 @@ import numpy as np
 from rctad.config import DETECTION_CLASSES
 from rctad.data.records import SampleRecord
 from rctad.evaluation import devkit
+from rctad.evaluation.block import known_and_extra
 from rctad.geometry import matrix_to_quat
 
 PROTOCOL = "nuScenes devkit DetectionEval (detection_cvpr_2019)"
@@ -96,12 +97,24 @@ class DetectionResult:
     scored_by: str = "nuscenes-devkit 1.2.0"
     eval_set: str = ""
     extra: dict = field(default_factory=dict)
+    protocol: str = PROTOCOL
+
+    KEYS = ("protocol", "mAP", "NDS", "per_class_AP", "tp_errors", "num_samples", "num_boxes",
+            "samples_added_empty", "samples_dropped", "scored_by", "eval_set")
 
     def to_dict(self) -> dict:
-        return {"protocol": PROTOCOL, "mAP": self.mAP, "NDS": self.NDS, "per_class_AP": self.per_class_AP,
+        """metrics.json's "detection" block (docs/interfaces.md §4), `KEYS` in order, then `extra`."""
+        return {"protocol": self.protocol, "mAP": self.mAP, "NDS": self.NDS, "per_class_AP": self.per_class_AP,
                 "tp_errors": self.tp_errors, "num_samples": self.num_samples, "num_boxes": self.num_boxes,
                 "samples_added_empty": self.samples_added_empty, "samples_dropped": self.samples_dropped,
                 "scored_by": self.scored_by, "eval_set": self.eval_set, **self.extra}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DetectionResult":
+        """The record of a "detection" block (every key of `KEYS`; the others into `extra`)."""
+        return cls(d["mAP"], d["NDS"], d["per_class_AP"], d["tp_errors"], d["num_samples"], d["num_boxes"],
+                   d["samples_added_empty"], d["samples_dropped"], d["scored_by"], d["eval_set"],
+                   extra=known_and_extra(d, cls.KEYS), protocol=d["protocol"])
 
 
 def empty_result(num_samples: int, added: int, dropped: int, eval_set: str) -> DetectionResult:

@@ -1,6 +1,7 @@
 """The one door through which prediction files come in: `check_predictions` checks every file of a
-predictions folder against its schema (rctad.schemas.predictions, .segmentation) before anything is
-scored (`rctad score` on another system's outputs, and `rctad eval` on its own).
+predictions folder against its schema (named by the task table, rctad/evaluation/tasks.py: those of
+rctad.schemas.predictions, and rctad.schemas.segmentation for the archive) before anything is scored
+(`rctad score` on another system's outputs, and `rctad eval` on its own).
 
 Each problem is refused with one line naming the file, the line and the field (rctad.errors.UserError):
 wrong types (a JSON `true` is not a number), shapes and horizons (exactly 6 plan waypoints, 12 motion
@@ -18,9 +19,9 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from rctad.errors import UserError
+from rctad.evaluation import tasks
 from rctad.evaluation.protocols.driver import PlanEntry
 from rctad.schemas import jsonl_rows, loads, read_text, validate
-from rctad.schemas.predictions import ROWS, SUBMISSIONS
 from rctad.schemas.segmentation import read_archive
 
 FIX = "rewrite the predictions (docs/interfaces.md §3)"
@@ -54,9 +55,8 @@ def check_tokens(path: Path, tokens: Iterable[str], split_tokens: Sequence[str],
     report.missing[path.name] = missing
 
 
-def check_rows(path: Path) -> list[dict]:
-    """A JSON-lines file's rows, each checked against its schema (`ROWS`); a file without rows is refused."""
-    model = ROWS[path.name]
+def check_rows(path: Path, model) -> list[dict]:
+    """A JSON-lines file's rows, each checked against its schema `model`; a file without rows is refused."""
     rows = []
     for n, row in jsonl_rows(path, FIX):
         validate(model, row, path, n, FIX)
@@ -66,29 +66,37 @@ def check_rows(path: Path) -> list[dict]:
     return rows
 
 
-def check_submission(path: Path) -> dict:
-    """A devkit submission (detection.json / tracking.json) checked against its schema (`SUBMISSIONS`)."""
+def check_submission(path: Path, model) -> dict:
+    """A devkit submission (detection.json / tracking.json) checked against its schema `model`."""
     data = loads(read_text(path, FIX), path, None, FIX)
     if not isinstance(data, dict) or not isinstance(data.get("results"), dict):
         raise UserError(f"{path} is not a devkit submission (needs a 'results' mapping of sample tokens)")
-    validate(SUBMISSIONS[path.name], data, path, None, "write a devkit submission (nuscenes-devkit eval README)")
+    validate(model, data, path, None, "write a devkit submission (nuscenes-devkit eval README)")
     return data
 
 
+def _tokens(path: Path, schema) -> list[str]:
+    """The sample tokens of one prediction file, checked against its schema on the way."""
+    if path.suffix == ".jsonl":
+        return [r["sample_token"] for r in check_rows(path, schema)]
+    if path.suffix == ".npz":
+        return list(read_archive(path)[0])
+    return list(check_submission(path, schema)["results"])
+
+
+CHECK_ORDER = (".jsonl", ".npz", ".json")   # row files, archives, devkit submissions: inputs.missing_samples' order
+
+
 def check_predictions(pred_dir: Path, split_tokens: Sequence[str], allow_missing: bool) -> InputReport:
-    """Every file present in `pred_dir` against its schema, then its tokens against the split."""
+    """Every file of the task table (rctad/evaluation/tasks.py) present in `pred_dir` against its schema,
+    then its tokens against the split; by kind (`CHECK_ORDER`), the table's order within a kind."""
     report = InputReport()
-    for name in ROWS:
-        if (pred_dir / name).is_file():
-            rows = check_rows(pred_dir / name)
-            check_tokens(pred_dir / name, [r["sample_token"] for r in rows], split_tokens, allow_missing, report)
-    if (pred_dir / "segmentation.npz").is_file():
-        tokens = read_archive(pred_dir / "segmentation.npz")[0]
-        check_tokens(pred_dir / "segmentation.npz", tokens, split_tokens, allow_missing, report)
-    for name in SUBMISSIONS:
-        if (pred_dir / name).is_file():
-            check_tokens(pred_dir / name, list(check_submission(pred_dir / name)["results"]), split_tokens,
-                         allow_missing, report)
+    for kind in CHECK_ORDER:
+        for task in tasks.TASKS:
+            for f in task.files:
+                path = pred_dir / f.name
+                if path.suffix == kind and path.is_file():
+                    check_tokens(path, _tokens(path, f.schema), split_tokens, allow_missing, report)
     return report
 
 

@@ -17,7 +17,7 @@ Protocol (../shared/notes/metrics.md, "Vector mapping"):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -25,6 +25,7 @@ from scipy.spatial.distance import cdist
 
 from rctad.config import MAP_CLASSES
 from rctad.data.records import SampleRecord
+from rctad.evaluation.block import known_and_extra
 
 THRESHOLDS = (0.5, 1.0, 1.5)
 RESAMPLE_POINTS = 100
@@ -97,10 +98,19 @@ class MappingResult:
     map: float | None
     num_gt: dict[str, int]
     num_pred: dict[str, int]
+    protocol: str = PROTOCOL
+    extra: dict = field(default_factory=dict)
+
+    KEYS = ("protocol", "AP", "mAP", "num_gt", "num_pred")
 
     def to_dict(self) -> dict:
-        return {"protocol": PROTOCOL, "AP": self.ap, "mAP": self.map,
-                "num_gt": dict(self.num_gt), "num_pred": dict(self.num_pred)}
+        """metrics.json's "mapping" block (docs/interfaces.md §4), `KEYS` in order, then `extra`."""
+        return {"protocol": self.protocol, "AP": self.ap, "mAP": self.map,
+                "num_gt": dict(self.num_gt), "num_pred": dict(self.num_pred), **self.extra}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MappingResult":
+        return cls(d["AP"], d["mAP"], d["num_gt"], d["num_pred"], d["protocol"], known_and_extra(d, cls.KEYS))
 
 
 def _class_ap(samples: list[tuple[np.ndarray, np.ndarray, np.ndarray]], threshold: float, num_gt: int):

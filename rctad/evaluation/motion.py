@@ -143,13 +143,24 @@ class GroupMotionResult:
     def to_dict(self) -> dict:
         return dict(self.__dict__)
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "GroupMotionResult":
+        return cls(**d)
+
 
 @dataclass
 class MotionResult:
     groups: dict[str, GroupMotionResult] = field(default_factory=dict)
+    protocol: str = PROTOCOL
 
     def to_dict(self) -> dict:
-        return {"protocol": PROTOCOL, **{g: r.to_dict() for g, r in self.groups.items()}}
+        """metrics.json's "motion" block (docs/interfaces.md §4): "protocol", then one entry per group."""
+        return {"protocol": self.protocol, **{g: r.to_dict() for g, r in self.groups.items()}}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MotionResult":
+        """Every key but "protocol" is a group (`MOTION_GROUPS`: car, pedestrian)."""
+        return cls({g: GroupMotionResult.from_dict(r) for g, r in d.items() if g != "protocol"}, d["protocol"])
 
 
 def _score_group(samples: list[tuple[list[_GT], list[AgentPrediction]]]) -> GroupMotionResult:

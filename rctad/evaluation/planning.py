@@ -38,6 +38,7 @@ from shapely.geometry import Polygon
 
 from rctad.data.records import Boxes, SampleRecord
 from rctad.errors import UserError
+from rctad.evaluation.block import known_and_extra
 from rctad.geometry import EGO_BOX, box_footprint
 
 EGO_LENGTH = EGO_BOX.length
@@ -145,18 +146,57 @@ class PlanningResult:
         return {"L2": _nan_dict(self.l2, protocol, self.num_samples),
                 "collision": _nan_dict(self.collision, protocol, self.num_samples)}
 
-    def to_dict(self) -> dict:
+    def metrics(self) -> "PlanningMetrics":
+        """The "planning" block as a record: both reductions, the baseline's, the per-step means."""
         other = PROTOCOL_AT_T if self.protocol == PROTOCOL_AVERAGED else PROTOCOL_AVERAGED
-        out = {"protocol": self.protocol, "collision_variant": COLLISION_VARIANT,
-               "ego_status_input": self.ego_status_input, **self.summary(self.protocol),
-               ("uniad" if other == PROTOCOL_AT_T else "vad"): {"protocol": other, **self.summary(other)},
-               "baseline_cv": {"protocol": self.protocol,
-                               "L2": _nan_dict(self.cv_l2, self.protocol, self.num_samples),
-                               "collision": _nan_dict(self.cv_collision, self.protocol, self.num_samples)},
-               "per_step": {"L2": _floats(self.l2), "collision": _floats(self.collision)},
-               "num_samples": self.num_samples, "num_skipped": self.num_skipped,
-               "num_missing": self.num_missing}
-        return out
+        reduced = {"protocol": other, **self.summary(other)}
+        mine = self.summary(self.protocol)
+        return PlanningMetrics(
+            self.protocol, COLLISION_VARIANT, self.ego_status_input, mine["L2"], mine["collision"],
+            baseline_cv={"protocol": self.protocol, "L2": _nan_dict(self.cv_l2, self.protocol, self.num_samples),
+                         "collision": _nan_dict(self.cv_collision, self.protocol, self.num_samples)},
+            per_step={"L2": _floats(self.l2), "collision": _floats(self.collision)},
+            num_samples=self.num_samples, num_skipped=self.num_skipped, num_missing=self.num_missing,
+            **({"uniad": reduced} if other == PROTOCOL_AT_T else {"vad": reduced}))
+
+    def to_dict(self) -> dict:
+        return self.metrics().to_dict()
+
+
+@dataclass
+class PlanningMetrics:
+    """metrics.json's "planning" block (docs/interfaces.md §4) as a record; values at the horizons
+    ({"1s", "2s", "3s", "avg"}) stay dicts. `uniad` / `vad`: the other reduction (one of them is set);
+    `planner_inputs`: the sentence the writer of the run adds (rctad.evaluation.runner, rctad.baselines)."""
+
+    protocol: str
+    collision_variant: str
+    ego_status_input: bool
+    L2: dict
+    collision: dict
+    baseline_cv: dict
+    per_step: dict
+    num_samples: int
+    num_skipped: int
+    num_missing: int
+    uniad: dict | None = None
+    vad: dict | None = None
+    planner_inputs: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    KEYS = ("protocol", "collision_variant", "ego_status_input", "L2", "collision", "uniad", "vad", "baseline_cv",
+            "per_step", "num_samples", "num_skipped", "num_missing", "planner_inputs")
+    OPTIONAL = ("uniad", "vad", "planner_inputs")   # written only when set
+
+    def to_dict(self) -> dict:
+        out = {k: getattr(self, k) for k in self.KEYS}
+        return {**{k: v for k, v in out.items() if v is not None or k not in self.OPTIONAL}, **self.extra}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PlanningMetrics":
+        required = [k for k in cls.KEYS if k not in cls.OPTIONAL]
+        return cls(*(d[k] for k in required), **{k: d.get(k) for k in cls.OPTIONAL},
+                   extra=known_and_extra(d, cls.KEYS))
 
 
 def _nan_dict(per_step: np.ndarray, protocol: str, n: int) -> dict:

@@ -14,7 +14,8 @@ Files under `predictions/`:
   [range_m, H, W] (range NaN when the writer was not told it).
 - `mapping.jsonl`: `{sample_token, polylines: [{label, score, points: [P][2]}]}` for every map query
   (AP needs the whole ranking); `label` is a MAP_CLASSES name (an index is read too).
-A missing file means the task is not scored (its metrics are null).
+A missing file means the task is not scored (its metrics are null). Which task reads which file, and
+with which reader here: the task table, rctad/evaluation/tasks.py.
 """
 from __future__ import annotations
 
@@ -34,9 +35,6 @@ from rctad.geometry import BevGrid
 from rctad.schemas import jsonl_rows, loads, read_text
 from rctad.schemas.segmentation import read_archive
 from rctad.utils.io import atomic_write_bytes, atomic_write_json, atomic_write_text
-
-FILES = ("detection.json", "tracking.json", "planning.jsonl", "motion.jsonl", "segmentation.npz", "mapping.jsonl")
-
 
 def _r(a, digits: int = 3):
     return np.round(np.asarray(a, dtype=np.float64), digits).tolist()
@@ -130,6 +128,14 @@ def read_plans(path: Path) -> dict[str, np.ndarray]:
             raise UserError(f"{path}: plan of sample {row.get('sample_token')} must be [T][2], got shape {plan.shape}")
         out[row["sample_token"]] = plan
     return out
+
+
+def read_ego_plans(path: Path) -> dict[str, np.ndarray] | None:
+    """`read_plans` of a file whose rows are all in the ego frame; None where a row is in the lidar frame
+    (such a file is scored by the lidar-frame protocols only, not in the ego-frame "planning" block)."""
+    if not all(r.get("frame", "ego") == "ego" for r in read_jsonl(path)):
+        return None
+    return read_plans(path)
 
 
 def read_motion(path: Path) -> dict[str, list[motion.AgentPrediction]]:

@@ -213,7 +213,7 @@ def finish_evaluation(p: PendingEvaluation) -> dict:
                                                          p.split, planning_protocol=resolve_protocol(req.planning_protocol),
                                                          protocols=req.protocols, subset=req.subset))
         if metrics.planning:
-            metrics.planning["planner_inputs"] = planner_inputs(cfg)
+            metrics.planning.planner_inputs = planner_inputs(cfg)
         metrics.run = _run_info(req, cfg, p.dataroot, p.split, p.device, p.infer_s + time.monotonic() - t0)
         metrics.reliability = reliability_summary(predictions)
         if p.probe_plans is not None:

@@ -17,15 +17,21 @@ cells whose centre lies in a square ring of the ego, Chebyshev distance max(|x|,
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
 from rctad.config import SEG_CLASSES
+from rctad.errors import UserError
+from rctad.evaluation.block import known_and_extra
 from rctad.geometry import BevGrid
 
 PROTOCOL = "IoU accumulated over the split (total intersection / total union per class)"
 RANGE_EDGES_M = (15.0, 30.0)  # inner edges of the range bands, metres of Chebyshev distance
+RANGE_DISTANCE = "max(|x|, |y|) of the cell centre, ego frame"
 
 
 def range_bands(grid: BevGrid, edges: tuple[float, ...] = RANGE_EDGES_M) -> tuple[list[str], np.ndarray]:
@@ -56,13 +62,24 @@ class SegmentationResult:
     grid: dict
     num_samples: int
     by_range: dict[str, dict] = field(default_factory=dict)  # band name -> {"IoU": {...}, "mIoU": m}
+    protocol: str = PROTOCOL
+    extra: dict = field(default_factory=dict)
+
+    KEYS = ("protocol", "grid", "IoU", "mIoU", "num_samples", "by_range")
 
     def to_dict(self) -> dict:
-        out = {"protocol": PROTOCOL, "grid": self.grid, "IoU": dict(self.iou), "mIoU": self.miou,
+        """metrics.json's "segmentation" block (docs/interfaces.md §4), `KEYS` in order ("by_range" only
+        with bands), then `extra`."""
+        out = {"protocol": self.protocol, "grid": self.grid, "IoU": dict(self.iou), "mIoU": self.miou,
                "num_samples": self.num_samples}
         if self.by_range:
-            out["by_range"] = {"distance": "max(|x|, |y|) of the cell centre, ego frame", "bands": self.by_range}
-        return out
+            out["by_range"] = {"distance": RANGE_DISTANCE, "bands": self.by_range}
+        return {**out, **self.extra}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SegmentationResult":
+        bands = d["by_range"]["bands"] if "by_range" in d else {}
+        return cls(d["IoU"], d["mIoU"], d["grid"], d["num_samples"], bands, d["protocol"], known_and_extra(d, cls.KEYS))
 
 
 def grid_dict(grid: BevGrid) -> dict:
@@ -128,3 +145,25 @@ def evaluate_segmentation(pred: np.ndarray, gt: np.ndarray, grid: BevGrid | dict
     acc = SegmentationAccumulator(classes, grid if isinstance(grid, BevGrid) else None)
     acc.add(pred, gt)
     return acc.result(grid)
+
+
+def evaluate_saved(path: Path, tokens: Sequence[str], pred: np.ndarray, grid: np.ndarray,
+                   records: Sequence) -> SegmentationResult | None:
+    """A saved segmentation.npz (`rctad.evaluation.predictions.read_segmentation`: tokens, masks, [range, H,
+    W]) against the records' GT masks; None where no record with GT masks has a prediction."""
+    index = {t: i for i, t in enumerate(tokens)}
+    bev = None if math.isnan(grid[0]) else BevGrid(float(grid[0]), (int(grid[1]), int(grid[2])))
+    acc = SegmentationAccumulator(grid=bev)
+    for r in records:
+        if r.seg is None or r.token not in index:
+            continue
+        p = pred[index[r.token]]
+        if p.shape != np.shape(r.seg):
+            raise UserError(f"{path}: masks of sample {r.token} are {p.shape}, the GT grid is {np.shape(r.seg)}; "
+                            f"score with the preset whose data.bev_hw made the predictions")
+        acc.add(p, r.seg)
+    if acc.num_samples == 0:
+        return None
+    g = grid_dict(bev) if bev is not None else {
+        "range_m": None, "hw": [int(grid[1]), int(grid[2])], "frame": "ego, row +x forward, column +y left"}
+    return acc.result(g)

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rctad.errors import UserError
+from rctad.evaluation import tasks
 from rctad.evaluation.results import dig
 from rctad.utils.io import atomic_write_json
 
@@ -13,27 +14,13 @@ def _f(v, digits: int = 3) -> str:
 
 
 def format_metrics(m: dict) -> str:
-    """A few lines a person reads after `rctad eval`: the headline of every task, protocol named."""
-    plan = m.get("planning") or {}
-    lines = [
-        f"detection  mAP {_f(dig(m, 'detection', 'mAP'))}  NDS {_f(dig(m, 'detection', 'NDS'))}   [{dig(m, 'detection', 'protocol') or '-'}]",
-        f"tracking   AMOTA {_f(dig(m, 'tracking', 'AMOTA'))}  AMOTP {_f(dig(m, 'tracking', 'AMOTP'))}  IDS {dig(m, 'tracking', 'IDS') if dig(m, 'tracking', 'IDS') is not None else '-'}",
-        f"segment.   mIoU {_f(dig(m, 'segmentation', 'mIoU'))}" + _by_range(m),
-        f"mapping    mAP {_f(dig(m, 'mapping', 'mAP'))}",
-        f"motion     car minADE {_f(dig(m, 'motion', 'car', 'minADE'))}  ped minADE {_f(dig(m, 'motion', 'pedestrian', 'minADE'))}",
-        f"planning   L2 avg {_f(dig(plan, 'L2', 'avg'))} m  collision avg {_f(dig(plan, 'collision', 'avg'), 2)} %   [{plan.get('protocol', '-')}]"
-        + (f"   const-velocity L2 avg {_f(dig(plan, 'baseline_cv', 'L2', 'avg'))} m" if dig(plan, 'baseline_cv') else ""),
-        f"RCA        mean R {_f(dig(m, 'reliability', 'mean_R'))}  mean iters {_f(dig(m, 'reliability', 'mean_iters'), 2)}  routes {dig(m, 'reliability', 'routes') or {}}",
-    ]
+    """A few lines a person reads after `rctad eval`: the headline of every task of the task table
+    (rctad/evaluation/tasks.py: each row's line, in its stage's order), protocol named, then RCA's."""
+    lines = [task.summary_line(m.get(task.name)) for task in tasks.console_order()]
+    lines.append(f"RCA        mean R {_f(dig(m, 'reliability', 'mean_R'))}  mean iters "
+                 f"{_f(dig(m, 'reliability', 'mean_iters'), 2)}  routes {dig(m, 'reliability', 'routes') or {}}")
     from rctad.evaluation.protocols.summary import format_protocols
     return "\n".join(lines + format_protocols(m))
-
-
-def _by_range(m: dict) -> str:
-    """'  (by range: 0-15 m 0.552, ...)' from the segmentation breakdown, or '' without one."""
-    bands = dig(m, "segmentation", "by_range", "bands") or {}
-    parts = [f"{name} {_f(band.get('mIoU'))}" for name, band in bands.items()]
-    return f"  (by range: {', '.join(parts)})" if parts else ""
 
 
 def format_robustness(r: dict) -> str:

@@ -20,6 +20,7 @@ import numpy as np
 from rctad.config import DETECTION_CLASSES, TRACKING_CLASSES
 from rctad.data.records import SampleRecord
 from rctad.evaluation import devkit
+from rctad.evaluation.block import known_and_extra
 from rctad.evaluation.detection import META, boxes_to_global
 
 PROTOCOL = "nuScenes devkit TrackingEval (tracking_nips_2019)"
@@ -68,13 +69,25 @@ class TrackingResult:
     samples_dropped: int = 0
     scored_by: str = "nuscenes-devkit 1.2.0"
     eval_set: str = ""
-    extra: dict | None = None
+    extra: dict | None = None       # the devkit's other metrics (MOTA, MOTP, ...), written after the rest
+    protocol: str = PROTOCOL
+
+    KEYS = ("protocol", "AMOTA", "AMOTP", "recall", "IDS", "num_samples", "num_boxes", "samples_added_empty",
+            "samples_dropped", "scored_by", "eval_set")
 
     def to_dict(self) -> dict:
-        return {"protocol": PROTOCOL, "AMOTA": self.AMOTA, "AMOTP": self.AMOTP, "recall": self.recall,
+        """metrics.json's "tracking" block (docs/interfaces.md §4), `KEYS` in order, then `extra`."""
+        return {"protocol": self.protocol, "AMOTA": self.AMOTA, "AMOTP": self.AMOTP, "recall": self.recall,
                 "IDS": self.IDS, "num_samples": self.num_samples, "num_boxes": self.num_boxes,
                 "samples_added_empty": self.samples_added_empty, "samples_dropped": self.samples_dropped,
                 "scored_by": self.scored_by, "eval_set": self.eval_set, **(self.extra or {})}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrackingResult":
+        """The record of a "tracking" block (every key of `KEYS`; the others into `extra`)."""
+        return cls(d["AMOTA"], d["AMOTP"], d["recall"], d["IDS"], d["num_samples"], d["num_boxes"],
+                   d["samples_added_empty"], d["samples_dropped"], d["scored_by"], d["eval_set"],
+                   extra=known_and_extra(d, cls.KEYS) or None, protocol=d["protocol"])
 
 
 def in_scene_token_order(ev) -> None:
