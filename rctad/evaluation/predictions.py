@@ -36,6 +36,7 @@ from rctad.schemas import jsonl_rows, loads, read_text
 from rctad.schemas.segmentation import read_archive
 from rctad.utils.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 
+
 def _r(a, digits: int = 3):
     return np.round(np.asarray(a, dtype=np.float64), digits).tolist()
 
