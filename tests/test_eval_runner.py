@@ -123,6 +123,6 @@ def test_training_calibrates_rca_cues_on_clean_frames(small_checkpoint):
     weights = load_checkpoint(small_checkpoint)["model"]
     ref, floor = weights["rca.cue_reference"].tolist(), weights["rca.cue_floor"].tolist()
     assert len(ref) == 5 and all(math.isfinite(v) and 0 <= v <= 1 for v in ref), ref
-    assert floor[4] == pytest.approx(0.0) and ref[4] > 0.5, "black cameras have no clarity, clean ones do"
+    assert floor[4] < 0.5 * ref[4] and ref[4] > 0.5, "noisy cameras (the calibration faults) have little clarity, clean ones much"
     summary = json.loads((small_checkpoint.parent / "summary.json").read_text())
     assert summary["rca_cue_calibration"]["reference"]["clarity"] == pytest.approx(ref[4], rel=1e-6)
