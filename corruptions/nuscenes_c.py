@@ -17,7 +17,7 @@ Sources (repository Daniel-xsy/RoboBEV; read, not copied):
   MotionBlur, Brightness, Fog, Snow: `imagecorruptions` at severity s, whose tables
   (bethgelab/imagecorruptions `imagecorruptions/corruptions.py`) are used as printed there.
 
-`LEVELS` below pins those values (tests/test_nuscenes_c.py checks each one); the functions are
+`LEVELS` below pins those values (tests/corruptions/test_nuscenes_c.py checks each one); the functions are
 ours (`robobev`). None of this changes the registry's own types or severities 1..5.
 
 `NuScenesCLevel` is one type at one level with a seed, validated once: what the export writes into

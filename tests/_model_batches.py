@@ -1,4 +1,4 @@
-"""Small random batches in the docs/interfaces.md format, for tests/test_model.py and benchmarks/rca_overhead.py."""
+"""Small random batches in the docs/interfaces.md format, for tests/model/test_model.py and benchmarks/rca_overhead.py."""
 from __future__ import annotations
 
 import math

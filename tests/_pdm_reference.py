@@ -1,4 +1,4 @@
-"""A second, independent implementation of the pdm-open scores, for tests/test_pdm_open.py to compare
+"""A second, independent implementation of the pdm-open scores, for tests/evaluation/test_pdm_open.py to compare
 against rctad.evaluation.protocols on random plans. It shares no code with the toolkit's version and is
 written the other way round wherever there is one: scalar loops per proposal and step, the tracker's
 least-squares fits as stacked `lstsq` systems instead of regularised normal equations, the lateral LQR

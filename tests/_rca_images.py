@@ -1,6 +1,6 @@
 """Procedurally drawn street-like camera frames and simple corruptions, for the clarity calibration.
 
-Shared by tests/test_rca.py and benchmarks/rca_overhead.py (no files, seeded).
+Shared by tests/model/test_rca.py and benchmarks/rca_overhead.py (no files, seeded).
 """
 from __future__ import annotations
 

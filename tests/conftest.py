@@ -266,7 +266,7 @@ SMALL_MODEL = ["data.image_hw=64,176", "data.bev_hw=16,16", "model.num_queries=2
                "train.bn_frames=4", "train.calibration_frames=4"]   # the passes after a stage: 4 frames, not 64 / 48
 
 
-# A micro variant for the multi-rank tests (tests/test_gpu_ranks.py): each rank trains and evaluates
+# A micro variant for the multi-rank tests (tests/train/test_gpu_ranks.py): each rank trains and evaluates
 # it on one thread, so its size sets how long those tests take.
 MICRO_MODEL = ["data.image_hw=32,96", "data.bev_hw=8,8", "model.embed=32", "model.heads=2", "model.num_queries=8",
                "model.num_map_queries=4", "model.decoder_layers=1", "model.max_instances=8", "model.motion_modes=2",

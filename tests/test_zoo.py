@@ -172,7 +172,7 @@ def test_grid_rows_of_a_demo_run_go_into_the_card(carded, tmp_path):
     card; weights, probe and clean metrics stay as carded."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).parent))
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
     import run_factory as rf
     from rctad.shipping import add_grid_rows
 

@@ -10,7 +10,7 @@ and for a changed image encodes the export's JPEG bytes (`export.encode_jpeg`, q
 them with the loader's libjpeg reduction and applies the loader's resize and crop
 (`images.ImageTransform`). A camera the corruption leaves unchanged (the export links it to the
 dataroot's file) keeps the clean network-size image it was handed. So the images, and the flags,
-equal those of `--images-from` on the exported folder with the same seed (tests/test_nuscenes_c_loader.py).
+equal those of `--images-from` on the exported folder with the same seed (tests/evaluation/test_nuscenes_c_loader.py).
 
 The clean images come from the process's decoded-image cache (`image_cache`); corrupted images are
 new arrays made here and never enter it, so the cache holds clean images only.

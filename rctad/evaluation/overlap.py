@@ -6,7 +6,7 @@ run many evaluations one after the other; inside `overlapped_scoring()` the seco
 in one worker process while the main process goes on with the next inference
 (`rctad.evaluation.runner.evaluate_later`). The worker writes and scores exactly what the inline
 path does, from the same pickled predictions with the same code, so every file and metric is the
-same bytes (tests/test_overlap.py); only the order in which the run folders appear changes.
+same bytes (tests/evaluation/test_overlap.py); only the order in which the run folders appear changes.
 
     with overlapped_scoring():
         pending = [evaluate_later(req) for req in requests]   # inference now, scoring queued

@@ -7,7 +7,7 @@ condition and variant, every corrupted frame once per variant (the corruption sc
 the images are the same bytes). With a cache active, the encoder runs once per distinct input and its
 output is looked up after. Keys: a digest of the encoder's weights and buffers, and of the input
 tensors' bytes; values are what `encode` returned, so on the CPU (deterministic kernels) every metric
-is bit-identical to an uncached run (tests/test_encoder_cache.py). Eval mode under `no_grad` only.
+is bit-identical to an uncached run (tests/runtime/test_encoder_cache.py). Eval mode under `no_grad` only.
 
     with shared_encoder_outputs():     # e.g. around a grid, its RCA-off twin and the ablations
         evaluate_grid(...); run_ablation(...)

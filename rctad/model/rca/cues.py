@@ -23,7 +23,7 @@ Rules (one function each; `None` means the cue is unavailable and Eq. 2 renormal
     exposure   ramp(mean, M_LO, M_LO + M_RAMP) * (1 - ramp(mean, M_HI - M_RAMP, M_HI));
     clipping   1 - ramp(fraction of pixels <= 2/255 or >= 253/255, 0, CLIP_MAX);
     contrast   ramp(std of luma, 0, STD_OK).
-  Calibration (tests/test_rca.py::test_clarity_calibration): on procedurally drawn street-like frames,
+  Calibration (tests/model/test_rca.py::test_clarity_calibration): on procedurally drawn street-like frames,
   clean frames score > 0.85; Gaussian blur sigma 4, motion blur 15 px, Gaussian noise sigma 0.18,
   brightness +0.5, low light x0.2, contrast x0.1 and black cameras score < 0.85. On the synthetic
   nuScenes set (mini_val, tiny-preset input 6 x 128x352, 20 frames each, `rctad synth` defaults) the

@@ -8,7 +8,7 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import run_factory as rf  # noqa: E402
 
 from rctad import ablation  # noqa: E402
@@ -186,7 +186,7 @@ def test_no_paper_flag_leaves_the_paper_out(runs, tmp_path):
 
 def test_missing_metric_gives_dash_and_note(report):
     """A metric a run lacks is '-' with a note (a path that is no run at all is refused:
-    tests/test_hardening.py::test_report_refuses_what_is_not_a_run)."""
+    tests/evaluation/test_hardening.py::test_report_refuses_what_is_not_a_run)."""
     _, md = report
     det = measured(section(md, "Table III: 3D detection"))
     assert row_of(det, "partial")[6] == "-"                          # Bus AP dropped

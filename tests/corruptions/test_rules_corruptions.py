@@ -166,7 +166,7 @@ def test_corrupt_is_deterministic_by_seed_for_any_shape(h, w, name, severity, se
 
 
 def test_every_severity_table_equals_docs_corruptions_md():
-    text = (Path(__file__).resolve().parents[1] / "docs" / "corruptions.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "docs" / "corruptions.md").read_text()
     documented = {}
     for row in text.splitlines():
         cells = [c.strip() for c in row.strip().strip("|").split("|")]

@@ -4,7 +4,7 @@ A fake pixel fault added as one registry row, and a fake timing and a fake calib
 their functions (here, standing for their module) plus one row each, go through schedules, the
 export's delivery target and the stream's record stage with nothing else changed; the severity is
 checked once, where the schedule is made, never per image. Needs no conftest (the stream and
-`rctad eval` with these rows: tests/test_faults_stream.py)."""
+`rctad eval` with these rows: tests/corruptions/test_faults_stream.py)."""
 from __future__ import annotations
 
 import dataclasses

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from test_perception import HW, random_batch, rig, tiny_cfg, track_inputs  # noqa: E402
 
 from rctad.model.det_head import DetSegHead, encode_boxes  # noqa: E402

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _model_batches import tiny_cfg  # noqa: E402
 
 from rctad.model.planner import GraphAttention, PlannerSlot, TemporalEncoder, TemporalTrajectoryPlanner

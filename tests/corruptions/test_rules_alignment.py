@@ -2,7 +2,7 @@
 clamp, Rodrigues' formula on hand-computed rotations, the extrinsic draw (six normals of the pixel seed,
 rotation in degrees, shift in metres), cam_to_ego @ D, which schedules carry record faults, the
 per-camera faults of `record_faults`, and the single-image views. The magnitudes' statistics and the
-export paths are in tests/test_alignment.py (it needs the conftest). Needs no conftest."""
+export paths are in tests/corruptions/test_alignment.py (it needs the conftest). Needs no conftest."""
 from __future__ import annotations
 
 import math

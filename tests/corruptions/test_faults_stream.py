@@ -1,7 +1,7 @@
 """New fault types added as registry rows alone reach every consumer (issue 36): the eval stream (pixels
 in the hook, timing and calibration in the records), the export (files, links, tables, manifest) and
 `rctad eval --corrupt` itself, where the severity is checked once for the run, not per image. The
-rows and their functions are tests/test_rules_faults.py's."""
+rows and their functions are tests/corruptions/test_rules_faults.py's."""
 from __future__ import annotations
 
 import csv

@@ -1,7 +1,7 @@
 """The CUDA / AMP / NCCL rules that can be checked without a GPU (issue 23, docs/gpu.md): collectives on
 the run's device, resume state restored onto another device (tested on `meta`), GPU RNG restore with
 fewer GPUs, native-bf16 choice, --device cuda:N, and the losses and cue heads under CPU bf16 autocast.
-The multi-process gloo rules are in tests/test_gpu_ranks.py."""
+The multi-process gloo rules are in tests/train/test_gpu_ranks.py."""
 import pytest
 import torch
 

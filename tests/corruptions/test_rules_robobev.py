@@ -2,7 +2,7 @@
 truncation to uint8, brightness on black and white, low light, the diamond-square map on hand-computed
 2 x 2 and loop-computed 4 x 4 grids, fog, the clipped zoom, snow, frame lost's draw, Camera Crash's
 seed, the `--corrupt` names and the level record. Each formula as robobev.py's docstrings state it,
-with the generator drawn in the same order. tests/test_nuscenes_c.py pins RoboBEV's tables. No conftest."""
+with the generator drawn in the same order. tests/corruptions/test_nuscenes_c.py pins RoboBEV's tables. No conftest."""
 from __future__ import annotations
 
 import cv2

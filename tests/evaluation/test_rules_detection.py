@@ -1,7 +1,7 @@
 """The detection and tracking writers' rules pinned by hand-computed cases (issue 21): the attribute's speed
 threshold on both sides (strict, NaN read as 0), the ego-to-global move of centre, rotation and velocity
 (rotated, never translated), the 300-box cap by score with stable ties, and the empty-submission result.
-The devkit's own scoring is not ours and is covered by tests/test_eval_devkit.py. Needs no conftest
+The devkit's own scoring is not ours and is covered by tests/evaluation/test_eval_devkit.py. Needs no conftest
 (benchmarks/mutation.py runs it with --noconftest)."""
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ trained by an earlier version must keep loading strictly. The lists were written
 the params refactor (issue 18); regenerate them only when a change of the parameters is intended
 (and FORMAT_VERSION in rctad/runtime/checkpoint.py is bumped):
 
-    python tests/test_state_dict_keys.py --write
+    python tests/model/test_state_dict_keys.py --write
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pytest
 from rctad.config import build_config
 from rctad.model import build_model
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 PRESETS = ("tiny", "tiny-synth")
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _rca_images import CORRUPTIONS, corrupt, normalise, street_frame  # noqa: E402
 
 from rctad.config import build_config

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from test_rca import HW, C, clean_bev, make_rca, pose, run  # noqa: E402
 
 from rctad.config import ConfigError, build_config
