@@ -2,15 +2,15 @@
 
 Writes the synthetic nuScenes-format set if absent, then:
   1-2 evaluates the shipped model (rctad/zoo.py, `tiny-synth`) clean and over a corruption grid of
-      sensor faults and image degradations in bursts, with RCA on and off, and once more clean with
-      the pdm-open and curb protocols and the planning probe (blind cameras, no ego status), its
+      sensor faults and image degradations in bursts, with RCA's routing on and off (tau 0), and once
+      more clean with the pdm-open and curb protocols and the planning probe (blind cameras, no ego status), its
       planning also on the hard frames, and the ego-status MLP baseline (no images) beside it;
-  3   runs the no-FILO / no-RCA / tau / alpha ablations on it under the grid's strongest condition;
+  3   runs the no-FILO / no-RCA / tau ablations on it under the grid's strongest condition;
   4   trains the tiny preset from scratch for a short budget and evaluates it clean, to show that
       training works (the report labels it a short training run and draws its loss curve);
   5   measures runtime (Table X, in a fresh `rctad bench` process, so that its peak memory is the
       model's) and writes the markdown report.
-Steps 1-4's evaluations share one encoder cache (rctad/runtime/encoder_cache.py: the RCA-off grid and
+Steps 1-4's evaluations share one encoder cache (rctad/runtime/encoder_cache.py: the routing-off grid and
 the ablations run no encoder pass of their own) and score in a worker process beside the next
 inference (rctad/evaluation/overlap.py); both leave every number as an evaluation alone gives it.
 Without a shipped model (an installation that lacks rctad/weights) the short run's weights stand in

@@ -221,11 +221,18 @@ def _fmt(v) -> str:
     return "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
 
 
+# A `rctad demo` output's grids and their label in the card: RCA on, and its second grid, routing off (tau 0;
+# rctad.demo.ROUTING_OFF) or, in a demo output of before, RCA removed.
+DEMO_GRIDS = (("grid_rca", "on"), ("grid_routing_off", "routing off (tau 0)"), ("grid_no_rca", "off"))
+
+
 def grid_rows(grid_dir: Path) -> dict:
-    """Rows of the card's grid table from a `rctad demo` output: per condition, RCA on and off."""
+    """Rows of the card's grid table from a `rctad demo` output: per condition, each grid it holds."""
     import json
     rows = {}
-    for sub, rca in (("grid_rca", "on"), ("grid_no_rca", "off")):
+    for sub, rca in DEMO_GRIDS:
+        if not (grid_dir / sub / "grid.json").is_file():
+            continue
         grid = json.loads((grid_dir / sub / "grid.json").read_text())
         for tag, cond in grid["conditions"].items():
             m = json.loads((grid_dir / sub / cond["dir"] / "metrics.json").read_text())

@@ -180,12 +180,13 @@ def test_grid_rows_of_a_demo_run_go_into_the_card(carded, tmp_path):
     before = json.loads((folder / "small-test.json").read_text())
     demo = tmp_path / "demo"
     rf.write_grid(demo / "grid_rca", "m", rca=True, severities=(2,))
-    rf.write_grid(demo / "grid_no_rca", "m", rca=False, severities=(2,))
+    rf.write_grid(demo / "grid_routing_off", "m", rca=True, severities=(2,))
     card = add_grid_rows(folder, "small-test", demo)
-    assert set(card["metrics"]["grid"]) == {f"{t}/{r}" for t in ("clean", "motion_blur-s2", "low_light-s2") for r in ("on", "off")}
+    assert set(card["metrics"]["grid"]) == {f"{t}/{r}" for t in ("clean", "motion_blur-s2", "low_light-s2")
+                                            for r in ("on", "routing off (tau 0)")}
     assert card["metrics"]["clean"] == before["metrics"]["clean"] and card["sha256"] == before["sha256"]
     md = (folder / "small-test.md").read_text()
-    assert "## Under the demo's corruption grid" in md and "| motion_blur-s2 | off |" in md
+    assert "## Under the demo's corruption grid" in md and "| motion_blur-s2 | routing off (tau 0) |" in md
 
 
 def test_weights_trained_on_the_embedded_default_path_keep_the_embedded_default(small_checkpoint, tmp_path):
