@@ -137,15 +137,12 @@ def _grids(base, plan: DemoPlan, label: str, out: Path, log) -> list[Path]:
 def _ego_mlp(out: Path, data_sets: dict, plan: DemoPlan, log) -> Path:
     """The ego-status MLP baseline (no images) on the same frames, with the clean run's protocols and
     the hard frames: the planning rows the model must beat (docs/protocols.md)."""
-    import torch
     from rctad.baselines.run import BaselineRequest, run_ego_mlp
     log("      ego-status MLP baseline (no images): planning on the same frames")
-    threads = torch.get_num_threads()   # the baseline fits on one thread; the demo's evaluations go on with all
     run_ego_mlp(BaselineRequest(out=out / "ego_mlp", dataroot=data_sets.get("data.dataroot"),
                                 version=data_sets.get("data.version"), train_split=data_sets.get("data.train_split"),
                                 split=data_sets.get("data.val_split"), steps=plan.ego_mlp_steps,
                                 protocols=PROBE_PROTOCOLS, subset="hard", overwrite=True))
-    torch.set_num_threads(threads)
     return out / "ego_mlp"
 
 

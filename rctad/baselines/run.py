@@ -48,8 +48,12 @@ def _run_ego_mlp(req: BaselineRequest, folder: Path) -> dict:
     cfg = build_config("tiny", overrides=sets)
     cfg, root = ensure_dataroot(cfg, announce=True)
     train_split, split = req.train_split or cfg.data.train_split, req.split or cfg.data.val_split
+    threads = torch.get_num_threads()   # the MLP fits on one thread; a caller (the demo) goes on with its own
     torch.set_num_threads(1)
-    net = ego_mlp.fit(split_records(cfg, root, train_split), steps=req.steps, seed=req.seed)
+    try:
+        net = ego_mlp.fit(split_records(cfg, root, train_split), steps=req.steps, seed=req.seed)
+    finally:
+        torch.set_num_threads(threads)
     records = split_records(cfg, root, split)
     out = Path(req.out)
     (folder / "predictions").mkdir(parents=True, exist_ok=True)
