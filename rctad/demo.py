@@ -6,8 +6,8 @@ Writes the synthetic nuScenes-format set if absent, then:
       more clean with the pdm-open and curb protocols and the planning probe (blind cameras, no ego status), its
       planning also on the hard frames, and the ego-status MLP baseline (no images) beside it;
   3   runs the no-FILO / no-RCA / tau ablations on it under the grid's strongest condition;
-  4   trains the tiny preset from scratch for a short budget and evaluates it clean, to show that
-      training works (the report labels it a short training run and draws its loss curve);
+  4   trains the tiny preset from scratch for a short budget, to show that training works (the report
+      shows its steps and draws its loss curve; with `--quick`, its weights are the model evaluated);
   5   measures runtime (Table X, in a fresh `rctad bench` process, so that its peak memory is the
       model's) and writes the markdown report.
 Steps 1-4's evaluations share one encoder cache (rctad/runtime/encoder_cache.py: the routing-off grid and
@@ -48,7 +48,7 @@ class DemoPlan:
 FULL = DemoPlan(stage1_steps=30, stage2_steps=30, time_budget_s=90.0, settle_frames=(16, 8),   # stage 1 ends by its
                 # steps: the BatchNorm and calibration pass after it would otherwise eat stage 2's share
                 corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(4,),
-                taus=(0.0, 0.65, 0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:4:10",
+                taus=(0.0, 0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:4:10",
                 bench_iters=10)   # the alpha sweep (Table IX, 10 evaluations) is `rctad ablate --alphas`'s
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, settle_frames=(8, 8), corruptions="motion_blur", severities=(2, 4),
@@ -87,13 +87,10 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
     log(f"[1/5] short training run: the tiny preset from scratch (budget {plan.time_budget_s:.0f} s) -> {out / 'train'}")
     result = train(cfg, out / "train", overwrite=True, time_budget_s=plan.time_budget_s, device=device)
     short = result.final_checkpoint
-    steps = "+".join(str(s.step) for s in result.stages)
+    log(f"      {'+'.join(str(s.step) for s in result.stages)} steps in {result.wall_s:.0f} s")
     with shared_encoder_outputs(), overlapped_scoring():   # one encoder pass per distinct frame; scoring beside inference
-        runs, short_run = [out / "train"], None
+        runs = [out / "train"]   # the short run shows in the report by its steps and loss curve, not scored
         if model or (not quick and DEFAULT_SHIPPED in shipped_names()):   # --quick: the chain on the short run
-            short_run = evaluate_later(EvalRequest(checkpoint=short, out=out / "short_run", device=device, overwrite=True,
-                                                   name=f"short training run ({steps} steps, {result.wall_s / 60:.1f} min)"))
-            runs.append(out / "short_run")
             resolved = resolve_checkpoint(model or DEFAULT_SHIPPED)
             checkpoint, label = resolved.path, (resolved.card.name if resolved.card else str(resolved.path))
             log(f"      {resolved.why}")
@@ -111,8 +108,6 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         runs.append(_ego_mlp(out, data_sets, plan, log))
         _ablations(base, plan, out, log)
         probe.result()
-        if short_run is not None:
-            short_run.result()
     run_bench_fresh(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets,
                     overwrite=True)   # its own process: Table X's peak memory is the model's, not the grids' caches
     log("[5/5] writing the report")

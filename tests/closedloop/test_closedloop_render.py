@@ -71,8 +71,8 @@ def test_a_checkpoint_drives_under_camera_crash_bursts(tmp_path):
 
 
 def _shipped():
-    from rctad.zoo import resolve_checkpoint
-    return resolve_checkpoint("tiny-synth").path
+    from rctad.zoo import DEFAULT_SHIPPED, resolve_checkpoint
+    return resolve_checkpoint(DEFAULT_SHIPPED).path
 
 
 def test_ego_mlp_planner_drives():
