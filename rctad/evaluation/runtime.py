@@ -6,9 +6,9 @@ before each clock read; FPS = 1000 / latency_ms. GFLOPs from `torch.utils.flop_c
 over one call (it counts a multiply-add as 2 FLOPs and covers the aten ops it knows: convolutions,
 matmuls, attention; elementwise ops are not counted). Peak memory: on CUDA the
 `torch.cuda.max_memory_allocated` over the timed calls (stats reset first); on CPU the process's peak
-resident set size from `resource.getrusage` (a lifetime high-water mark of the whole process, an
-upper bound, not the step alone). The module knows nothing of the data: the caller's `step()` runs
-one frame through the model.
+resident set size (Linux: VmHWM of /proc/self/status, else `resource.getrusage`; a lifetime high-water
+mark of the process since it started its program, an upper bound, not the step alone). The module knows nothing of
+the data: the caller's `step()` runs one frame through the model.
 """
 from __future__ import annotations
 
@@ -90,6 +90,16 @@ def time_steps(step: Callable[[], object], device: torch.device | str, warmup: i
 
 
 def cpu_peak_rss_gb() -> float:
+    """This process's peak RSS. On Linux /proc/self/status VmHWM: getrusage's ru_maxrss keeps, across
+    exec, the RSS of the image the process was forked from (a bench started by the demo reported the
+    demo's 5.4 GB); VmHWM starts again with the exec'd program."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / (1024 ** 2)   # kB
+    except OSError:
+        pass
     kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux, bytes on macOS
     return kb / (1024 ** 3) if sys.platform == "darwin" else kb / (1024 ** 2)
 

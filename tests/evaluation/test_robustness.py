@@ -70,3 +70,16 @@ def test_runtime_profile_on_cuda():
     res = profile(lambda: model(x), model, "cuda", warmup=2, iters=5).to_dict()
     assert res["memory_kind"] == "cuda_max_allocated" and res["peak_memory_GB"] > 0
     assert res["device"].startswith("cuda")
+
+
+def test_a_started_process_reports_its_own_peak_memory_not_its_parents():
+    """Table X's CPU memory of a fresh `rctad bench` (the demo starts one): Linux's getrusage keeps the
+    parent's RSS across fork + exec, so a child of a big process read as big as its parent."""
+    import subprocess
+    import sys
+    big = bytearray(600 * 2**20)
+    big[::4096] = b"\x01" * len(big[::4096])                  # touch every page: 600 MiB resident here
+    code = "from rctad.evaluation.runtime import cpu_peak_rss_gb; print(cpu_peak_rss_gb())"
+    child = float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
+    from rctad.evaluation.runtime import cpu_peak_rss_gb
+    assert cpu_peak_rss_gb() > 0.55 and child < 0.45, (cpu_peak_rss_gb(), child)
