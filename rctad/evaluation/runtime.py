@@ -6,9 +6,9 @@ before each clock read; FPS = 1000 / latency_ms. GFLOPs from `torch.utils.flop_c
 over one call (it counts a multiply-add as 2 FLOPs and covers the aten ops it knows: convolutions,
 matmuls, attention; elementwise ops are not counted). Peak memory: on CUDA the
 `torch.cuda.max_memory_allocated` over the timed calls (stats reset first); on CPU the process's peak
-resident set size (Linux: VmHWM of /proc/self/status, else `resource.getrusage`; a lifetime high-water
-mark of the process since it started its program, an upper bound, not the step alone). The module knows nothing of
-the data: the caller's `step()` runs one frame through the model.
+resident set size (Linux: VmHWM of /proc/self/status, else `resource.getrusage`; a lifetime
+high-water mark of the process since it started its program, an upper bound, not the step alone). The
+module knows nothing of the data: the caller's `step()` runs one frame through the model.
 """
 from __future__ import annotations
 
