@@ -1,11 +1,11 @@
 """`rctad demo`: the embedded default in one command, on a model that sees.
 
 Writes the synthetic nuScenes-format set if absent, then:
-  1-2 evaluates the shipped model (rctad/zoo.py, `tiny-synth`) clean and over a corruption grid of
-      sensor faults and image degradations in bursts, with RCA's routing on and off (tau 0), and once
-      more clean with the pdm-open and curb protocols and the planning probe (blind cameras, no ego status), its
-      planning also on the hard frames, and the ego-status MLP baseline (no images) beside it;
-  3   runs the no-FILO / no-RCA / tau ablations on it under the grid's strongest condition;
+  1-2 evaluates the shipped model (rctad/zoo.py) clean and over a corruption grid of sensor faults
+      and image degradations in bursts; its clean run also with the pdm-open and curb protocols, the
+      planning probe (blind cameras, no ego status) and its planning on the hard frames, the ego-status
+      MLP baseline (no images) beside it; then the sensor faults again with RCA's routing off (tau 0);
+  3   runs the no-FILO / no-RCA / tau ablations on it under the camera crash bursts;
   4   trains the tiny preset from scratch for a short budget, to show that training works (the report
       shows its steps and draws its loss curve; with `--quick`, its weights are the model evaluated);
   5   measures runtime (Table X, in a fresh `rctad bench` process, so that its peak memory is the
@@ -35,24 +35,27 @@ class DemoPlan:
     stage2_steps: int
     time_budget_s: float
     corruptions: str          # comma-separated types for the grid
+    routing_off: str          # the grid's conditions run again with RCA's routing off (tau 0)
     severities: tuple[int, ...]
     taus: tuple[float, ...]
     alpha_sweep: bool
-    ablate_on: str            # the grid's corruption type the ablations run under (at its top severity)
+    ablate_on: str            # a routing-off condition's type: the ablations run under it (its top level)
     frames: str               # schedule of the grid: intermittent degradation, as RCA's claim needs
     bench_iters: int
     settle_frames: tuple[int, int]   # the short run's `train.bn_frames` / `train.calibration_frames` (a --set wins)
     ego_mlp_steps: int = 2000        # the ego-status MLP baseline's training steps (`rctad baseline`'s default)
 
 
-FULL = DemoPlan(stage1_steps=30, stage2_steps=30, time_budget_s=90.0, settle_frames=(16, 8),   # stage 1 ends by its
+FULL = DemoPlan(stage1_steps=16, stage2_steps=12, time_budget_s=60.0, settle_frames=(16, 8),   # stage 1 ends by its
                 # steps: the BatchNorm and calibration pass after it would otherwise eat stage 2's share
                 corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(4,),
-                taus=(0.0, 0.75, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:4:10",
+                routing_off="camera_crash:5,frame_lost:4",   # the faults issue 34's routing on/off targets name
+                taus=(0.0, 0.75, 0.85), alpha_sweep=False, ablate_on="camera_crash", frames="bursts:4:10",
                 bench_iters=10)   # the alpha sweep (Table IX, 10 evaluations) is `rctad ablate --alphas`'s
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, settle_frames=(8, 8), corruptions="motion_blur", severities=(2, 4),
-                 taus=(0.0, 0.85), alpha_sweep=False, ablate_on="motion_blur", frames="bursts:2:4", bench_iters=2,
+                 routing_off="motion_blur:4", taus=(0.0, 0.85), alpha_sweep=False, ablate_on="motion_blur",
+                 frames="bursts:2:4", bench_iters=2,
                  ego_mlp_steps=50)
 
 
@@ -64,11 +67,10 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
              overrides: Mapping[str, Any] | None = None, device: str = "auto", model: str | None = None,
              log: Callable[[str], None] = print) -> Path:
     """Every step of the module docstring; returns the report's path. `model`: a shipped model's name
-    or a checkpoint path to evaluate (default: the shipped `tiny-synth`)."""
+    or a checkpoint path to evaluate (default: the shipped `tiny-synth-2`)."""
     from rctad.evaluation.bench import run_bench_fresh
     from rctad.evaluation.overlap import overlapped_scoring
     from rctad.evaluation.request import EvalRequest
-    from rctad.evaluation.runner import evaluate_later
     from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.reports.markdown import write_report
     from rctad.train.loop import train
@@ -101,13 +103,9 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets,
                            overwrite=True)   # a demo rerun replaces its own parts, each as a whole
         grids = _grids(base, plan, label, out, log)
-        log(f"      {label}: clean, with pdm-open, the curb rate and the planning probe (blind cameras, no ego status)")
-        probe = evaluate_later(dataclasses.replace(base, out=out / "planning_probe", name=f"{label} (planning probe)",
-                                                   protocols=PROBE_PROTOCOLS, planning_probe=True, subset="hard"))
-        runs.append(out / "planning_probe")
+        runs.append(out / "grid_rca" / "clean")   # the planning table's rows: scores, probe, hard frames
         runs.append(_ego_mlp(out, data_sets, plan, log))
         _ablations(base, plan, out, log)
-        probe.result()
     run_bench_fresh(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets,
                     overwrite=True)   # its own process: Table X's peak memory is the model's, not the grids' caches
     log("[5/5] writing the report")
@@ -120,13 +118,21 @@ def _grids(base, plan: DemoPlan, label: str, out: Path, log) -> list[Path]:
     from rctad.evaluation.grid import evaluate_grid
     from rctad.evaluation.grid_spec import GridSpec
     spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
-    log(f"[2/5] {label}: corruption grid with RCA ({plan.corruptions} x severities {plan.severities}, frames {plan.frames})")
-    evaluate_grid(dataclasses.replace(base, out=out / "grid_rca", name=label), spec, on_condition=lambda t: log(f"      {t}"))
-    log(f"[3/5] {label}: the same grid with RCA's routing off (tau 0: every frame accepted as it is)")
+    log(f"[2/5] {label}: corruption grid with RCA ({plan.corruptions} x severities {plan.severities}, frames {plan.frames});"
+        f" clean also with pdm-open, the curb rate, the planning probe and the hard frames")
+    evaluate_grid(dataclasses.replace(base, out=out / "grid_rca", name=label), spec, on_condition=lambda t: log(f"      {t}"),
+                  clean_extras=dict(protocols=PROBE_PROTOCOLS, planning_probe=True, subset="hard"))
+    log(f"[3/5] {label}: {plan.routing_off} again with RCA's routing off (tau 0: every frame accepted as it is)")
     evaluate_grid(dataclasses.replace(base, out=out / ROUTING_OFF, name=f"{label} (routing off, tau 0)",
                                       overrides={**base.overrides, "rca.tau": 0.0}),
-                  spec, on_condition=lambda t: log(f"      {t}"))
+                  routing_off_spec(plan), include_clean=False, on_condition=lambda t: log(f"      {t}"))
     return [out / "grid_rca", out / ROUTING_OFF]
+
+
+def routing_off_spec(plan: DemoPlan):
+    """The routing-off grid's conditions: those of `plan.routing_off`, with the RCA grid's frames."""
+    from rctad.evaluation.grid_spec import GridSpec
+    return GridSpec(corrupt=plan.routing_off, severities=plan.severities, frames=plan.frames)
 
 
 def _ego_mlp(out: Path, data_sets: dict, plan: DemoPlan, log) -> Path:
@@ -142,13 +148,13 @@ def _ego_mlp(out: Path, data_sets: dict, plan: DemoPlan, log) -> Path:
 
 
 def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
-    """No FILO, no RCA, tau and alpha under the grid's strongest condition of its image corruption
-    (RCA acts on unreliable frames only); the no-RCA and default rows are grid runs of that condition."""
+    """No FILO, no RCA, tau and alpha under the strongest level of `plan.ablate_on`, a condition of both
+    grids (RCA acts on unreliable frames only): its tau-0 and default-tau rows are those grids' runs."""
     from rctad.ablation import alpha_sweep, no_filo, no_rca, tau_sweep
     from rctad.ablation.run import run_ablation
-    from rctad.evaluation.grid_spec import GridSpec, condition_tag
-    spec = GridSpec(corrupt=plan.corruptions, severities=plan.severities, frames=plan.frames)
-    name, severity = plan.ablate_on, max(plan.severities)
+    from rctad.evaluation.grid_spec import condition_tag
+    spec, name = routing_off_spec(plan), plan.ablate_on
+    severity = max(s for n, s in spec.conditions() if n == name)
     tag = condition_tag(name, severity)
     log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep" + (", alpha sweep" if plan.alpha_sweep else ""))
     ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=spec.schedule(name, severity, base.seed))

@@ -1,5 +1,6 @@
 """`rctad demo --quick` end to end on a small synthetic set: train, grids with RCA on and off,
 ablations, bench, and a report whose tables and figures exist."""
+import json
 import os
 import subprocess
 import sys
@@ -29,5 +30,9 @@ def test_demo_quick_runs_end_to_end(small_dataroot, tmp_path):
               "ablate/ablation.json", "bench/metrics.json", "ego_mlp/metrics.json"):
         assert (out / d).is_file(), d
     assert "routing off (τ = 0)" in text                                  # the second grid: tau 0
+    assert sorted(p.name for p in (out / "grid_routing_off").iterdir() if p.is_dir()) == ["motion_blur-s4"]
+    clean = json.loads((out / "grid_rca" / "clean" / "metrics.json").read_text())
+    assert {"blind_cameras", "no_ego_status"} <= set(clean["perception_dependence"])   # the probe rides on clean
+    assert "blind cameras" in text
     figures = list((out / "report_figures").glob("*.png"))
     assert figures and all(f.stat().st_size > 1000 for f in figures)

@@ -21,19 +21,23 @@ from rctad.evaluation.request import EvalRequest
 from rctad.evaluation.runner import evaluate_later
 
 
-def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None) -> dict:
+def evaluate_grid(base: EvalRequest, spec: GridSpec, *, include_clean: bool = True, on_condition=None,
+                  clean_extras: dict | None = None) -> dict:
     """Run every condition of the grid into `base.out` and write grid.json and robustness.json (rank 0
-    writes them; under torchrun every rank returns the same summary)."""
+    writes them; under torchrun every rank returns the same summary). `clean_extras`: EvalRequest fields
+    that the clean condition alone takes (e.g. the demo's planning probe, extra protocols and the hard
+    subset: they add blocks to its metrics.json and change none of the grid's numbers)."""
     from rctad.data.nusc import shared_tables
     from rctad.runtime.encoder_cache import shared_encoder_outputs
     from rctad.runtime.distributed import session
 
     # clean frames recur in every condition; the nuScenes tables are read once for all of them
     with session(base.device) as info, shared_encoder_outputs(), shared_tables():
-        return _evaluate_grid(base, spec, include_clean, on_condition, info.is_main)
+        return _evaluate_grid(base, spec, include_clean, on_condition, info.is_main, clean_extras or {})
 
 
-def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_condition, is_main: bool) -> dict:
+def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_condition, is_main: bool,
+                   clean_extras: dict) -> dict:
     from rctad.evaluation.runner import check_request
     out = Path(base.out)
     # every schedule, the baseline and the request are checked before the first condition runs
@@ -42,12 +46,16 @@ def _evaluate_grid(base: EvalRequest, spec: GridSpec, include_clean: bool, on_co
     if spec.baseline:
         load_baseline(spec.baseline)
     check_request(base)
+    clean_base = dataclasses.replace(base, **clean_extras)
+    if clean_extras:
+        check_request(clean_base)
     records = {tag: None if schedule is None else schedule.record() for tag, schedule in todo}
 
     def condition(tag: str, schedule) -> Condition:
         # in an overlapped_scoring() block, scoring runs beside the next condition's inference
+        req = clean_base if schedule is None else base
         return Condition(tag, lambda folder: evaluate_later(dataclasses.replace(
-            base, out=folder, name=f"{base.name or out.name}/{tag}", corruption=schedule)))
+            req, out=folder, name=f"{base.name or out.name}/{tag}", corruption=schedule)))
 
     def summaries(metrics: dict) -> dict:
         runs = {t: {"dir": t, "metrics": m, "corruption": records[t]} for t, m in metrics.items()}
