@@ -31,8 +31,9 @@ from rctad.pipeline import build_eval_stream, ensure_dataroot, split_records
 from rctad.model.params import loss_params, planner_params
 
 
-def planner_inputs(model, cfg, dataroot, split: str) -> list[dict]:
-    """Every frame of `split` in scene order -> the arguments of the planner's forward and the ego GT."""
+def planner_inputs(model, cfg, dataroot, split: str, corruption=None) -> list[dict]:
+    """Every frame of `split` in scene order (under `corruption`, a Schedule, if given) -> the arguments
+    of the planner's forward and the ego GT."""
     seen: dict = {}
     forward = model.planner.forward
 
@@ -44,7 +45,7 @@ def planner_inputs(model, cfg, dataroot, split: str) -> list[dict]:
     model.planner.forward = keep
     frames, state = [], model.init_state(1)
     with torch.no_grad():
-        for batch in build_eval_stream(cfg, dataroot, split_records(cfg, dataroot, split)):
+        for batch in build_eval_stream(cfg, dataroot, split_records(cfg, dataroot, split), corruption=corruption):
             _, state = model(batch, state)
             frames.append(dict(seen, is_first=bool(batch["is_first"][0]), valid=bool(batch["valid"][0]),
                                command=int(batch["command"][0]), future=batch["ego_future"][0].float(),

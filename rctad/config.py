@@ -123,6 +123,8 @@ class PlannerConfig:
     cv_prior: bool = True           # ego plans = constant-velocity extrapolation of the history + learned residual
     ego_status: str = "history"     # what the planner reads of the past ego positions: history (the last 3),
                                     # velocity (the last one only), none (nothing: the paper's Eq. 9-10 inputs)
+    agent_set: bool = False         # the ego node also reads the most confident detections' boxes as a set
+                                    # (rctad/model/planner/agent_set.py; ours, not in the paper)
     num_motion_states: int = 3      # Psi_stat classes: stopped, cruising, changing speed (rule in planning_loss.py)
 
 

@@ -77,6 +77,7 @@ class PlannerParams:
     cv_prior: bool
     num_motion_states: int
     ego_status: str = "history"
+    agent_set: bool = False
 
 
 @dataclass(frozen=True)
@@ -199,7 +200,8 @@ def planner_params(cfg: Config) -> PlannerParams:
                          plan_modes=m.plan_modes, motion_history=d.motion_history, plan_history=d.plan_history,
                          motion_steps=d.motion_steps, plan_steps=d.plan_steps, enabled=p.enabled,
                          temporal_lstm=p.temporal_lstm, gnn_layers=p.gnn_layers, gnn_residual=p.gnn_residual,
-                         cv_prior=p.cv_prior, num_motion_states=p.num_motion_states, ego_status=p.ego_status)
+                         cv_prior=p.cv_prior, num_motion_states=p.num_motion_states, ego_status=p.ego_status,
+                         agent_set=p.agent_set)
 
 
 def encoder_params(cfg: Config) -> EncoderParams:

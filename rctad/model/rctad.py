@@ -241,7 +241,7 @@ class RCTAD(nn.Module):
         if self.det_seg is not None:
             out["track_ids"] = self._track(out, traces, state)
             agents = {"feats": out["query_feats"], "boxes": out["det_boxes"], "valid": out["query_valid"],
-                      "ids": out["track_ids"]}
+                      "ids": out["track_ids"], "scores": out["det_logits"].sigmoid().amax(-1)}
         plan = self.planner(final, batch["ego_history"], batch["ego_history_mask"],
                             [s.planner for s in state.slots], agents, out)
         out.update(plan)

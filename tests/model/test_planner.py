@@ -85,7 +85,8 @@ def _planner_inputs(cfg, b=2, q=5, seed=0):
     g = torch.Generator().manual_seed(seed)
     c, (hb, wb) = cfg.model.embed, cfg.data.bev_hw
     agents = {"feats": torch.randn(b, q, c, generator=g), "boxes": torch.randn(b, q, 9, generator=g) * 5,
-              "valid": torch.ones(b, q, dtype=torch.bool), "ids": torch.arange(q).expand(b, q).clone()}
+              "valid": torch.ones(b, q, dtype=torch.bool), "ids": torch.arange(q).expand(b, q).clone(),
+              "scores": torch.rand(b, q, generator=g)}
     m = cfg.model.num_map_queries
     map_out = {"map_feats": torch.randn(b, m, c, generator=g), "map_points": torch.randn(b, m, 20, 2, generator=g)}
     return (torch.randn(b, c, hb, wb, generator=g), torch.randn(b, 3, 2, generator=g),
@@ -265,3 +266,28 @@ def test_ego_status_none_with_the_constant_velocity_prior_is_refused():
         tiny_cfg(**{"planner.ego_status": "none"})
     with pytest.raises(ConfigError, match="planner.ego_status must be one of"):
         tiny_cfg(**{"planner.ego_status": "can-bus"})
+
+
+def test_the_agent_set_reads_confident_detections_and_starts_silent():
+    """planner.agent_set: an untrained encoder adds nothing (zero last layer); once it carries weight,
+    moving a confident detection moves the ego plan, and the set ignores a detection scored 0."""
+    import dataclasses
+    cfg = tiny_cfg()
+    p = dataclasses.replace(planner_params(cfg), agent_set=True)
+    torch.manual_seed(0)
+    planner = TemporalTrajectoryPlanner(p).eval()
+    bev, hist, hmask, agents, map_out = _planner_inputs(cfg, b=1)
+    plain = TemporalTrajectoryPlanner(dataclasses.replace(p, agent_set=False)).eval()
+    plain.load_state_dict({k: v for k, v in planner.state_dict().items() if not k.startswith("agent_set.")})
+    plan = lambda m, a: m(bev, hist, hmask, [PlannerSlot()], a, map_out)["plan"]   # noqa: E731
+    assert torch.allclose(plan(planner, agents), plan(plain, agents))
+    torch.nn.init.normal_(planner.agent_set.enc[-1].weight)
+    moved = dict(agents, boxes=agents["boxes"].clone())
+    top = int(agents["scores"][0].argmax())
+    moved["boxes"][0, top, :2] += 8.0
+    assert not torch.allclose(plan(planner, agents), plan(planner, moved))
+    scores = agents["scores"].clone()
+    scores[0, top] = 0.0                                     # the same box, not detected: the set ignores it
+    enc = planner.agent_set
+    assert torch.allclose(enc(agents["boxes"], scores), enc(moved["boxes"], scores))
+    assert not torch.allclose(enc(agents["boxes"], agents["scores"]), enc(moved["boxes"], agents["scores"]))

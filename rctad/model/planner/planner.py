@@ -13,6 +13,8 @@ that baseline and learning only has to explain the deviation (`planner.cv_prior=
 `planner.ego_status` says what the planner reads of those past positions (`visible_ego_status`):
 history (the last 3, default), velocity (the last one), none (the paper's Eq. 9-10: no ego status;
 it needs `cv_prior=False`, which would read them).
+`planner.agent_set` (ours) adds to the ego node the K most confident detections' boxes as a set
+(rctad/model/planner/agent_set.py).
 Eq. 10 is wrapped in a residual, Z = H + GNN(H) (`planner.gnn_residual`, default on; off: Z = GNN(H) as
 the paper writes it). Without it the post-LayerNorm graph layers drown each node's own Eq. 9 encoding
 (command, speed) in the attention over ~100 agent queries and the map: trained alone on frozen
@@ -31,6 +33,7 @@ from torch import nn
 
 from rctad.config import COMMANDS
 from rctad.model.params import PlannerParams
+from rctad.model.planner.agent_set import AgentSetEncoder
 from rctad.model.planner.gnn import InteractionGNN
 from rctad.model.planner.heads import TrajectoryHeads
 from rctad.model.planner.temporal import Sequence, TemporalEncoder
@@ -88,6 +91,7 @@ class TemporalTrajectoryPlanner(nn.Module):
         self.ego_hist_enc = _mlp(3 * p.plan_history, d)
         self.ego_bev_enc = _mlp(2 * d, d)
         self.ego_mode = nn.Embedding(self.ego_modes, d)
+        self.agent_set = AgentSetEncoder(d) if p.agent_set else None
         if p.enabled and p.temporal_lstm:
             self.agent_temporal = TemporalEncoder(d, p.motion_history)
             self.ego_temporal = TemporalEncoder(d, p.plan_history)
@@ -111,8 +115,10 @@ class TemporalTrajectoryPlanner(nn.Module):
         x = feats + self.box_enc(geo)                                                 # (B, Q, C)
         return x[:, :, None, :] + self.agent_mode.weight[None, None]
 
-    def ego_inputs(self, bev: torch.Tensor, ego_history: torch.Tensor, ego_mask: torch.Tensor) -> torch.Tensor:
-        """bev (B, C, H, W), ego_history (B, Tp, 2), mask (B, Tp) -> (B, ego_modes, C)."""
+    def ego_inputs(self, bev: torch.Tensor, ego_history: torch.Tensor, ego_mask: torch.Tensor,
+                   agents: dict | None = None) -> torch.Tensor:
+        """bev (B, C, H, W), ego_history (B, Tp, 2), mask (B, Tp), agents (boxes, scores; for
+        `planner.agent_set`) -> (B, ego_modes, C)."""
         hb, wb = bev.shape[-2:]
         ch, cw = max(hb // 8, 1), max(wb // 8, 1)
         centre = bev[:, :, hb // 2 - ch: hb // 2 + ch, wb // 2 - cw: wb // 2 + cw].mean(dim=(2, 3))
@@ -120,6 +126,8 @@ class TemporalTrajectoryPlanner(nn.Module):
         m = ego_mask.to(bev.dtype).unsqueeze(-1)
         hist = torch.cat([ego_history.to(bev.dtype) / 10.0 * m, m], -1).flatten(1)     # (B, 3 Tp)
         tok = self.ego_token + ctx + self.ego_hist_enc(hist)                          # (B, C)
+        if self.agent_set is not None and agents is not None:
+            tok = tok + self.agent_set(agents["boxes"], agents["scores"])
         return tok[:, None, :] + self.ego_mode.weight[None]
 
     # ---- Eq. 9 per slot ---------------------------------------------------------------------------
@@ -141,10 +149,11 @@ class TemporalTrajectoryPlanner(nn.Module):
     # ---- forward --------------------------------------------------------------------------------
     def forward(self, bev, ego_history, ego_mask, slots: list[PlannerSlot], agents: dict | None,
                 map_out: dict | None) -> dict:
-        """agents: {feats (B, Q, C), boxes (B, Q, 9), valid (B, Q), ids (B, Q)} or None; map_out: MapHead dict."""
+        """agents: {feats (B, Q, C), boxes (B, Q, 9), valid (B, Q), ids (B, Q), scores (B, Q)} or None;
+        map_out: MapHead dict."""
         bsz, d = bev.shape[0], bev.shape[1]
         ego_history, ego_mask = visible_ego_status(ego_history, ego_mask, self.p.ego_status)
-        x_ego = self.ego_inputs(bev, ego_history, ego_mask)                          # (B, Se, C)
+        x_ego = self.ego_inputs(bev, ego_history, ego_mask, agents)                  # (B, Se, C)
         if agents is not None:
             x_ag = self.agent_inputs(agents["feats"], agents["boxes"])                # (B, Q, Sa, C)
             ids = agents["ids"]
