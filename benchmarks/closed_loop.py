@@ -1,7 +1,7 @@
 """Wall time of `rctad drive` with a checkpoint: one 20 s episode (a car parked in the next lane, so
 nothing ends it early), split into drawing the six cameras and planning, per key frame.
 
-    python benchmarks/closed_loop.py [--checkpoint tiny-synth] [--duration 20]
+    python benchmarks/closed_loop.py [--checkpoint tiny-synth-2] [--duration 20]
 
 Prints one JSON object: seconds per key frame for the cameras (draw + crop) and the planner, the
 episode's wall time, the CPU and the torch threads (1, as `rctad drive` sets).
@@ -17,7 +17,7 @@ from pathlib import Path
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--checkpoint", default="tiny-synth")
+    ap.add_argument("--checkpoint", default="tiny-synth-2")
     ap.add_argument("--duration", type=float, default=20.0)
     args = ap.parse_args()
     import torch

@@ -44,7 +44,7 @@ def chain(view: Path, out: Path) -> None:
     from rctad.evaluation.request import EvalRequest
     from rctad.zoo import resolve_checkpoint
     sets = {"data.dataroot": str(view)}
-    base = EvalRequest(checkpoint=resolve_checkpoint("tiny-synth").path, out=out, split="val1", overrides=sets,
+    base = EvalRequest(checkpoint=resolve_checkpoint("tiny-synth-2").path, out=out, split="val1", overrides=sets,
                        device="cpu", overwrite=True)
     spec, tag = GridSpec(corrupt="motion_blur", severities=(4,), frames="bursts:4:10"), "motion_blur-s4"
     evaluate_grid(dataclasses.replace(base, out=out / "grid_rca"), spec)

@@ -2,7 +2,7 @@
 (and the image cache cold and warm), writing the prediction files, and each scoring block
 (protocols, detection, tracking, planning, motion, segmentation, mapping) on its own.
 
-    python benchmarks/eval_profile.py [--checkpoint tiny-synth] [--corrupt motion_blur:4 --frames bursts:4:10]
+    python benchmarks/eval_profile.py [--checkpoint tiny-synth-2] [--corrupt motion_blur:4 --frames bursts:4:10]
                                       [--cprofile OUT.txt]
 
 CPU time is `time.process_time()` (every thread of this process: torch's intra-op threads and the JPEG
@@ -44,7 +44,7 @@ def main() -> None:
     from rctad.zoo import resolve_checkpoint
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--checkpoint", default="tiny-synth")
+    ap.add_argument("--checkpoint", default="tiny-synth-2")
     ap.add_argument("--corrupt", default=None, help="TYPE:SEVERITY, e.g. motion_blur:4")
     ap.add_argument("--frames", default="bursts:4:10")
     ap.add_argument("--cprofile", default=None)

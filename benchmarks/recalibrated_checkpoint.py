@@ -5,7 +5,7 @@ A switch that changes what a cue measures (`rca.conf_cue`) makes the stored cali
 (rctad/train/calibrate.py) on the training split with the switched config and writes a new checkpoint
 whose config records the switch. Used for docs/rca-switches.md:
 
-    python benchmarks/recalibrated_checkpoint.py tiny-synth /tmp/tiny-synth-conf-mean.pt rca.conf_cue=mean
+    python benchmarks/recalibrated_checkpoint.py tiny-synth-2 /tmp/tiny-synth-2-conf-mean.pt rca.conf_cue=mean
 """
 from __future__ import annotations
 

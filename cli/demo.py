@@ -17,7 +17,7 @@ def demo(
     quick: bool = typer.Option(False, "--quick", help="A few minutes: tiny budgets everywhere (numbers of an under-trained model)."),
     dataroot: Optional[str] = options.DATAROOT,
     overrides: Optional[list[str]] = options.SET,
-    model: Optional[str] = typer.Option(None, "--model", help="A shipped model's name (`rctad models`) or a final.pt to evaluate (default: the shipped tiny-synth; with --quick, or where no model is shipped, the demo's own short training run)."),
+    model: Optional[str] = typer.Option(None, "--model", help="A shipped model's name (`rctad models`) or a final.pt to evaluate (default: the shipped tiny-synth-2; with --quick, or where no model is shipped, the demo's own short training run)."),
     out: str = typer.Option("runs/demo", "--out", help="Where the runs and the report go."),
     device: str = typer.Option("auto", "--device"),
 ) -> None:

@@ -26,9 +26,11 @@ from rctad.errors import UserError
 WEIGHTS_DIR = Path(__file__).parent / "weights"
 WEIGHTS_DIR_ENV = "RCTAD_WEIGHTS_DIR"   # another folder of shipped models (a site-wide one, or a test's)
 DEFAULT_TRAIN_CHECKPOINT = Path("runs") / "train" / "final.pt"   # where `rctad train` writes by default
-DEFAULT_SHIPPED = "tiny-synth"
+DEFAULT_SHIPPED = "tiny-synth-2"
 # Models that shipped once and were replaced: old name -> (its successor, why); refused by name with one line.
-RETIRED: dict[str, tuple[str, str]] = {}
+RETIRED: dict[str, tuple[str, str]] = {
+    "tiny-synth": ("tiny-synth-2", "trained on the reacting world, issue 34; docs/shipped-model.md"),
+}
 
 
 @dataclass(frozen=True)

@@ -243,3 +243,13 @@ def test_a_replaced_model_is_refused_by_name_with_its_successor(carded, monkeypa
     monkeypatch.setitem(zoo.RETIRED, "old-model", ("tiny-synth-2", "trained on the reacting world"))
     with pytest.raises(UserError, match=r"'old-model' was replaced by 'tiny-synth-2' \(trained on the reacting world\)"):
         zoo.resolve_checkpoint("old-model", carded[0])
+
+
+def test_the_first_shipped_model_is_refused_by_name_in_one_line(tmp_path):
+    """`tiny-synth` left the package with issue 34: asking for it names its successor, exit 2, no traceback."""
+    res = subprocess.run([sys.executable, "-m", "rctad", "eval", "--checkpoint", "tiny-synth", "--out", str(tmp_path / "e")],
+                         capture_output=True, text=True, env=ENV, timeout=120)
+    assert res.returncode == 2, res.stderr[-2000:]
+    lines = [line for line in res.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "'tiny-synth' was replaced by 'tiny-synth-2'" in lines[0], res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "e").exists()
