@@ -15,6 +15,7 @@ from rctad.evaluation.results import dig
 from rctad.reports.cells import Missing, finish, grouped, head, tick
 from rctad.reports.runs import DEFAULT_RCA, Run
 from rctad.reports.table_planning import planning_table, with_sections
+from rctad.reports.table_subset import subset_planning_table
 
 PAPER_DET_ORDER = ("car", "truck", "bus", "trailer", "construction_vehicle", "pedestrian",
                    "motorcycle", "bicycle", "barrier", "traffic_cone")
@@ -335,4 +336,4 @@ PAPER_TABLES = {"I": planning_table, "II": motion_table, "III": detection_table,
                 "V": tracking_table, "VI": components_table, "VII": rca_filo_table, "VIII": tau_table,
                 "IX": alpha_table, "X": runtime_table}
 VARIANT_TABLES = ("VI", "VII", "VIII", "IX")
-EXTRA_TABLES = {"IV": segmentation_range_table}  # printed after the paper table of the same id, when not None
+EXTRA_TABLES = {"I": subset_planning_table, "IV": segmentation_range_table}  # printed after the paper table of the same id, when not None

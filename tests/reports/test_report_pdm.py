@@ -49,3 +49,23 @@ def test_columns_appear_only_where_a_run_has_them(tmp_path):
     assert not set(PDM_COLUMNS + CURB_COLUMNS + [MOVED]) & set(table.columns)
     grid = load_runs([rf.write_grid(tmp_path / "g", "g", robustness=True)]).grids
     assert shown_metrics(grid) == ["NDS", "L2", "collision"]
+
+
+def test_the_subset_table_shows_the_hard_frames_and_the_probe_on_them(tmp_path):
+    """reports/table_subset.py: a run scored with --subset hard (and the probe) gets one row of its own;
+    a run without a subset block gives no table."""
+    from rctad.reports.table_subset import subset_planning_table
+    path = _run(tmp_path, True)
+    m = json.loads((path / "metrics.json").read_text())
+    m["subset"] = {"name": "hard", "frames": 6, "of": 80,
+                   "planning": {"L2": {"1s": 0.3, "2s": 1.0, "3s": 2.0, "avg": 1.1}, "collision": {"avg": 0.0},
+                                "baseline_cv": {"L2": {"avg": 1.2}}},
+                   "pdm-open": {"NC": 1.0, "PDMS": 0.93}}
+    m["perception_dependence"]["subset"] = {"name": "hard", **PROBE}
+    (path / "metrics.json").write_text(json.dumps(m))
+    table = subset_planning_table(load_runs([path]).runs)
+    row = table.iloc[0]
+    assert row["Subset"] == "hard (6 of 80 frames)" and row["L2 Avg"] == 1.1 and row["CV L2 Avg"] == 1.2
+    assert row["PDMS"] == pytest.approx(93.0) and row["Blind L2 Avg"] == 1.1 and row["Blind moved (m)"] == 0.25
+    assert row["No ego status L2 Avg"] == 7.0
+    assert subset_planning_table(load_runs([_run(tmp_path, False)]).runs) is None
