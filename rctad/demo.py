@@ -46,7 +46,7 @@ class DemoPlan:
     ego_mlp_steps: int = 2000        # the ego-status MLP baseline's training steps (`rctad baseline`'s default)
 
 
-FULL = DemoPlan(stage1_steps=16, stage2_steps=12, time_budget_s=60.0, settle_frames=(16, 8),   # stage 1 ends by its
+FULL = DemoPlan(stage1_steps=12, stage2_steps=8, time_budget_s=45.0, settle_frames=(8, 8),   # stage 1 ends by its
                 # steps: the BatchNorm and calibration pass after it would otherwise eat stage 2's share
                 corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(4,),
                 routing_off="camera_crash:5,frame_lost:4",   # the faults issue 34's routing on/off targets name
@@ -103,7 +103,6 @@ def run_demo(out: str | Path = "runs/demo", *, quick: bool = False, dataroot: st
         base = EvalRequest(checkpoint=checkpoint, out=out, device=device, overrides=data_sets,
                            overwrite=True)   # a demo rerun replaces its own parts, each as a whole
         grids = _grids(base, plan, label, out, log)
-        runs.append(out / "grid_rca" / "clean")   # the planning table's rows: scores, probe, hard frames
         runs.append(_ego_mlp(out, data_sets, plan, log))
         _ablations(base, plan, out, log)
     run_bench_fresh(checkpoint, out / "bench", iters=plan.bench_iters, device=device, overrides=data_sets,
