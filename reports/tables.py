@@ -154,6 +154,10 @@ def _is_default_tau(run: Run) -> bool:
 
 
 def _is_default_alphas(run: Run) -> bool:
+    """The paper's alphas; or an ablation variant that sets no `rca.alphas` (it keeps its checkpoint's, the
+    paper's or those `train.fit_alphas` fitted: the shipped model's ablations are at its own alphas)."""
+    if run.ablation.get("table") and "rca.alphas" not in (run.ablation.get("overrides") or {}):
+        return True
     return run.alphas is None or max(abs(a - b) for a, b in zip(run.alphas, DEFAULT_RCA.alphas)) < 1e-9
 
 

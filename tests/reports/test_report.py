@@ -382,3 +382,22 @@ def test_routing_table_reads_the_reliability_block(report, runs):
     assert row[9] == f"{m['reliability']['auroc']:.3f}"
     assert all(r[0] == "RCA" for r in table)                     # the no-RCA grid is left out, with a note
     assert "grid 'no RCA' left out: RCA off" in block
+
+
+def test_variants_of_a_checkpoint_with_fitted_alphas_fill_tables_vii_and_viii(tmp_path):
+    """The shipped model's alphas are fitted (train.fit_alphas), not the paper's: its no-FILO / no-RCA /
+    tau variants set no rca.alphas and still are Tables VII and VIII's rows."""
+    from rctad.ablation import no_filo, no_rca, tau_sweep
+    from rctad.config import build_config, to_toml
+    from rctad.reports.runs import load_runs
+    from rctad.reports.tables import rca_filo_table, tau_table
+    path = rf.write_ablation(tmp_path / "ablate", [no_filo(), no_rca(), *tau_sweep([0.75, 0.85])])
+    for v in ("no_filo", "no_rca", "tau_0.75", "tau_0.85"):
+        cfg = build_config("tiny", toml_path=path / v / "config.toml", overrides={"rca.alphas": (0.45, 0.0, 0.05, 0.0, 0.5)})
+        (path / v / "config.toml").write_text(to_toml(cfg))
+        metrics = json.loads((path / v / "metrics.json").read_text())
+        metrics["run"]["variant"]["alphas"] = list(cfg.rca.alphas)   # as the runner records them
+        (path / v / "metrics.json").write_text(json.dumps(metrics))
+    runs = load_runs([path]).variant_runs
+    assert {(r["RCA"], r["FILO"]) for _, r in rca_filo_table(runs).iterrows()} == {("✓", "×"), ("×", "×"), ("✓", "✓")}
+    assert [r["τ"] for _, r in tau_table(runs).iterrows()] == [0.75, 0.85]
