@@ -1,7 +1,7 @@
 """Issue 34's three ego-status settings on val: planning on all and hard frames, and with every camera black.
 
-    python benchmarks/ego_status_on_val.py [--checkpoint tiny-synth-2] [--epochs 6] [--settings history,velocity,none]
-        [--set planner.agent_set=true] [--out ego_status_val.json]
+    python benchmarks/ego_status_on_val.py [--checkpoint tiny-synth-2] [--epochs 6] \
+        [--settings history,velocity,none,history+agent_set] [--set planner.KEY=VALUE] [--out ego_status_val.json]
 
 The checkpoint's perception, frozen, runs once over the training split, over val and over val with every
 camera black (the planning probe's camera_crash on all frames and cameras, rctad/evaluation/planning_probe.py),
@@ -11,7 +11,8 @@ order (the stage-2 ego loss, AdamW: the choice's recipe on the whole split) and 
 the clean and the blind inputs. Printed per setting, over val frames with a full 3 s future: the chosen
 mode's L2 at 1 / 2 / 3 s averaged (the choice's score) on all and on the hard frames, the hard frames' L2
 at 3 s clean and blind (issue 34's "it looks": >= +50 %), and how far the blind plans move (mean per-waypoint
-distance, mean and max over frames); constant velocity's beside them. This scores the settings, it does
+distance, mean and max over frames); constant velocity's beside them. A setting named `NAME+agent_set`
+is NAME with `planner.agent_set=true` (rctad/model/planner/agent_set.py). This scores the settings, it does
 not choose (the choice is made on training folds); the planners here are not the shipped one, which was
 trained by `rctad train` (docs/shipped-model.md).
 """
@@ -80,9 +81,9 @@ def main() -> None:
     ap.add_argument("--out", default="ego_status_val.json")
     args = ap.parse_args()
     names = [n for n in args.settings.split(",") if n]
-    unknown = [n for n in names if n not in SETTINGS]
+    unknown = [n for n in names if n.partition("+")[0] not in SETTINGS or n.partition("+")[2] not in ("", "agent_set")]
     if unknown or any(not k.startswith("planner.") for k in parse_sets(args.sets)):
-        ap.error(f"--settings from {', '.join(SETTINGS)}; --set planner.* keys only")
+        ap.error(f"--settings from {', '.join(SETTINGS)} (each may end in +agent_set); --set planner.* keys only")
     model, cfg = load_model_for_eval(resolve_checkpoint(args.checkpoint).path, {}, torch.device("cpu"))
     cfg, dataroot = ensure_dataroot(cfg)
     hard = hard_frames(split_records(cfg, dataroot, cfg.data.val_split))
@@ -91,7 +92,9 @@ def main() -> None:
     val_blind = planner_inputs(model, cfg, dataroot, cfg.data.val_split, corruption=blind_schedule(0))
     result = {"checkpoint": args.checkpoint, "epochs": args.epochs, "sets": args.sets, "settings": {}}
     for name in names:
-        pcfg = cfg.with_overrides({**SETTINGS[name], **parse_sets(args.sets)})
+        base, _, extra = name.partition("+")
+        pcfg = cfg.with_overrides({**SETTINGS[base], **({"planner.agent_set": True} if extra else {}),
+                                   **parse_sets(args.sets)})
         t0 = time.time()
         torch.manual_seed(cfg.train.seed)
         planner = TemporalTrajectoryPlanner(planner_params(pcfg))
