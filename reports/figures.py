@@ -126,9 +126,10 @@ def _trace_sets(runset: RunSet) -> list[tuple[str, list[tuple[str, Run]]]]:
             common = set.intersection(*[x for x in sevs if x]) if any(sevs) else set()
             members = []
             for d, lab, have in zip(by_grid, grid_labels(runset.grids), sevs):
-                sev = max(common) if common else max(have, default=None)   # the same severity where possible
-                if sev is not None:
-                    members.append((f"{lab}, s{sev}", d[(corr, sev)]))
+                if not have:                                      # this grid did not run the corruption
+                    continue
+                sev = max(common & have or have)                  # the same severity where possible
+                members.append((f"{lab}, s{sev}", d[(corr, sev)]))
             sets.append((corr, members))
     else:
         sets = [(r.label, [(r.label, r)]) for r in runset.runs if not r.missing][:MAX_TRACES]

@@ -401,3 +401,15 @@ def test_variants_of_a_checkpoint_with_fitted_alphas_fill_tables_vii_and_viii(tm
     runs = load_runs([path]).variant_runs
     assert {(r["RCA"], r["FILO"]) for _, r in rca_filo_table(runs).iterrows()} == {("✓", "×"), ("×", "×"), ("✓", "✓")}
     assert [r["τ"] for _, r in tau_table(runs).iterrows()] == [0.75, 0.85]
+
+
+def test_reliability_figures_draw_a_corruption_that_only_one_grid_ran(tmp_path):
+    """The demo's routing-off grid runs two of the RCA grid's four faults: every fault still gets its R_t
+    figure, drawn from the grids that ran it (a KeyError left out all of them)."""
+    from rctad.reports.figures import reliability_figures
+    from rctad.reports.runs import load_runs
+    both = rf.write_grid(tmp_path / "on", "on", corruptions=("motion_blur", "low_light"), severities=(4,))
+    one = rf.write_grid(tmp_path / "off", "off", corruptions=("motion_blur",), severities=(4,), seed=30)
+    figures, notes = reliability_figures(load_runs([both, one]), tmp_path / "figs")
+    assert len(figures) == 2 and not [n for n in notes if "failed" in n], notes
+    assert all(png.stat().st_size > 1000 for _, png, _ in figures)
