@@ -51,9 +51,9 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
         return [], ["the grids hold no corrupted run: no metric-against-severity figures"]
     figures = []
     for metric, (_, _, _, name, _) in ((m, METRICS[m]) for m in shown_metrics(grids)):
-        values = [metric_of(r, metric) for d in by_grid for r in d.values()]
-        if all(v is None for v in values):
-            notes.append(f"no grid run has {name}: its metric-against-severity figure is not drawn")
+        values = [metric_of(r, metric) for d in by_grid for (c, _), r in d.items() if c != "clean"]
+        if all(v is None for v in values):   # e.g. PDMS scored on the clean run alone (the demo's probe run)
+            notes.append(f"no corrupted grid run has {name}: its metric-against-severity figure is not drawn")
             continue
         if all(v in (None, 0.0) for v in values):
             notes.append(f"{name} is 0 in every grid run: its figure is flat at 0")
@@ -71,7 +71,8 @@ def severity_figures(runset: RunSet, fig_dir: Path) -> tuple[list[Figure], list[
                 ax.set_xlabel("severity")
         for ax in list(axes.flat)[len(corruptions):]:
             ax.axis("off")
-        unit = {"NDS": "NDS (%)", "L2": "L2 Avg (m)", "collision": "Collision Avg (%)"}[metric]
+        unit = {"NDS": "NDS (%)", "L2": "L2 Avg (m)", "collision": "Collision Avg (%)", "PDMS": "PDMS (%)",
+                "NC": "NC (%)"}[metric]
         fig.supylabel(unit)
         handles, leg = axes.flat[0].get_legend_handles_labels()
         fig.legend(handles, leg, loc="outside upper center", ncol=max(1, len(leg)), frameon=False)

@@ -413,3 +413,18 @@ def test_reliability_figures_draw_a_corruption_that_only_one_grid_ran(tmp_path):
     figures, notes = reliability_figures(load_runs([both, one]), tmp_path / "figs")
     assert len(figures) == 2 and not [n for n in notes if "failed" in n], notes
     assert all(png.stat().st_size > 1000 for _, png, _ in figures)
+
+
+def test_severity_figures_skip_a_metric_only_the_clean_run_scored(tmp_path):
+    """The demo scores pdm-open on the grid's clean run only: PDMS has no curve to draw, the other
+    metrics' figures are drawn (a KeyError left out all of them)."""
+    from rctad.reports.figures import severity_figures
+    from rctad.reports.runs import load_runs
+    grid = rf.write_grid(tmp_path / "g", "g", corruptions=("motion_blur",), severities=(4,))
+    metrics = json.loads((grid / "clean" / "metrics.json").read_text())
+    metrics.setdefault("protocols", {}).setdefault("planning", {})["pdm-open"] = {"NC": 0.9, "PDMS": 0.8}
+    (grid / "clean" / "metrics.json").write_text(json.dumps(metrics))
+    figures, notes = severity_figures(load_runs([grid]), tmp_path / "figs")
+    assert sorted(png.name for _, png, _ in figures) == ["robustness_L2.png", "robustness_NDS.png",
+                                                         "robustness_collision.png"]
+    assert any("no corrupted grid run has PDMS" in n for n in notes), notes
