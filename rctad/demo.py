@@ -50,7 +50,8 @@ FULL = DemoPlan(stage1_steps=12, stage2_steps=8, time_budget_s=45.0, settle_fram
                 # steps: the BatchNorm and calibration pass after it would otherwise eat stage 2's share
                 corruptions="camera_crash:5,frame_lost:4,motion_blur,low_light", severities=(4,),
                 routing_off="camera_crash:5,frame_lost:4",   # the faults issue 34's routing on/off targets name
-                taus=(0.0, 0.75, 0.85), alpha_sweep=False, ablate_on="camera_crash", frames="bursts:4:10",
+                taus=(0.0, 0.85), alpha_sweep=False, ablate_on="camera_crash", frames="bursts:4:10",   # both grids'
+                # runs (routing off and on); the sweep of Table VIII is `rctad ablate --tau 0.65,0.75,0.85`'s
                 bench_iters=10)   # the alpha sweep (Table IX, 10 evaluations) is `rctad ablate --alphas`'s
 DATA_KEYS = ("data.dataroot", "data.version", "data.train_split", "data.val_split")
 QUICK = DemoPlan(stage1_steps=6, stage2_steps=4, time_budget_s=120.0, settle_frames=(8, 8), corruptions="motion_blur", severities=(2, 4),
@@ -155,7 +156,7 @@ def _ablations(base, plan: DemoPlan, out: Path, log) -> None:
     spec, name = routing_off_spec(plan), plan.ablate_on
     severity = max(s for n, s in spec.conditions() if n == name)
     tag = condition_tag(name, severity)
-    log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau sweep" + (", alpha sweep" if plan.alpha_sweep else ""))
+    log(f"[4/5] ablations under {tag} ({plan.frames}): no FILO, no RCA, tau {', '.join(map(str, plan.taus))}" + (", alpha sweep" if plan.alpha_sweep else ""))
     ablate_base = dataclasses.replace(base, out=out / "ablate", corruption=spec.schedule(name, severity, base.seed))
     default_tau = tau_sweep([RCAConfig().tau])[0].name   # the grids ran at the default tau and at 0: their runs are those rows
     reuse = {default_tau: out / "grid_rca" / tag, tau_sweep([0.0])[0].name: out / ROUTING_OFF / tag}
