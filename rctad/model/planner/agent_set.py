@@ -1,14 +1,13 @@
 """The ego's view of the detected agents as a set (`planner.agent_set`; ours, not in the paper).
 
 The paper's ego node meets the agents only through Eq. 10's attention over every (agent, mode) node's
-learned feature. On the reacting world's eight training scenes that path did not teach the ego to
-brake for what it sees: the planner learned the ego's own past motion and ignored the cameras
-(docs/shipped-model.md). This encoder gives the ego node the geometry of the K most confident
-detections directly, in its own frame: for each, (x, y) position, heading (sin, cos), velocity
-(vx, vy) and the detection score, through a shared MLP, weighted by the score and max-pooled over
-the set (PointNet-style: order-free, any K). A low-dimensional input that generalises across scenes
-where the 256-d query features let the planner memorise them; it sees only what perception detected,
-so a blind camera rig changes it.
+learned feature. This encoder gives the ego node the geometry of the K most confident detections
+directly, in its own frame: for each, (x, y) position, heading (sin, cos), velocity (vx, vy) and the
+detection score, through a shared MLP, weighted by the score and max-pooled over the set (PointNet
+style: order-free, any K). The idea: a 7-number input per agent might carry over between scenes where
+the C-dim query features do not. It sees only what perception detected, so a blind camera rig changes
+it. Tried for issue 34 on the reacting world's 8 training scenes, it did not make the planner brake for
+what it sees (docs/shipped-model.md); off by default.
 """
 from __future__ import annotations
 
