@@ -20,7 +20,7 @@ def _grads(cfg, batch):
         out, _ = model(batch, model.init_state(1))
         loss = model.loss(out, batch, 2)["total"]
     loss.backward()
-    return float(loss), {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}, sum(saved)
+    return float(loss.detach()), {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}, sum(saved)
 
 
 def test_checkpointing_keeps_the_loss_and_gradients(small_dataroot):
