@@ -172,8 +172,8 @@ class RCTAD(nn.Module):
         return out
 
     # ---- step 5 ---------------------------------------------------------------------------------
-    def _track(self, out: dict, traces: list[dict], state: StreamState) -> torch.Tensor:
-        """Tracker update and Eq. 6 observations -> track_ids (B, Q)."""
+    def _track(self, out: dict, traces: list[dict], state: StreamState) -> tuple[torch.Tensor, torch.Tensor]:
+        """Tracker update and Eq. 6 observations -> track_ids (B, Q) and the detection scores (B, Q)."""
         probs = out["det_logits"].detach().sigmoid()
         scores, labels = probs.max(-1)                                             # (B, Q)
         ids = []
@@ -186,7 +186,7 @@ class RCTAD(nn.Module):
                 r_inst = scores[b] * float(traces[b]["R_final"])                   # R_t^i = R_t * score_i
                 slot.rca.bank.observe(slot_ids.tolist(), out["query_feats"][b], r_inst)
                 slot.rca.bank.forget(set(mem.ids.tolist()))
-        return torch.stack(ids)
+        return torch.stack(ids), scores
 
     # ---- step 6 ---------------------------------------------------------------------------------
     def _memory_target(self, final: torch.Tensor, deltas, state: StreamState):
@@ -239,9 +239,9 @@ class RCTAD(nn.Module):
             out["heatmap_2d"] = self.perspective(feats[0])                               # (B, N, 10, h, w)
         agents = None
         if self.det_seg is not None:
-            out["track_ids"] = self._track(out, traces, state)
+            out["track_ids"], scores = self._track(out, traces, state)
             agents = {"feats": out["query_feats"], "boxes": out["det_boxes"], "valid": out["query_valid"],
-                      "ids": out["track_ids"], "scores": out["det_logits"].sigmoid().amax(-1)}
+                      "ids": out["track_ids"], "scores": scores}
         plan = self.planner(final, batch["ego_history"], batch["ego_history_mask"],
                             [s.planner for s in state.slots], agents, out)
         out.update(plan)
