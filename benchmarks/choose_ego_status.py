@@ -24,7 +24,7 @@ import torch
 from planner_probe import planner_inputs, play
 from rctad.runtime.model_io import load_model_for_eval
 from rctad.evaluation.subsets import hard_frames
-from rctad.model.planner.planner import TemporalTrajectoryPlanner, constant_velocity_prior
+from rctad.model.planner.planner import PlannerSlot, TemporalTrajectoryPlanner, constant_velocity_prior
 from rctad.pipeline import ensure_dataroot, split_records
 from rctad.model.params import planner_params
 from rctad.utils.io import atomic_write_json
@@ -35,24 +35,31 @@ SETTINGS = {"history": {"planner.ego_status": "history", "planner.cv_prior": Tru
 SECONDS = (1, 3, 5)   # future steps 2, 4, 6 at 2 Hz: 1 s, 2 s, 3 s (indices into the 6-step plan)
 
 
-def l2_rows(planner, frames: list[dict], cfg) -> list[tuple[float, float]]:
-    """(chosen-mode L2 avg at 1/2/3 s, constant velocity's) per frame with a full future, in scene order."""
+def chosen_plans(planner, frames: list[dict]) -> dict:
+    """token -> (chosen-mode plan (T, 2), GT (T, 2), constant velocity (T, 2)) for the frames with a full
+    future, the planner run over `frames` in scene order (its Eq. 9 state reset at scene starts)."""
     planner.eval()
-    from rctad.model.planner.planner import PlannerSlot
-    slot, rows = PlannerSlot(), []
+    slot, out = PlannerSlot(), {}
     with torch.no_grad():
         for f in frames:
             if f["is_first"]:
                 slot.reset()
-            out = planner(f["bev"], f["ego_history"], f["ego_mask"], [slot], f["agents"], f["map_out"])
-            if not (f["valid"] and f["future_mask"].all()):
-                continue
-            cmd, gt = f["command"], f["future"]
-            plan = out["plan_all"][0, cmd, int(out["plan_logits"][0, cmd].argmax())]
-            cv = constant_velocity_prior(f["ego_history"], f["ego_mask"], gt.shape[0])[0]
-            err = lambda p: float(torch.stack([(p[i] - gt[i]).norm() for i in SECONDS]).mean())  # noqa: E731
-            rows.append((f["token"], err(plan), err(cv)))
-    return rows
+            o = planner(f["bev"], f["ego_history"], f["ego_mask"], [slot], f["agents"], f["map_out"])
+            if f["valid"] and f["future_mask"].all():
+                cmd, gt = f["command"], f["future"]
+                cv = constant_velocity_prior(f["ego_history"], f["ego_mask"], gt.shape[0])[0]
+                out[f["token"]] = (o["plan_all"][0, cmd, int(o["plan_logits"][0, cmd].argmax())], gt, cv)
+    return out
+
+
+def l2_avg(plan: torch.Tensor, gt: torch.Tensor) -> float:
+    """The choice's score of one frame: L2 at 1 / 2 / 3 s averaged."""
+    return float(torch.stack([(plan[i] - gt[i]).norm() for i in SECONDS]).mean())
+
+
+def l2_rows(planner, frames: list[dict], cfg) -> list[tuple[str, float, float]]:
+    """(token, chosen-mode L2 avg at 1/2/3 s, constant velocity's) per frame with a full future, in scene order."""
+    return [(t, l2_avg(p, gt), l2_avg(cv, gt)) for t, (p, gt, cv) in chosen_plans(planner, frames).items()]
 
 
 def folds(frames: list[dict]) -> tuple[list[dict], list[dict]]:

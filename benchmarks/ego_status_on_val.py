@@ -25,38 +25,21 @@ from pathlib import Path
 
 import torch
 
-from choose_ego_status import SECONDS, SETTINGS
+from choose_ego_status import SETTINGS, chosen_plans, l2_avg
 from planner_probe import planner_inputs, play
 from rctad.config import parse_sets
 from rctad.evaluation.planning_probe import blind_schedule
 from rctad.evaluation.subsets import hard_frames
 from rctad.model.params import planner_params
-from rctad.model.planner.planner import PlannerSlot, TemporalTrajectoryPlanner, constant_velocity_prior
+from rctad.model.planner.planner import TemporalTrajectoryPlanner
 from rctad.pipeline import ensure_dataroot, split_records
 from rctad.runtime.model_io import load_model_for_eval
 from rctad.utils.io import atomic_write_json
 from rctad.zoo import resolve_checkpoint
 
 
-def plans(planner, frames: list[dict]) -> dict:
-    """token -> (chosen-mode plan (T, 2), GT (T, 2), constant velocity (T, 2)) for frames with a full future."""
-    planner.eval()
-    slot, out = PlannerSlot(), {}
-    with torch.no_grad():
-        for f in frames:
-            if f["is_first"]:
-                slot.reset()
-            o = planner(f["bev"], f["ego_history"], f["ego_mask"], [slot], f["agents"], f["map_out"])
-            if f["valid"] and f["future_mask"].all():
-                cmd, gt = f["command"], f["future"]
-                cv = constant_velocity_prior(f["ego_history"], f["ego_mask"], gt.shape[0])[0]
-                out[f["token"]] = (o["plan_all"][0, cmd, int(o["plan_logits"][0, cmd].argmax())], gt, cv)
-    return out
-
-
 def summary(clean: dict, blind: dict, hard: set) -> dict:
-    def l2_avg(p, gt):
-        return float(torch.stack([(p[i] - gt[i]).norm() for i in SECONDS]).mean())
+    """The printed numbers of one setting from its `chosen_plans` over clean and blind val (module doc)."""
     mean = lambda xs: sum(xs) / len(xs) if xs else float("nan")  # noqa: E731
     on_hard = [t for t in clean if t in hard]
     moved = [float((clean[t][0] - blind[t][0]).norm(dim=-1).mean()) for t in clean]
@@ -101,7 +84,7 @@ def main() -> None:
         opt = torch.optim.AdamW(planner.parameters(), lr=args.lr, weight_decay=pcfg.train.weight_decay)
         for _ in range(args.epochs):
             play(planner, train, pcfg, opt)
-        result["settings"][name] = {**summary(plans(planner, val), plans(planner, val_blind), hard),
+        result["settings"][name] = {**summary(chosen_plans(planner, val), chosen_plans(planner, val_blind), hard),
                                     "wall_s": round(time.time() - t0, 1)}
         print(name, json.dumps(result["settings"][name]), flush=True)
     atomic_write_json(Path(args.out), result)
